@@ -6,7 +6,9 @@
 Writes RUN/log.csv (the per-iteration PPO log) and RUN/checkpoint.pt. Flags map to
 star.ppo.PPOConfig / star.envs.ReachConfig fields: --ep episode_steps, --aa alpha_adapt,
 --astat alpha_stat, --st std_feedback, --zn zero_init_nuisance, --lss log_std_lr_scale,
---anti antithetic (paired tasks), --inputs actor_inputs, --kl desired_kl, --cw critic_width.
+--anti antithetic, --group group_size, --clip clip_coef, --tau tau (m, the reward's
+and the logged success's threshold), --inputs actor_inputs, --kl desired_kl,
+--cw critic_width, --ema ema_decay, --best keep_best.
 Seed 0, one torch thread.
 """
 
@@ -45,6 +47,11 @@ def main() -> None:
     add("--zn", type=int, default=1)
     add("--lss", type=float, default=10.0)
     add("--anti", type=int, default=0)
+    add("--group", type=int, default=1)
+    add("--clip", type=float, default=0.1)
+    add("--tau", type=float, default=0.005)
+    add("--ema", type=float, default=0.0)
+    add("--best", type=int, default=0)
     add("--inputs", default="all")
     add("--run", default=None)
     a = ap.parse_args()
@@ -66,12 +73,14 @@ def main() -> None:
         zero_init_nuisance=bool(a.zn),
         log_std_lr_scale=a.lss,
         antithetic=bool(a.anti),
+        group_size=a.group,
+        clip_coef=a.clip,
+        ema_decay=a.ema,
+        keep_best=bool(a.best),
         actor_inputs=a.inputs,
     )
-    reach = ReachConfig(alpha=a.alpha, c=a.c, episode_steps=a.ep)
-    env = TorchReachEnv(
-        load_robot(a.robot), a.P, 0, cfg.num_envs, reach, seed=0, paired=bool(a.anti)
-    )
+    reach = ReachConfig(tau=a.tau, alpha=a.alpha, c=a.c, episode_steps=a.ep)
+    env = TorchReachEnv(load_robot(a.robot), a.P, 0, cfg.num_envs, reach, seed=0, group=a.group)
     res = train_ppo(env, a.K, cfg, seed=0, run_dir=a.run)
     print(
         f"iterations {res.iterations}, {res.seconds:.0f}s, held-out one-shot success "

@@ -52,6 +52,21 @@ def test_torch_env_transitions():
     assert (trunc3 | term3).all()  # every task ends after episode_steps inferences
 
 
+def test_task_groups_share_a_task():
+    robot = load_robot("panda")
+    env = TorchReachEnv(
+        robot, 8, 2, 12, ReachConfig(episode_steps=1), seed=1, bank_size=500, group=3
+    )
+    for obs in (env.reset(), env.step(torch.zeros(12, robot.dof))[0]):
+        g = obs.reshape(3, 4, -1)  # env j + 4 k holds task j
+        assert torch.equal(g[0], g[1]) and torch.equal(g[0], g[2])
+        assert len({tuple(r) for r in g[0].tolist()}) == 4  # four different tasks
+    with pytest.raises(ValueError, match="divide"):
+        TorchReachEnv(robot, 8, 2, 10, ReachConfig(episode_steps=1), bank_size=500, group=3)
+    with pytest.raises(ValueError, match="episode_steps = 1"):
+        TorchReachEnv(robot, 8, 2, 12, ReachConfig(episode_steps=3), bank_size=500, group=3)
+
+
 @pytest.mark.parametrize("name", ["panda", "drv90l"])
 def test_gym_env_checks_and_agrees_with_kinematic_env(name):
     from gymnasium.utils.env_checker import check_env

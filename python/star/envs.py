@@ -118,8 +118,9 @@ class TorchReachEnv:
     info["final_obs"] holds the observation they ended in (for bootstrapping
     truncated tasks); info["distance"] is d after the move, metres.
 
-    paired (episode_steps = 1 only): environments j and j + num_envs/2 always
-    hold the same task, for antithetic exploration (star.ppo.PPOConfig.antithetic).
+    group G (episode_steps = 1 only): environments j, j + N/G, j + 2N/G, ... (N =
+    num_envs) always hold the same task, so PPO can compare G actions on one
+    task (star.ppo.PPOConfig.group_size, antithetic).
     """
 
     def __init__(
@@ -132,13 +133,18 @@ class TorchReachEnv:
         seed: int = 0,
         bank_size: int = 200_000,
         bank: TargetBank | None = None,
-        paired: bool = False,
+        group: int = 1,
     ) -> None:
         import torch
 
-        if paired and (num_envs % 2 or (cfg or ReachConfig()).episode_steps != 1):
-            raise ValueError("paired tasks need an even num_envs and episode_steps = 1")
-        self.paired = paired
+        if group < 1 or num_envs % group:
+            raise ValueError(f"group {group} must be >= 1 and divide num_envs {num_envs}")
+        if group > 1 and (cfg or ReachConfig()).episode_steps != 1:
+            raise ValueError(
+                "task groups (group > 1) need episode_steps = 1 (every task lasts one step); "
+                "use group 1 for multi-step tasks"
+            )
+        self.group = int(group)
         self.robot = robot
         self.cfg = cfg or ReachConfig()
         self.num_envs = int(num_envs)
@@ -165,11 +171,12 @@ class TorchReachEnv:
         n = int(idx.numel())
         if n == 0:
             return
-        m = n // 2 if self.paired else n  # paired: env j and j + N/2 get the same task
+        # With groups every task ends each step, so idx is all N environments.
+        m = n // self.group
         q0 = torch.as_tensor(self.robot.sample_q(m, self.rng), dtype=torch.float32)
         tar = torch.as_tensor(self.bank.draw(m, self.rng), dtype=torch.float32)
-        if self.paired:
-            q0, tar = torch.cat([q0, q0]), torch.cat([tar, tar])
+        if self.group > 1:
+            q0, tar = q0.repeat(self.group, 1), tar.repeat(self.group, 1)
         self.q[idx] = q0
         self.p[idx] = self._fk(q0)
         self.tar[idx] = tar

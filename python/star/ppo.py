@@ -34,6 +34,7 @@ continue a stopped run exactly where it was.
 
 from __future__ import annotations
 
+import copy
 import csv
 import math
 import os
@@ -86,7 +87,14 @@ class PPOConfig:
     # exploration noise stays at that multiple of the current error and the whole KL
     # budget of the update goes to the mean.
     std_feedback: float = 0.0
-    # Antithetic exploration on a paired environment: the second half of the batch
+    # Task groups (one-shot tasks only; the env must be built with group=group_size): each
+    # task is tried with group_size independent actions per rollout step, and an action's
+    # advantage is its reward relative to its own group, (r - group mean) / group std, in
+    # place of r - V(s) and the batch-wide normalisation. Every task then pulls with the
+    # same strength whatever its reward scale: a target still missed by centimetres
+    # (exp(-alpha d) ~ 0 for all its actions) is not drowned by the near-misses.
+    group_size: int = 1
+    # Antithetic exploration (needs an even group_size): the second half of the batch
     # repeats the first half's tasks with the opposite noise (mean - std * eps), so
     # the two rewards of a pair differ by the action alone (no baseline error).
     antithetic: bool = False
@@ -102,6 +110,15 @@ class PPOConfig:
     # gets this multiple of the learning rate instead.
     log_std_lr_scale: float = 10.0
     alpha_max: float = 2000.0
+    # The policy mean keeps jittering at a constant KL per update, so the last iterate
+    # is a noisy sample. If ema_decay > 0, an exponential moving average of the actor's
+    # weights (this decay per iteration, less in the first iterations: at iteration t
+    # min(ema_decay, t / (t + 9))) is kept and checked on the held-out targets too.
+    ema_decay: float = 0.0
+    # Return (and stop on) the actor with the best held-out success seen at any iteration
+    # (the averaged one when ema_decay > 0) rather than the last one: early stopping on
+    # a validation set; the pool's success rates are measured afterwards on other targets.
+    keep_best: bool = False
     # Stopping: whichever comes first.
     max_iterations: int = 2000
     max_seconds: float = math.inf
@@ -270,6 +287,21 @@ def gae_advantages(
     return adv
 
 
+def group_advantages(rew: torch.Tensor, group: int) -> torch.Tensor:
+    """Advantages of one-step tasks tried `group` times each: (r - group mean) / group std.
+
+    rew is (T, N) with environments j, j + N/group, ... holding one task (as
+    TorchReachEnv(group=...) lays them out). A group whose rewards are all equal
+    gets zeros. Scale-free per task: a task whose rewards are all ~1e-20 pulls as
+    hard as one near 1.
+    """
+    T, N = rew.shape
+    g = rew.reshape(T, group, N // group)
+    dev = g - g.mean(1, keepdim=True)
+    sd = g.std(1, keepdim=True)
+    return torch.where(sd > 0, dev / sd.clamp_min(1e-38), 0.0).reshape(T, N)
+
+
 def explained_variance(y_pred: torch.Tensor, y: torch.Tensor) -> float:
     var_y = torch.var(y)
     return float("nan") if var_y == 0 else float(1 - torch.var(y - y_pred) / var_y)
@@ -309,7 +341,7 @@ class PPOResult:
     layers: list[tuple[np.ndarray, np.ndarray]]
     iterations: int
     seconds: float  # wall-clock training time, summed over resumed segments
-    success: float  # last held-out kinematic one-shot success rate
+    success: float  # held-out kinematic one-shot success rate of the returned actor
     median_distance: float
     history: list[dict[str, float]] = field(default_factory=list)
 
@@ -331,6 +363,8 @@ LOG_FIELDS = [
     "learning_rate",
     "mean_std",
     "alpha",
+    "ema_success",
+    "ema_median_distance",
 ]
 
 
@@ -351,8 +385,12 @@ def train_ppo(
     """
     if env.num_envs != cfg.num_envs:
         raise ValueError(f"env has {env.num_envs} environments, config needs {cfg.num_envs}")
-    if cfg.antithetic and not env.paired:
-        raise ValueError("antithetic exploration needs a paired environment (paired=True)")
+    if cfg.group_size != env.group:
+        raise ValueError(
+            f"group_size {cfg.group_size} needs an env built with group={cfg.group_size}"
+        )
+    if cfg.antithetic and cfg.group_size % 2:
+        raise ValueError("antithetic exploration needs an even group_size (tasks in pairs)")
     torch.manual_seed(seed)
     eval_rng = np.random.default_rng([seed, 424242])
     lo, hi = env.robot.joint_limits
@@ -373,6 +411,8 @@ def train_ppo(
         init_actor(actor)
     if cfg.std_feedback > 0:
         actor.log_std.requires_grad_(False)
+    ema = copy.deepcopy(actor).requires_grad_(False) if cfg.ema_decay > 0 else None
+    best: dict[str, Any] = {"success": -1.0, "median": math.inf, "state": None}
     params = [p for p in list(actor.parameters()) + list(critic.parameters()) if p.requires_grad]
     others = [p for p in params if p is not actor.log_std]
     groups = [{"params": others, "scale": 1.0}]
@@ -399,6 +439,9 @@ def train_ppo(
         critic.load_state_dict(ck["critic"])
         opt.load_state_dict(ck["optimizer"])
         start_it, seconds_before, history = ck["iteration"], ck["seconds"], ck["history"]
+        if ema is not None and ck.get("ema") is not None:
+            ema.load_state_dict(ck["ema"])
+        best = ck.get("best", best)
         torch.set_rng_state(ck["torch_rng"])
         env.rng.bit_generator.state = ck["env_rng"]
         env.q, env.p, env.tar, env.t = (ck["env_state"][k] for k in ("q", "p", "tar", "t"))
@@ -441,6 +484,8 @@ def train_ppo(
                 "torch_rng": torch.get_rng_state(),
                 "env_rng": env.rng.bit_generator.state,
                 "env_state": {"q": env.q, "p": env.p, "tar": env.tar, "t": env.t},
+                "ema": None if ema is None else ema.state_dict(),
+                "best": best,
                 "config": cfg.to_dict(),
                 "K": K,
                 "seed": seed,
@@ -494,6 +539,8 @@ def train_ppo(
                 rew_buf, val_buf, done_buf, critic(next_obs), cfg.gamma, cfg.gae_lambda
             )
             ret = adv + val_buf
+            if cfg.group_size > 1:  # one-step tasks: compare each action with its group
+                adv = group_advantages(rew_buf, cfg.group_size)
         b_obs, b_act = obs_buf.reshape(T * N, -1), act_buf.reshape(T * N, n)
         b_logp, b_adv = logp_buf.reshape(-1), adv.reshape(-1)
         b_ret, b_val = ret.reshape(-1), val_buf.reshape(-1)
@@ -514,7 +561,7 @@ def train_ppo(
                     kls.append(float(kl))
                     clipfracs.append(float(((ratio - 1).abs() > cfg.clip_coef).float().mean()))
                 a = b_adv[idx]
-                if cfg.norm_adv:
+                if cfg.norm_adv and cfg.group_size == 1:
                     a = (a - a.mean()) / (a.std() + 1e-8)
                 pg_loss = torch.max(
                     -a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)
@@ -537,10 +584,33 @@ def train_ppo(
                     for g in opt.param_groups:
                         g["lr"] = lr * g["scale"]
         it += 1
+        if ema is not None:
+            # a shorter memory early on, so the average does not drag the initial weights
+            decay = min(cfg.ema_decay, it / (it + 9.0))
+            with torch.no_grad():
+                for pe, p in zip(ema.parameters(), actor.parameters(), strict=True):
+                    pe.mul_(decay).add_(p, alpha=1.0 - decay)
         # ---- diagnostics ----
         d_ev = one_shot_check(actor, env, ev_start, ev_tar)
         success = float((d_ev <= env.cfg.tau).float().mean())
         med = float(d_ev.median())
+        ema_success = ema_med = float("nan")
+        if ema is not None:
+            d_ema = one_shot_check(ema, env, ev_start, ev_tar)
+            ema_success = float((d_ema <= env.cfg.tau).float().mean())
+            ema_med = float(d_ema.median())
+        # the actor this run would return now: the average if kept, else the iterate
+        cand, cand_success, cand_med = (
+            (ema, ema_success, ema_med) if ema is not None else (actor, success, med)
+        )
+        # better: a higher success, or as high and a smaller median distance
+        if cfg.keep_best and (cand_success, -cand_med) > (best["success"], -best["median"]):
+            best = {
+                "success": cand_success,
+                "median": cand_med,
+                "iteration": it,
+                "state": copy.deepcopy(cand.state_dict()),
+            }
         d_roll = torch.cat(roll_d)
         row = {
             "iteration": it,
@@ -559,6 +629,8 @@ def train_ppo(
             "learning_rate": opt.param_groups[0]["lr"],
             "mean_std": float(actor.log_std.detach().exp().mean()),
             "alpha": env.cfg.alpha,
+            "ema_success": ema_success,
+            "ema_median_distance": ema_med,
         }
         history.append(row)
         if log_path is not None:
@@ -569,15 +641,28 @@ def train_ppo(
                 it,
                 f"{row['seconds']:.0f}s success {success:.3f} "
                 f"median {1000 * med:.1f}mm kl {row['approx_kl']:.4f} "
-                f"std {row['mean_std']:.4f}",
+                f"std {row['mean_std']:.4f}"
+                + ("" if ema is None else f" ema success {ema_success:.3f}"),
             )
         if it % cfg.checkpoint_every == 0:
             save_checkpoint()
-        if success >= cfg.stop_success:
+        if cand_success >= cfg.stop_success:
             break
     save_checkpoint()
-    if bar is not None:
-        bar.update(it, f"done success {success:.3f} median {1000 * med:.1f}mm", force=True)
-        bar.close()
     seconds = seconds_before + time.monotonic() - t0
-    return PPOResult(actor, actor.export_layers(), it, seconds, success, med, history)
+    out, which = actor, "last iterate"
+    if cfg.keep_best and best["state"] is not None:
+        out = copy.deepcopy(actor)
+        out.load_state_dict(best["state"])
+        success, med = best["success"], best["median"]
+        which = (
+            f"best {'average' if ema is not None else 'iterate'} (iteration {best['iteration']})"
+        )
+    elif ema is not None:
+        out, success, med, which = ema, ema_success, ema_med, "weight average"
+    if bar is not None:
+        bar.update(
+            it, f"done: {which}, success {success:.3f} median {1000 * med:.1f}mm", force=True
+        )
+        bar.close()
+    return PPOResult(out, out.export_layers(), it, seconds, success, med, history)

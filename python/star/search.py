@@ -84,21 +84,27 @@ def default_reach_config(tau: float = 0.005) -> ReachConfig:
 def default_ppo_config() -> PPOConfig:
     """What `star train` uses: Table I except where docs/training.md measured better.
 
-    Changed from Table I: batch 7,680 (512 environments x 15 steps) instead of
-    30,720, because progress is limited by the number of updates, not samples;
-    a KL-adaptive learning rate (starting at Table I's 3e-4, target KL 0.03);
-    exploration std steered to twice the current error; the reward's alpha set
-    to 3 / (current mean one-shot distance); the actor reads p_tar only (its
-    weights on q_cur, p_cur, d held at zero). PPOConfig() itself is Table I.
+    Changed from Table I: one-shot tasks, each tried by 8 actions whose advantages are
+    taken relative to their own group (group_size 8); batch 3,840 (256 environments x
+    15 steps) instead of 30,720, because progress is limited by the number of updates,
+    not samples; a KL-adaptive learning rate (starting at Table I's 3e-4, target KL
+    0.1); exploration std steered to twice the current error; the reward's alpha set
+    to 3 / (current mean one-shot distance); the actor reads p_tar only (its weights on
+    q_cur, p_cur, d held at zero); the returned actor is the best, on the held-out check,
+    of an exponential moving average of the weights (decay 0.99 per iteration).
+    PPOConfig() itself is Table I.
     """
     return PPOConfig(
-        batch_size=7680,
-        desired_kl=0.03,
+        batch_size=3840,
+        desired_kl=0.1,
         init_log_std=-2.0,
         alpha_adapt=3.0,
         alpha_stat="mean",
         std_feedback=2.0,
         actor_inputs="target",
+        group_size=8,
+        ema_decay=0.99,
+        keep_best=True,
     )
 
 
@@ -135,7 +141,14 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
         from star.ppo import train_ppo
 
         env = TorchReachEnv(
-            robot, P, i, spec.ppo.num_envs, spec.reach, seed=spec.seed, bank_size=spec.bank_size
+            robot,
+            P,
+            i,
+            spec.ppo.num_envs,
+            spec.reach,
+            seed=spec.seed,
+            bank_size=spec.bank_size,
+            group=spec.ppo.group_size,
         )
         warm = None
         ppo_cfg = spec.ppo

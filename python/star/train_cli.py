@@ -96,11 +96,30 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="'target': the actor's weights on q_cur, p_cur, d are held at zero",
     )
+    r.add_argument(
+        "--group-size",
+        type=int,
+        default=None,
+        help="actions tried per one-shot task, advantages relative to the group (1 = critic)",
+    )
+    r.add_argument(
+        "--ema-decay",
+        type=float,
+        default=None,
+        help="per-iteration decay of the actor's weight average (0 = no average)",
+    )
+    r.add_argument(
+        "--keep-best",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="return the actor with the best held-out check, not the last one",
+    )
     r.add_argument("--reward-c", type=float, default=None, help="reward on success c")
     r.add_argument("--episode-steps", type=int, default=None, help="inferences per task")
     r.add_argument("--batch-size", type=int, default=None)
     r.add_argument("--num-steps", type=int, default=None)
     r.add_argument("--lr", type=float, default=None)
+    r.add_argument("--target-kl", type=float, default=None, help="KL the adaptive lr aims at")
     r.add_argument("--init-log-std", type=float, default=None)
     p.set_defaults(func=cmd_train)
 
@@ -145,10 +164,14 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
         ("batch_size", args.batch_size),
         ("num_steps", args.num_steps),
         ("learning_rate", args.lr),
+        ("desired_kl", args.target_kl),
         ("init_log_std", args.init_log_std),
         ("alpha_adapt", args.alpha_adapt),
         ("alpha_stat", args.alpha_stat),
         ("actor_inputs", args.actor_inputs),
+        ("group_size", args.group_size),
+        ("ema_decay", args.ema_decay),
+        ("keep_best", args.keep_best),
     ):
         if val is not None:
             setattr(ppo, attr, val)
