@@ -20,7 +20,11 @@ objective, the squared value error (x vf_coef) and the entropy bonus
 (x ent_coef), one Adam optimiser, gradients clipped to max_grad_norm.
 Defaults are Table I of the paper; the rest (epochs, minibatches, the
 KL-adaptive learning rate, the initial log-std) are our choices, documented in
-docs/training.md with what they were measured to do.
+docs/training.md with what they were measured to do. Options beyond Algorithm 2,
+all off in PPOConfig(): task groups (each one-shot task tried by group_size
+actions, advantages taken within the group instead of against the critic), a
+moving average of the actor's weights, and returning the best actor on the
+held-out check.
 
 Logged per iteration (CSV, and a one-line progress bar on stderr): success
 rate and mean / median final distance of a deterministic (policy-mean) one-shot
