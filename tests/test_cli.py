@@ -75,3 +75,18 @@ def test_console_script_runs():
         [sys.executable, "-m", "star.cli", "--help"], capture_output=True, text=True, check=True
     )
     assert "plot-task-space" in res.stdout
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--episode-steps", "3"], "needs one-shot tasks"),
+        (["--batch-size", "150", "--num-steps", "15"], "must divide the 10 environments"),
+    ],
+)
+def test_train_refuses_bad_group_options_before_making_a_pool(tmp_path, capsys, extra, message):
+    out = tmp_path / "pool"
+    args = ["train", "--robot", "panda", "--budget", "1KiB", "--partitions", "4"]
+    assert main([*args, "--group-size", "8", *extra, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()  # nothing written, so a corrected command can use the folder

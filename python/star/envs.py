@@ -142,7 +142,7 @@ class TorchReachEnv:
         if group > 1 and (cfg or ReachConfig()).episode_steps != 1:
             raise ValueError(
                 "task groups (group > 1) need episode_steps = 1 (every task lasts one step); "
-                "use group 1 for multi-step tasks"
+                "use group 1 (star train --group-size 1) for multi-step tasks"
             )
         self.group = int(group)
         self.robot = robot

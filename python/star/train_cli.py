@@ -179,6 +179,17 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
     ppo.max_seconds = args.max_seconds
     ppo.max_iterations = args.max_iterations
     ppo.stop_success = stop
+    if args.trainer != "fk" and ppo.group_size > 1:  # refuse before a pool folder is made
+        if reach.episode_steps != 1:
+            raise ValueError(
+                f"--group-size {ppo.group_size} needs one-shot tasks (--episode-steps 1); "
+                "use --group-size 1 for multi-step tasks"
+            )
+        if ppo.num_envs % ppo.group_size:
+            raise ValueError(
+                f"--group-size {ppo.group_size} must divide the {ppo.num_envs} environments "
+                f"(--batch-size {ppo.batch_size} / --num-steps {ppo.num_steps})"
+            )
     fk = FKConfig(max_steps=args.fk_steps, max_seconds=args.max_seconds, stop_success=stop)
     spec = TrainSpec(
         robot=args.robot,
