@@ -130,18 +130,18 @@ def test_weight_average_and_best_actor_resume_exactly(tmp_path):
     kw = dict(TINY, ema_decay=0.5, keep_best=True, learning_rate=0.05, lr_schedule="constant")
     cfg = PPOConfig(max_iterations=8, **kw)
 
-    def _env(cfg):  # a loose tau so that the tiny run's success rates differ
+    def _loose_env(cfg):  # a loose tau so that the tiny run's success rates differ
         reach = ReachConfig(episode_steps=3, tau=0.3)
         return TorchReachEnv(load_robot("panda"), 64, 1, cfg.num_envs, reach, bank_size=4000)
 
-    a = train_ppo(_env(cfg), 8, cfg, seed=3, run_dir=tmp_path / "a", progress=False)
+    a = train_ppo(_loose_env(cfg), 8, cfg, seed=3, run_dir=tmp_path / "a", progress=False)
     rows = list(csv.DictReader(open(tmp_path / "a" / "log.csv")))
     ema = [float(x["ema_success"]) for x in rows]
     assert len(set(ema)) > 2 and ema[-1] < max(ema), ema  # else the test shows nothing
     assert a.success == max(ema)  # the returned actor is the best averaged one
     # its exported layers are what the held-out check measured
     lo, hi = (torch.as_tensor(x, dtype=torch.float32) for x in load_robot("panda").joint_limits)
-    env = _env(cfg)
+    env = _loose_env(cfg)
     rng = np.random.default_rng([3, 424242])
     from star.task_space import sample_targets
 
@@ -154,8 +154,8 @@ def test_weight_average_and_best_actor_resume_exactly(tmp_path):
     assert abs(float((d <= env.cfg.tau).float().mean()) - a.success) <= 2 / cfg.eval_targets
     # stopped after 2 iterations and continued: the same average and the same best
     cfg2 = PPOConfig(max_iterations=2, **kw)
-    train_ppo(_env(cfg2), 8, cfg2, seed=3, run_dir=tmp_path / "r", progress=False)
-    r = train_ppo(_env(cfg), 8, cfg, seed=3, run_dir=tmp_path / "r", progress=False)
+    train_ppo(_loose_env(cfg2), 8, cfg2, seed=3, run_dir=tmp_path / "r", progress=False)
+    r = train_ppo(_loose_env(cfg), 8, cfg, seed=3, run_dir=tmp_path / "r", progress=False)
     assert r.success == a.success
     for (Wa, _), (Wr, _) in zip(a.layers, r.layers, strict=True):
         np.testing.assert_array_equal(Wa, Wr)
@@ -173,7 +173,8 @@ def test_export_folds_normalisation(capsys):
     assert [W.shape for W, _ in res.layers] == [(8, 14), (8, 8), (8, 8), (8, 8), (7, 8)]
 
 
-def test_ppo_learns_tiny_partition():
+@pytest.mark.parametrize("group", [1, 8])  # critic baseline, and advantages within groups
+def test_ppo_learns_tiny_partition(group):
     torch.set_num_threads(1)
     cfg = PPOConfig(
         max_iterations=25,
@@ -185,6 +186,7 @@ def test_ppo_learns_tiny_partition():
         eval_targets=512,
         init_log_std=-2.0,
         alpha_adapt=1.0,
+        group_size=group,
     )
     env = TorchReachEnv(
         load_robot("panda"),
@@ -194,35 +196,7 @@ def test_ppo_learns_tiny_partition():
         ReachConfig(episode_steps=1),
         seed=0,
         bank_size=20000,
-    )
-    res = train_ppo(env, 16, cfg, seed=0, progress=False)
-    first = res.history[0]["median_distance"]
-    assert res.median_distance < 0.25 * first, (first, res.median_distance)
-
-
-def test_ppo_with_task_groups_learns_tiny_partition():
-    torch.set_num_threads(1)
-    cfg = PPOConfig(
-        max_iterations=25,
-        batch_size=2048,
-        num_steps=1,
-        update_epochs=4,
-        num_minibatches=2,
-        critic_width=32,
-        eval_targets=512,
-        init_log_std=-2.0,
-        alpha_adapt=1.0,
-        group_size=8,
-    )
-    env = TorchReachEnv(
-        load_robot("panda"),
-        256,
-        0,
-        cfg.num_envs,
-        ReachConfig(episode_steps=1),
-        seed=0,
-        bank_size=20000,
-        group=8,
+        group=group,
     )
     res = train_ppo(env, 16, cfg, seed=0, progress=False)
     first = res.history[0]["median_distance"]
