@@ -8,7 +8,8 @@ star.ppo.PPOConfig / star.envs.ReachConfig fields: --ep episode_steps, --aa alph
 --astat alpha_stat, --st std_feedback, --zn zero_init_nuisance, --lss log_std_lr_scale,
 --anti antithetic, --group group_size, --clip clip_coef, --tau tau (m, the reward's
 and the logged success's threshold), --inputs actor_inputs, --kl desired_kl,
---cw critic_width, --ema ema_decay, --best keep_best.
+--cw critic_width, --ema ema_decay, --best keep_best, --jr std_joint_ratio,
+--hard hard_task_share, --bound bound_coef.
 Seed 0, one torch thread.
 """
 
@@ -52,6 +53,9 @@ def main() -> None:
     add("--tau", type=float, default=0.005)
     add("--ema", type=float, default=0.0)
     add("--best", type=int, default=0)
+    add("--jr", type=float, default=0.0)
+    add("--hard", type=float, default=0.0)
+    add("--bound", type=float, default=0.0)
     add("--inputs", default="all")
     add("--run", default=None)
     a = ap.parse_args()
@@ -78,6 +82,9 @@ def main() -> None:
         ema_decay=a.ema,
         keep_best=bool(a.best),
         actor_inputs=a.inputs,
+        std_joint_ratio=a.jr,
+        hard_task_share=a.hard,
+        bound_coef=a.bound,
     )
     reach = ReachConfig(tau=a.tau, alpha=a.alpha, c=a.c, episode_steps=a.ep)
     env = TorchReachEnv(load_robot(a.robot), a.P, 0, cfg.num_envs, reach, seed=0, group=a.group)

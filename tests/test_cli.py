@@ -82,9 +82,13 @@ def test_console_script_runs():
     [
         (["--episode-steps", "3"], "needs one-shot tasks"),
         (["--batch-size", "150", "--num-steps", "15"], "must divide the 10 environments"),
+        (["--std-joint-ratio", "0.5"], "(--std-joint-ratio) 0.5: must be 0"),
+        (["--hard-task-share", "1.5"], "(--hard-task-share) 1.5: must be in [0, 1]"),
+        (["--bound-coef", "-1"], "(--bound-coef) -1.0: must be >= 0"),
+        (["--hard-task-share", "0.5", "--actor-inputs", "all"], "(--actor-inputs target)"),
     ],
 )
-def test_train_refuses_bad_group_options_before_making_a_pool(tmp_path, capsys, extra, message):
+def test_train_refuses_bad_ppo_options_before_making_a_pool(tmp_path, capsys, extra, message):
     out = tmp_path / "pool"
     args = ["train", "--robot", "panda", "--budget", "1KiB", "--partitions", "4"]
     assert main([*args, "--group-size", "8", *extra, "--out", str(out)]) == 2

@@ -8,7 +8,14 @@ import torch
 
 from star.envs import ReachConfig, TorchReachEnv
 from star.pool import layers_forward
-from star.ppo import PPOConfig, gae_advantages, group_advantages, train_ppo
+from star.ppo import (
+    PPOConfig,
+    bank_distances,
+    gae_advantages,
+    group_advantages,
+    joint_sensitivity,
+    train_ppo,
+)
 from star.robots import load_robot
 
 TINY = dict(
@@ -159,6 +166,132 @@ def test_weight_average_and_best_actor_resume_exactly(tmp_path):
     assert r.success == a.success
     for (Wa, _), (Wr, _) in zip(a.layers, r.layers, strict=True):
         np.testing.assert_array_equal(Wa, Wr)
+
+
+@pytest.mark.parametrize(
+    "bad", [dict(std_joint_ratio=0.5, std_feedback=2.0), dict(std_joint_ratio=4.0)]
+)
+def test_joint_std_ratio_needs_steering(bad):
+    cfg = PPOConfig(max_iterations=1, **TINY, **bad)
+    with pytest.raises(ValueError, match="std_joint_ratio"):
+        train_ppo(_env(cfg), 8, cfg, progress=False)
+
+
+def _group_env(cfg, group):
+    reach = ReachConfig(episode_steps=1)
+    panda = load_robot("panda")
+    return TorchReachEnv(panda, 64, 1, cfg.num_envs, reach, bank_size=4000, group=group)
+
+
+def test_joint_sensitivity_matches_finite_differences():
+    cfg = PPOConfig(max_iterations=1, **TINY)
+    env = _env(cfg)
+    a = train_ppo(env, 8, cfg, seed=0, progress=False).actor
+    rng = np.random.default_rng(1)
+    starts = torch.as_tensor(env.robot.sample_q(300, rng), dtype=torch.float32)
+    targets = env.bank.draw(300, rng)
+    targets = torch.as_tensor(targets, dtype=torch.float32)
+    got = joint_sensitivity(a, env, starts, targets).numpy()
+    # central differences in float64 at the same (clipped) mean actions
+    p0 = env.robot.fk(starts)
+    with torch.no_grad():
+        obs = torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1)
+        q = torch.maximum(torch.minimum(a(obs), env.hi), env.lo).double().numpy()
+    lo, hi = load_robot("panda").joint_limits
+    want = []
+    for j in range(7):
+        dq = np.zeros(7)
+        dq[j] = 1e-6
+        speed = np.linalg.norm(env.robot.fk(q + dq) - env.robot.fk(q - dq), axis=1) / 2e-6
+        want.append(np.median(speed * (hi[j] - lo[j]) / 2))
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-6)
+    assert got[6] < 1e-4 * got.max()  # the flange roll does not move the flange point
+
+
+def test_prioritised_target_draws():
+    from star.envs import TargetBank
+
+    bank = TargetBank(load_robot("panda"), 64, 1, 1000, seed=0)
+    rng = np.random.default_rng(0)
+    assert len({tuple(x) for x in bank.draw(400, rng)}) > 300  # uniform by default
+    w = np.zeros(1000)
+    w[17] = 1.0
+    bank.set_priority(w, 0.25)
+    got = bank.draw(400, rng)
+    hits = np.all(got == bank.xyz[17], axis=1)
+    assert hits.sum() >= 100 and np.all(hits[-100:])  # the prioritised quarter
+    w[[3, 999]] = [2.0, 1.0]  # proportional, the last target included
+    bank.set_priority(w, 1.0)
+    got = bank.draw(40000, rng)
+    freq = [np.all(got == bank.xyz[i], axis=1).mean() for i in (3, 17, 999)]
+    np.testing.assert_allclose(freq, [0.5, 0.25, 0.25], atol=0.01)
+    with pytest.raises(ValueError, match="non-negative"):
+        bank.set_priority(-w, 0.5)
+    with pytest.raises(ValueError, match="share 1.5"):
+        bank.set_priority(w, 1.5)
+    bank.set_priority(None)
+    assert len({tuple(x) for x in bank.draw(400, rng)}) > 300
+
+
+def test_hard_task_share_needs_a_target_only_actor():
+    cfg = PPOConfig(max_iterations=1, **TINY, hard_task_share=0.5)
+    with pytest.raises(ValueError, match="needs actor_inputs 'target'"):
+        train_ppo(_env(cfg), 8, cfg, progress=False)
+
+
+def test_joint_std_and_hard_tasks_without_a_critic_resume_exactly(tmp_path):
+    torch.set_num_threads(1)
+    kw = dict(
+        TINY,
+        num_steps=1,
+        group_size=8,
+        std_feedback=2.0,
+        std_joint_ratio=4.0,
+        init_log_std=-2.0,
+        alpha_adapt=1.0,
+        actor_inputs="target",
+        hard_task_share=0.5,
+    )
+    cfg = PPOConfig(max_iterations=30, **kw)
+    a = train_ppo(_group_env(cfg, 8), 8, cfg, seed=3, run_dir=tmp_path / "a", progress=False)
+    rel = (a.actor.log_std - a.actor.log_std.min()).detach().numpy()
+    # the flange roll (no effect on the position) gets the widest std the ratio allows
+    assert abs(rel[6] - np.log(4.0)) < 0.05, rel
+    assert rel[:4].min() < 0.05  # the big joints keep the narrow std
+    rows = list(csv.DictReader(open(tmp_path / "a" / "log.csv")))
+    assert all(x["explained_variance"] == "nan" for x in rows)  # no critic with groups
+    ck = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=False)
+    n_opt = sum(len(g["params"]) for g in ck["optimizer"]["param_groups"])
+    assert n_opt == sum(1 for p in a.actor.parameters() if p.requires_grad)
+    # prioritised draws follow the policy's current errors on the bank
+    d = bank_distances(a.actor, _group_env(cfg, 8))
+    assert d.shape == (4000,) and float(d.min()) >= 0
+    # stopped at 12 (between two sensitivity and priority updates) and continued: the
+    # same weights
+    cfg12 = PPOConfig(max_iterations=12, **kw)
+    train_ppo(_group_env(cfg12, 8), 8, cfg12, seed=3, run_dir=tmp_path / "r", progress=False)
+    r = train_ppo(_group_env(cfg, 8), 8, cfg, seed=3, run_dir=tmp_path / "r", progress=False)
+    for (Wa, _), (Wr, _) in zip(a.layers, r.layers, strict=True):
+        np.testing.assert_array_equal(Wa, Wr)
+
+
+@pytest.mark.parametrize("coef", [0.0, 1000.0])
+def test_bound_penalty_pulls_a_mean_back_inside_the_limits(coef):
+    torch.set_num_threads(1)
+    cfg = PPOConfig(max_iterations=10, **TINY, bound_coef=coef)
+
+    def beyond_the_limit(actor):  # joint 2's mean starts at 1.5 half ranges from centre
+        with torch.no_grad():
+            actor.net[-1].bias[1] = 1.5
+
+    res = train_ppo(_env(cfg), 8, cfg, seed=0, progress=False, init_actor=beyond_the_limit)
+    obs = _env(cfg).reset()
+    with torch.no_grad():
+        u = res.actor.forward_u(obs)[:, 1]
+    if coef:
+        assert float(u.max()) < 1.05, float(u.max())
+    else:  # without the penalty nothing pulls it back
+        assert float(u.min()) > 1.3, float(u.min())
 
 
 def test_export_folds_normalisation(capsys):

@@ -104,9 +104,39 @@ class TargetBank:
 
         rng = np.random.default_rng([seed, partition, 7919])
         self.xyz, self.q = sample_targets(robot, P, partition, size, rng)
+        # Optional prioritised draws (star.ppo.PPOConfig.hard_task_share), see
+        # set_priority.
+        self.priority: np.ndarray | None = None
+        self.priority_share = 0.0
+        self._cdf: np.ndarray | None = None
+
+    def set_priority(self, weight: np.ndarray | None, share: float = 0.0) -> None:
+        """From now on `share` of each draw picks targets with probability proportional
+        to `weight` (one non-negative number per target), the rest uniformly; None
+        goes back to uniform draws."""
+        if weight is None:
+            self.priority, self.priority_share, self._cdf = None, 0.0, None
+            return
+        if not 0 <= share <= 1:
+            raise ValueError(f"priority share {share} must be in [0, 1]")
+        weight = np.asarray(weight, dtype=np.float64)
+        if weight.shape != (len(self.xyz),) or not np.all(weight >= 0) or weight.sum() <= 0:
+            raise ValueError(
+                f"priority needs {len(self.xyz)} non-negative weights with a positive sum"
+            )
+        self.priority, self.priority_share = weight / weight.sum(), float(share)
+        self._cdf = np.cumsum(self.priority)
 
     def draw(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        return self.xyz[rng.integers(0, len(self.xyz), size=n)]
+        if self._cdf is None:
+            return self.xyz[rng.integers(0, len(self.xyz), size=n)]
+        k = int(round(self.priority_share * n))
+        # inverse-CDF sampling: O(k log size), where rng.choice(p=...) is O(size) per call
+        picked = np.searchsorted(self._cdf, rng.random(k) * self._cdf[-1], side="right")
+        idx = np.concatenate(
+            [rng.integers(0, len(self.xyz), size=n - k), np.minimum(picked, len(self.xyz) - 1)]
+        )
+        return self.xyz[idx]
 
 
 class TorchReachEnv:

@@ -22,9 +22,11 @@ Defaults are Table I of the paper; the rest (epochs, minibatches, the
 KL-adaptive learning rate, the initial log-std) are our choices, documented in
 docs/training.md with what they were measured to do. Options beyond Algorithm 2,
 all off in PPOConfig(): task groups (each one-shot task tried by group_size
-actions, advantages taken within the group instead of against the critic), a
-moving average of the actor's weights, and returning the best actor on the
-held-out check.
+actions, advantages taken within the group instead of against a critic, which
+is then not trained), a moving average of the actor's weights, returning the
+best actor on the held-out check, a steered std shaped across joints by each
+joint's effect on the end effector, more practice on the targets the actor
+still misses, and a penalty on a mean outside the joint limits.
 
 Logged per iteration (CSV, and a one-line progress bar on stderr): success
 rate and mean / median final distance of a deterministic (policy-mean) one-shot
@@ -91,10 +93,29 @@ class PPOConfig:
     # exploration noise stays at that multiple of the current error and the whole KL
     # budget of the update goes to the mean.
     std_feedback: float = 0.0
+    # If > 0 (with std_feedback), the steering also shapes the std across joints: each
+    # joint's std is set inversely to how far a unit of it moves the end effector
+    # (median Jacobian column norm at the policy mean's actions on the held-out
+    # targets, recomputed every 10 iterations), at most this many times the most
+    # sensitive joint's; each joint's log-std moves at most 0.1 per iteration. Equal noise in
+    # every joint wastes the KL budget: a joint that barely moves the end effector (the
+    # flange roll) gets gradients of pure noise, and its random walk counts in the KL.
+    std_joint_ratio: float = 0.0
+    # Weight of a penalty on the policy mean outside the joint limits, in normalised
+    # units: bound_coef * mean(sum_j max(|u_j| - 1, 0)^2). A mean beyond a limit is
+    # clipped, and so are nearly all of its samples: they earn the same reward, so the
+    # policy gradient has nothing to pull it back with.
+    bound_coef: float = 0.0
+    # If > 0 (actor_inputs "target" only), this share of the training targets is drawn
+    # with probability proportional to the policy mean's one-shot distance on them
+    # (recomputed over the whole target bank every 25 iterations), the rest uniformly:
+    # more practice where the actor still misses. Held-out checks stay uniform.
+    hard_task_share: float = 0.0
     # Task groups (one-shot tasks only; the env must be built with group=group_size): each
     # task is tried with group_size independent actions per rollout step, and an action's
     # advantage is its reward relative to its own group, (r - group mean) / group std, in
-    # place of r - V(s) and the batch-wide normalisation. Every task then pulls with the
+    # place of r - V(s) and the batch-wide normalisation (the critic is then neither
+    # used nor trained; explained_variance logs NaN). Every task then pulls with the
     # same strength whatever its reward scale: a target still missed by centimetres
     # (exp(-alpha d) ~ 0 for all its actions) is not drowned by the near-misses.
     group_size: int = 1
@@ -137,6 +158,33 @@ class PPOConfig:
                 f"batch_size {self.batch_size} must be a multiple of num_steps {self.num_steps}"
             )
         return self.batch_size // self.num_steps
+
+    def check(self) -> None:
+        """ValueError naming the option (and its `star train` flag) that cannot work."""
+        if self.actor_inputs not in ("all", "target"):
+            raise ValueError(
+                "actor_inputs (--actor-inputs) must be 'all' or 'target', "
+                f"got {self.actor_inputs!r}"
+            )
+        if self.antithetic and self.group_size % 2:
+            raise ValueError("antithetic exploration needs an even group_size (tasks in pairs)")
+        if self.std_joint_ratio and (self.std_joint_ratio < 1 or self.std_feedback <= 0):
+            raise ValueError(
+                f"std_joint_ratio (--std-joint-ratio) {self.std_joint_ratio}: must be 0 (the "
+                "same std for every joint) or >= 1 (widest joint std / narrowest), and needs "
+                "the steered std (std_feedback > 0)"
+            )
+        if not 0 <= self.hard_task_share <= 1:
+            raise ValueError(
+                f"hard_task_share (--hard-task-share) {self.hard_task_share}: must be in [0, 1]"
+            )
+        if self.hard_task_share and self.actor_inputs != "target":
+            raise ValueError(
+                "hard_task_share (--hard-task-share) needs actor_inputs 'target' "
+                "(--actor-inputs target), so that a target's error does not depend on the start"
+            )
+        if self.bound_coef < 0:
+            raise ValueError(f"bound_coef (--bound-coef) {self.bound_coef}: must be >= 0")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -262,6 +310,43 @@ def one_shot_check(
     q = actor(torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1))
     q = torch.maximum(torch.minimum(q, env.hi), env.lo)
     return (env._fk(q) - targets).norm(dim=-1)
+
+
+def joint_sensitivity(
+    actor: Callable[[torch.Tensor], torch.Tensor],
+    env: TorchReachEnv,
+    starts: torch.Tensor,
+    targets: torch.Tensor,
+) -> torch.Tensor:
+    """Per joint, the median end-effector speed (m per unit of normalised action) at
+    the actions of `actor` (observation -> joint targets, rad) on (start, target)
+    pairs: |column j of the Jacobian| x the joint's half range."""
+    with torch.no_grad():
+        p0 = env._fk(starts)
+        q = actor(torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1))
+        q = torch.maximum(torch.minimum(q, env.hi), env.lo)
+    q = q.detach().requires_grad_(True)
+    with torch.enable_grad():
+        p = env._fk(q)
+        # each row of p depends on its own row of q only, so one backward per coordinate
+        # gives that coordinate's row of every task's Jacobian
+        rows = [torch.autograd.grad(p[:, c].sum(), q, retain_graph=c < 2)[0] for c in range(3)]
+    col_norm = torch.stack(rows, 1).norm(dim=1)  # (N, n)
+    lo, hi = env.robot.joint_limits
+    half = torch.as_tensor((hi - lo) / 2, dtype=torch.float32)  # as Actor.half_range
+    return (col_norm * half).median(0).values
+
+
+@torch.no_grad()
+def bank_distances(actor: Actor, env: TorchReachEnv) -> torch.Tensor:
+    """One-shot distance (m) of the policy mean on every target of env's bank, for an
+    actor that reads p_tar only (the start does not matter, so zeros stand in)."""
+    from star.envs import observation
+
+    tar = torch.as_tensor(env.bank.xyz, dtype=torch.float32)
+    q = actor(observation(torch.zeros(len(tar), env.dof), torch.zeros(len(tar), 3), tar))
+    q = torch.maximum(torch.minimum(q, env.hi), env.lo)
+    return (env._fk(q) - tar).norm(dim=-1)
 
 
 def gae_advantages(
@@ -393,8 +478,7 @@ def train_ppo(
         raise ValueError(
             f"group_size {cfg.group_size} needs an env built with group={cfg.group_size}"
         )
-    if cfg.antithetic and cfg.group_size % 2:
-        raise ValueError("antithetic exploration needs an even group_size (tasks in pairs)")
+    cfg.check()
     torch.manual_seed(seed)
     eval_rng = np.random.default_rng([seed, 424242])
     lo, hi = env.robot.joint_limits
@@ -409,15 +493,17 @@ def train_ppo(
                 net[0].weight[:, -1] = 0.0
     if cfg.actor_inputs == "target":
         actor.mask_to_target()
-    elif cfg.actor_inputs != "all":
-        raise ValueError(f"actor_inputs must be 'all' or 'target', got {cfg.actor_inputs!r}")
     if init_actor is not None:
         init_actor(actor)
     if cfg.std_feedback > 0:
         actor.log_std.requires_grad_(False)
     ema = copy.deepcopy(actor).requires_grad_(False) if cfg.ema_decay > 0 else None
     best: dict[str, Any] = {"success": -1.0, "median": math.inf, "state": None}
-    params = [p for p in list(actor.parameters()) + list(critic.parameters()) if p.requires_grad]
+    # With task groups the advantage needs no value estimate, so the critic is neither
+    # evaluated nor trained (about a third of an iteration's time at K = 48).
+    uses_critic = cfg.group_size == 1
+    trained = list(actor.parameters()) + (list(critic.parameters()) if uses_critic else [])
+    params = [p for p in trained if p.requires_grad]
     others = [p for p in params if p is not actor.log_std]
     groups = [{"params": others, "scale": 1.0}]
     if actor.log_std.requires_grad:
@@ -433,6 +519,7 @@ def train_ppo(
     ev_start = torch.as_tensor(env.robot.sample_q(cfg.eval_targets, eval_rng), dtype=torch.float32)
 
     start_it, seconds_before, history = 0, 0.0, []
+    sens: torch.Tensor | None = None  # joint_sensitivity, for std_joint_ratio
     ckpt_path = Path(run_dir) / "checkpoint.pt" if run_dir else None
     log_path = Path(run_dir) / "log.csv" if run_dir else None
     if run_dir:
@@ -446,6 +533,9 @@ def train_ppo(
         if ema is not None and ck.get("ema") is not None:
             ema.load_state_dict(ck["ema"])
         best = ck.get("best", best)
+        sens = ck.get("sensitivity")
+        if ck.get("bank_priority") is not None:
+            env.bank.set_priority(ck["bank_priority"], cfg.hard_task_share)
         torch.set_rng_state(ck["torch_rng"])
         env.rng.bit_generator.state = ck["env_rng"]
         env.q, env.p, env.tar, env.t = (ck["env_state"][k] for k in ("q", "p", "tar", "t"))
@@ -490,6 +580,8 @@ def train_ppo(
                 "env_state": {"q": env.q, "p": env.p, "tar": env.tar, "t": env.t},
                 "ema": None if ema is None else ema.state_dict(),
                 "best": best,
+                "sensitivity": sens,
+                "bank_priority": env.bank.priority,
                 "config": cfg.to_dict(),
                 "K": K,
                 "seed": seed,
@@ -514,8 +606,19 @@ def train_ppo(
             step = 0.5 * math.log(
                 cfg.std_feedback * h["median_distance"] / max(h["rollout_median_distance"], 1e-9)
             )
-            with torch.no_grad():
-                actor.log_std.add_(max(-0.1, min(0.1, step)))
+            if cfg.std_joint_ratio > 0:
+                if sens is None or it % 10 == 0:
+                    # the mapping moves slowly; every iteration would cost ~12% more
+                    sens = joint_sensitivity(actor, env, ev_start, ev_tar)
+                want = (sens.max() / sens.clamp_min(1e-12)).clamp(1.0, cfg.std_joint_ratio).log()
+                with torch.no_grad():
+                    cur = actor.log_std - actor.log_std.min()
+                    actor.log_std.add_((step + want - cur).clamp(-0.1, 0.1))
+            else:
+                with torch.no_grad():
+                    actor.log_std.add_(max(-0.1, min(0.1, step)))
+        if cfg.hard_task_share > 0 and it % 25 == 0:
+            env.bank.set_priority(bank_distances(actor, env).numpy(), cfg.hard_task_share)
         # ---- rollout (Algorithm 2, lines 3-5) ----
         roll_d = []
         with torch.no_grad():
@@ -531,20 +634,23 @@ def train_ppo(
                 u = mean_u + std * eps
                 logp_buf[t] = torch.distributions.Normal(mean_u, std).log_prob(u).sum(-1)
                 act_buf[t] = u
-                val_buf[t] = critic(next_obs)
+                if uses_critic:
+                    val_buf[t] = critic(next_obs)
                 next_obs, r, term, trunc, info = env.step(actor.centre + actor.half_range * u)
                 # A truncated task is bootstrapped from the state it ended in.
-                if trunc.any():
+                if uses_critic and trunc.any():
                     r = r + cfg.gamma * trunc.float() * critic(info["final_obs"])
                 rew_buf[t] = r
                 done_buf[t] = (term | trunc).float()
                 roll_d.append(info["distance"])
-            adv = gae_advantages(
-                rew_buf, val_buf, done_buf, critic(next_obs), cfg.gamma, cfg.gae_lambda
-            )
-            ret = adv + val_buf
-            if cfg.group_size > 1:  # one-step tasks: compare each action with its group
+            if uses_critic:
+                adv = gae_advantages(
+                    rew_buf, val_buf, done_buf, critic(next_obs), cfg.gamma, cfg.gae_lambda
+                )
+                ret = adv + val_buf
+            else:  # one-step tasks: compare each action with its group
                 adv = group_advantages(rew_buf, cfg.group_size)
+                ret = rew_buf
         b_obs, b_act = obs_buf.reshape(T * N, -1), act_buf.reshape(T * N, n)
         b_logp, b_adv = logp_buf.reshape(-1), adv.reshape(-1)
         b_ret, b_val = ret.reshape(-1), val_buf.reshape(-1)
@@ -570,9 +676,15 @@ def train_ppo(
                 pg_loss = torch.max(
                     -a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)
                 ).mean()
-                v_loss = 0.5 * (critic(b_obs[idx]) - b_ret[idx]).pow(2).mean()
+                if uses_critic:
+                    v_loss = 0.5 * (critic(b_obs[idx]) - b_ret[idx]).pow(2).mean()
+                else:
+                    v_loss = torch.zeros(())
                 entropy = dist.entropy().sum(-1).mean()
                 loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+                if cfg.bound_coef > 0:
+                    outside = (mean_u.abs() - 1.0).clamp_min(0.0)
+                    loss = loss + cfg.bound_coef * outside.pow(2).sum(-1).mean()
                 opt.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
@@ -627,8 +739,8 @@ def train_ppo(
             "rollout_median_distance": float(d_roll.median()),
             "approx_kl": float(np.mean(kls)),
             "clip_fraction": float(np.mean(clipfracs)),
-            "explained_variance": explained_variance(b_val, b_ret),
-            "value_loss": float(np.mean(vlosses)),
+            "explained_variance": explained_variance(b_val, b_ret) if uses_critic else math.nan,
+            "value_loss": float(np.mean(vlosses)) if uses_critic else math.nan,
             "policy_loss": float(np.mean(plosses)),
             "learning_rate": opt.param_groups[0]["lr"],
             "mean_std": float(actor.log_std.detach().exp().mean()),

@@ -91,7 +91,11 @@ def default_ppo_config() -> PPOConfig:
     0.1); exploration std steered to twice the current error; the reward's alpha set
     to 3 / (current mean one-shot distance); the actor reads p_tar only (its weights on
     q_cur, p_cur, d held at zero); the returned actor is the best, on the held-out check,
-    of an exponential moving average of the weights (decay 0.99 per iteration).
+    of an exponential moving average of the weights (decay 0.99 per iteration); the
+    steered std is shaped across joints by their effect on the end effector (widest at
+    most 10x the narrowest); with task groups no critic is trained; half of the training
+    targets are drawn in proportion to the actor's current error on them; a policy mean
+    outside the joint limits is penalised (bound_coef 1000).
     PPOConfig() itself is Table I.
     """
     return PPOConfig(
@@ -105,6 +109,9 @@ def default_ppo_config() -> PPOConfig:
         group_size=8,
         ema_decay=0.99,
         keep_best=True,
+        std_joint_ratio=10.0,
+        hard_task_share=0.5,
+        bound_coef=1000.0,
     )
 
 

@@ -114,6 +114,26 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="return the actor with the best held-out check, not the last one",
     )
+    r.add_argument(
+        "--std-joint-ratio",
+        type=float,
+        default=None,
+        help="widest joint std / narrowest, set by each joint's effect on the end effector "
+        "(0 = the same std for every joint)",
+    )
+    r.add_argument(
+        "--hard-task-share",
+        type=float,
+        default=None,
+        help="share of training targets drawn in proportion to the actor's current error "
+        "on them (0 = all uniform; needs --actor-inputs target)",
+    )
+    r.add_argument(
+        "--bound-coef",
+        type=float,
+        default=None,
+        help="weight of the penalty on a policy mean outside the joint limits (0 = none)",
+    )
     r.add_argument("--reward-c", type=float, default=None, help="reward on success c")
     r.add_argument("--episode-steps", type=int, default=None, help="inferences per task")
     r.add_argument("--batch-size", type=int, default=None)
@@ -172,6 +192,9 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
         ("group_size", args.group_size),
         ("ema_decay", args.ema_decay),
         ("keep_best", args.keep_best),
+        ("std_joint_ratio", args.std_joint_ratio),
+        ("hard_task_share", args.hard_task_share),
+        ("bound_coef", args.bound_coef),
     ):
         if val is not None:
             setattr(ppo, attr, val)
@@ -190,6 +213,8 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
                 f"--group-size {ppo.group_size} must divide the {ppo.num_envs} environments "
                 f"(--batch-size {ppo.batch_size} / --num-steps {ppo.num_steps})"
             )
+    if args.trainer != "fk":
+        ppo.check()
     fk = FKConfig(max_steps=args.fk_steps, max_seconds=args.max_seconds, stop_success=stop)
     spec = TrainSpec(
         robot=args.robot,
