@@ -51,6 +51,8 @@ def setup(tmp_path_factory):
         }
         for P, s, ok in ((8, 0.5, False), (32, 0.99, True), (16, 0.985, True))
     ]
+    # a search at the size the fixture pool's actor lands on (4 KiB)
+    recs.append(dict(recs[0], budget_bytes=4096, P=64, success=0.99, accepted=True))
     (tmp / "pool" / "search.json").write_text(json.dumps({"records": recs}))
     bl = tmp / "baselines"
     for kind, mapping, step in (
@@ -145,6 +147,11 @@ def test_fig9_uses_search_records(setup):
     assert r["P"] == "16" and float(r["success"]) == 0.985  # smallest accepted P
     assert int(r["total_bytes"]) == 16 * 8192
     assert rows[("1048576", "fp32")]["source"] == "not trained"
+    # where a pool lands on a searched size, both rows are kept
+    at4k = [r for r in csv.DictReader(open(out / "drv90l_fig9.csv")) if r["size_bytes"] == "4096"]
+    at4k = [r for r in at4k if r["precision"] == "fp32"]
+    assert {r["P"] for r in at4k} == {"64", "8"}, at4k
+    assert any(r["source"].startswith("search record") for r in at4k)
 
 
 def test_cold_sram_row_reloads_every_task(setup):

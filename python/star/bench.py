@@ -570,7 +570,9 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
             state = "complete" if done == pool.P else f"{done}/{pool.P} trained"
             quant = "" if prec == pool.precision else f", quantised from {pool.precision}"
             key: tuple = (size, prec)
-            if rows[key].get("_pool"):  # a second pool at this size: a row of its own
+            # a second pool at this size, or a size the search records already fill:
+            # a row of its own, so neither hides the other
+            if rows[key].get("_pool") or rows[key]["P"] is not None:
                 key = (size, prec, pool.path.name)
                 rows[key] = {"size_bytes": size, "precision": prec}
             rows[key].update(
