@@ -15,7 +15,9 @@ import argparse
 import numpy as np
 import torch
 
+from star.envs import ReachConfig, TorchReachEnv
 from star.pool import WeightPool
+from star.ppo import mean_action
 from star.robots import load_robot
 from star.task_space import sample_targets
 
@@ -29,16 +31,13 @@ def main() -> None:
     robot = load_robot(pool.robot_name)
     rng = np.random.default_rng(7)
     xyz, _ = sample_targets(robot, pool.P, 0, a.tasks, rng)
-    q0 = robot.sample_q(a.tasks, rng)
-    p0 = np.asarray(robot.fk(q0))
-    obs = np.concatenate([q0, p0, xyz, np.linalg.norm(p0 - xyz, axis=1, keepdims=True)], 1)
-    with torch.no_grad():
-        q = pool.torch_actor(0).float()(torch.as_tensor(obs, dtype=torch.float32))
-    lo, hi = (torch.as_tensor(np.array(x), dtype=torch.float32) for x in robot.joint_limits)
-    q = torch.clamp(q, lo, hi)
-    d = (robot.fk(q) - torch.as_tensor(xyz, dtype=torch.float32)).norm(dim=1).numpy()
+    starts = torch.as_tensor(robot.sample_q(a.tasks, rng), dtype=torch.float32)
+    tar = torch.as_tensor(xyz, dtype=torch.float32)
+    env = TorchReachEnv(robot, pool.P, 0, 1, ReachConfig(), seed=0, bank_size=10)
+    q = mean_action(pool.torch_actor(0).float(), env, starts, tar)
+    d = (env._fk(q) - tar).norm(dim=1).numpy()
     fail = d > 0.005
-    u = ((q - (lo + hi) / 2) / ((hi - lo) / 2)).numpy()
+    u = ((q - (env.lo + env.hi) / 2) / ((env.hi - env.lo) / 2)).numpy()
     near = np.abs(u) > 0.98
     med = 1e3 * np.median(d)
     print(f"{a.pool}: {a.tasks} tasks, success {1 - fail.mean():.4f}, median {med:.2f} mm")

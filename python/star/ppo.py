@@ -302,14 +302,25 @@ def measure_normaliser(env: TorchReachEnv, n: int = 8192, seed: int = 0) -> Norm
 
 
 @torch.no_grad()
+def mean_action(
+    actor: Callable[[torch.Tensor], torch.Tensor],
+    env: TorchReachEnv,
+    starts: torch.Tensor,
+    targets: torch.Tensor,
+) -> torch.Tensor:
+    """The policy mean's joint targets (rad), clipped to the limits as the env clips them,
+    for (start q, target) pairs."""
+    p0 = env._fk(starts)
+    q = actor(torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1))
+    return torch.maximum(torch.minimum(q, env.hi), env.lo)
+
+
+@torch.no_grad()
 def one_shot_check(
     actor: Actor, env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
 ) -> torch.Tensor:
     """Kinematic one-shot distances (m) of the policy mean on fixed (start q, target) pairs."""
-    p0 = env._fk(starts)
-    q = actor(torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1))
-    q = torch.maximum(torch.minimum(q, env.hi), env.lo)
-    return (env._fk(q) - targets).norm(dim=-1)
+    return (env._fk(mean_action(actor, env, starts, targets)) - targets).norm(dim=-1)
 
 
 def joint_sensitivity(
@@ -321,11 +332,7 @@ def joint_sensitivity(
     """Per joint, the median end-effector speed (m per unit of normalised action) at
     the actions of `actor` (observation -> joint targets, rad) on (start, target)
     pairs: |column j of the Jacobian| x the joint's half range."""
-    with torch.no_grad():
-        p0 = env._fk(starts)
-        q = actor(torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1))
-        q = torch.maximum(torch.minimum(q, env.hi), env.lo)
-    q = q.detach().requires_grad_(True)
+    q = mean_action(actor, env, starts, targets).requires_grad_(True)
     with torch.enable_grad():
         p = env._fk(q)
         # each row of p depends on its own row of q only, so one backward per coordinate
@@ -341,12 +348,8 @@ def joint_sensitivity(
 def bank_distances(actor: Actor, env: TorchReachEnv) -> torch.Tensor:
     """One-shot distance (m) of the policy mean on every target of env's bank, for an
     actor that reads p_tar only (the start does not matter, so zeros stand in)."""
-    from star.envs import observation
-
     tar = torch.as_tensor(env.bank.xyz, dtype=torch.float32)
-    q = actor(observation(torch.zeros(len(tar), env.dof), torch.zeros(len(tar), 3), tar))
-    q = torch.maximum(torch.minimum(q, env.hi), env.lo)
-    return (env._fk(q) - tar).norm(dim=-1)
+    return one_shot_check(actor, env, torch.zeros(len(tar), env.dof), tar)
 
 
 def gae_advantages(
