@@ -9,7 +9,7 @@ star.ppo.PPOConfig / star.envs.ReachConfig fields: --ep episode_steps, --aa alph
 --anti antithetic, --group group_size, --clip clip_coef, --tau tau (m, the reward's
 and the logged success's threshold), --inputs actor_inputs, --kl desired_kl,
 --cw critic_width, --ema ema_decay, --best keep_best, --jr std_joint_ratio,
---hard hard_task_share, --bound bound_coef.
+--hard hard_task_share, --hpow hard_task_power, --bound bound_coef.
 Seed 0, one torch thread.
 """
 
@@ -55,6 +55,7 @@ def main() -> None:
     add("--best", type=int, default=0)
     add("--jr", type=float, default=0.0)
     add("--hard", type=float, default=0.0)
+    add("--hpow", type=float, default=1.0)
     add("--bound", type=float, default=0.0)
     add("--inputs", default="all")
     add("--run", default=None)
@@ -84,6 +85,7 @@ def main() -> None:
         actor_inputs=a.inputs,
         std_joint_ratio=a.jr,
         hard_task_share=a.hard,
+        hard_task_power=a.hpow,
         bound_coef=a.bound,
     )
     reach = ReachConfig(tau=a.tau, alpha=a.alpha, c=a.c, episode_steps=a.ep)

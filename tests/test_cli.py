@@ -85,6 +85,7 @@ def test_console_script_runs():
         (["--std-joint-ratio", "0.5"], "(--std-joint-ratio) 0.5: must be 0"),
         (["--hard-task-share", "1.5"], "(--hard-task-share) 1.5: must be in [0, 1]"),
         (["--bound-coef", "-1"], "(--bound-coef) -1.0: must be >= 0"),
+        (["--hard-task-power", "0"], "(--hard-task-power) 0.0: must be > 0"),
         (["--hard-task-share", "0.5", "--actor-inputs", "all"], "(--actor-inputs target)"),
     ],
 )

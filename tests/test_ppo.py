@@ -12,8 +12,11 @@ from star.ppo import (
     PPOConfig,
     bank_distances,
     gae_advantages,
+    gaussian_log_prob,
     group_advantages,
     joint_sensitivity,
+    one_shot_check,
+    one_shot_checks,
     train_ppo,
 )
 from star.robots import load_robot
@@ -206,6 +209,28 @@ def test_joint_sensitivity_matches_finite_differences():
         want.append(np.median(speed * (hi[j] - lo[j]) / 2))
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-6)
     assert got[6] < 1e-4 * got.max()  # the flange roll does not move the flange point
+
+
+def test_gaussian_log_prob_is_torchs_bit_for_bit():
+    g = torch.Generator().manual_seed(0)
+    mean, x = torch.randn(300, 7, generator=g), torch.randn(300, 7, generator=g)
+    std = torch.rand(7, generator=g) * 0.1 + 1e-3
+    want = torch.distributions.Normal(mean, std).log_prob(x).sum(-1)
+    assert torch.equal(gaussian_log_prob(x, mean, std), want)
+
+
+def test_one_pass_check_of_several_actors_equals_separate_checks():
+    cfg = PPOConfig(max_iterations=1, **TINY)
+    env = _env(cfg)
+    a = train_ppo(env, 8, cfg, seed=0, progress=False).actor
+    b = train_ppo(env, 8, cfg, seed=1, progress=False).actor
+    rng = np.random.default_rng(3)
+    starts = torch.as_tensor(env.robot.sample_q(100, rng), dtype=torch.float32)
+    targets = torch.as_tensor(env.bank.draw(100, rng), dtype=torch.float32)
+    da, db = one_shot_checks([a, b], env, starts, targets)
+    torch.testing.assert_close(da, one_shot_check(a, env, starts, targets), rtol=0, atol=1e-7)
+    torch.testing.assert_close(db, one_shot_check(b, env, starts, targets), rtol=0, atol=1e-7)
+    assert not torch.allclose(da, db)  # two different actors, two different answers
 
 
 def test_prioritised_target_draws():

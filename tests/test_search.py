@@ -134,10 +134,82 @@ def _spec():
     return TrainSpec(robot="panda", K=5, trainer="fk", fk=fk, eval_targets=5, bank_size=2000)
 
 
+def _workers_of(pid):
+    """Live processes whose parent is pid and that run a multiprocessing worker."""
+    found = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = open(f"/proc/{d}/stat").read()
+            cmd = open(f"/proc/{d}/cmdline", "rb").read()
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        if int(fields[1]) == pid and b"spawn_main" in cmd:
+            found.append(int(d))
+    return found
+
+
+def _alive(pid):
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; nobody may reap it in a container
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="parent-death signal: Linux")
+def test_killing_star_train_ends_its_workers(tmp_path):
+    cmd = _cmd(tmp_path / "pool", ["--partitions", "2", "--workers", "2"])
+    cmd[cmd.index("--fk-steps") + 1] = "10000000"  # would train for minutes
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0, workers = time.monotonic(), []
+    while len(workers) < 2 and time.monotonic() - t0 < 60:
+        time.sleep(0.2)
+        workers = _workers_of(proc.pid)
+    assert len(workers) == 2, "the workers did not start"
+    time.sleep(3)  # let them get into training
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    t0 = time.monotonic()
+    while any(_alive(w) for w in workers) and time.monotonic() - t0 < 20:
+        time.sleep(0.2)
+    assert not any(_alive(w) for w in workers), "workers outlived their parent"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_killed_worker_is_a_clear_error(tmp_path):
+    cmd = _cmd(tmp_path / "pool", ["--partitions", "2", "--workers", "2"])
+    cmd[cmd.index("--fk-steps") + 1] = "10000000"
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0, workers = time.monotonic(), []
+    while len(workers) < 2 and time.monotonic() - t0 < 60:
+        time.sleep(0.2)
+        workers = _workers_of(proc.pid)
+    assert workers, "the workers did not start"
+    time.sleep(3)
+    os.kill(workers[0], signal.SIGKILL)  # as the kernel's out-of-memory killer would
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1
+    assert "a worker process died" in err and "Traceback" not in err
+
+
 def test_parallel_workers_fill_the_pool(tmp_path):
     pool = train_pool(_spec(), 1024, "fp32", tmp_path / "w", P=2, workers=2)
     assert pool.is_complete()
     assert all(0.0 <= pool.info(i)["success_rate"] <= 1.0 for i in range(2))
+
+
+def test_a_pool_finished_by_another_command_records_it(tmp_path):
+    out = tmp_path / "p"
+    train_pool(_spec(), 1024, "fp32", out, P=2, only=[0], command="first --only 0")
+    train_pool(_spec(), 1024, "fp32", out, P=2, command="second")
+    train_pool(_spec(), 1024, "fp32", out, P=2, command="second")  # nothing left to do
+    pool = WeightPool.load(out, "panda")
+    assert pool.is_complete()
+    assert pool.meta["command"] == "first --only 0"
+    assert pool.meta["later_commands"] == ["second"]
 
 
 def test_search_run_records_and_reuses(tmp_path, capsys):

@@ -166,9 +166,10 @@ def pick_pool(pools: list[Any], precision: str) -> tuple[Any, str] | None:
 def pool_label(pool: Any) -> str:
     done = len(pool.finished())
     part = "complete" if done == pool.P else f"PARTIAL: {done} of {pool.P} partitions trained"
+    made = "; then: ".join([pool.meta.get("command", "?"), *pool.meta.get("later_commands", [])])
     return (
         f"{pool.path} (trainer {pool.meta.get('trainer')}, P={pool.P}, K={pool.K}, "
-        f"{pool.precision}, {part}; made by: {pool.meta.get('command', '?')})"
+        f"{pool.precision}, {part}; made by: {made})"
     )
 
 

@@ -46,7 +46,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -111,6 +111,9 @@ class PPOConfig:
     # (recomputed over the whole target bank every 25 iterations), the rest uniformly:
     # more practice where the actor still misses. Held-out checks stay uniform.
     hard_task_share: float = 0.0
+    # Those draws weight a target by (its one-shot distance) ** hard_task_power: above 1
+    # the practice shifts from the many near-misses to the few tasks still failed.
+    hard_task_power: float = 1.0
     # Task groups (one-shot tasks only; the env must be built with group=group_size): each
     # task is tried with group_size independent actions per rollout step, and an action's
     # advantage is its reward relative to its own group, (r - group mean) / group std, in
@@ -182,6 +185,10 @@ class PPOConfig:
             raise ValueError(
                 "hard_task_share (--hard-task-share) needs actor_inputs 'target' "
                 "(--actor-inputs target), so that a target's error does not depend on the start"
+            )
+        if not self.hard_task_power > 0:
+            raise ValueError(
+                f"hard_task_power (--hard-task-power) {self.hard_task_power}: must be > 0"
             )
         if self.bound_coef < 0:
             raise ValueError(f"bound_coef (--bound-coef) {self.bound_coef}: must be >= 0")
@@ -301,6 +308,15 @@ def measure_normaliser(env: TorchReachEnv, n: int = 8192, seed: int = 0) -> Norm
     return Normaliser(obs.mean(0), obs.std(0).clamp_min(1e-3))
 
 
+def _task_obs(env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    p0 = env._fk(starts)
+    return torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1)
+
+
+def _clip(env: TorchReachEnv, q: torch.Tensor) -> torch.Tensor:
+    return torch.maximum(torch.minimum(q, env.hi), env.lo)
+
+
 @torch.no_grad()
 def mean_action(
     actor: Callable[[torch.Tensor], torch.Tensor],
@@ -310,17 +326,26 @@ def mean_action(
 ) -> torch.Tensor:
     """The policy mean's joint targets (rad), clipped to the limits as the env clips them,
     for (start q, target) pairs."""
-    p0 = env._fk(starts)
-    q = actor(torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1))
-    return torch.maximum(torch.minimum(q, env.hi), env.lo)
+    return _clip(env, actor(_task_obs(env, starts, targets)))
 
 
 @torch.no_grad()
+def one_shot_checks(
+    actors: Sequence[Actor], env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
+) -> list[torch.Tensor]:
+    """one_shot_check of several actors on the same pairs, in one FK pass for all of them
+    (training checks the iterate and the weight average every iteration)."""
+    obs = _task_obs(env, starts, targets)
+    q = torch.cat([_clip(env, a(obs)) for a in actors])
+    d = (env._fk(q) - targets.repeat(len(actors), 1)).norm(dim=-1)
+    return list(d.split(len(targets)))
+
+
 def one_shot_check(
     actor: Actor, env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
 ) -> torch.Tensor:
     """Kinematic one-shot distances (m) of the policy mean on fixed (start q, target) pairs."""
-    return (env._fk(mean_action(actor, env, starts, targets)) - targets).norm(dim=-1)
+    return one_shot_checks([actor], env, starts, targets)[0]
 
 
 def joint_sensitivity(
@@ -350,6 +375,16 @@ def bank_distances(actor: Actor, env: TorchReachEnv) -> torch.Tensor:
     actor that reads p_tar only (the start does not matter, so zeros stand in)."""
     tar = torch.as_tensor(env.bank.xyz, dtype=torch.float32)
     return one_shot_check(actor, env, torch.zeros(len(tar), env.dof), tar)
+
+
+def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """Log density of x under independent normals, summed over the last axis.
+
+    The expression of torch.distributions.Normal.log_prob (bit-equal results), without
+    building a distribution object twice per minibatch: about 4% of an iteration.
+    """
+    log_density = -((x - mean) ** 2) / (2 * std**2) - std.log() - math.log(math.sqrt(2 * math.pi))
+    return log_density.sum(-1)
 
 
 def gae_advantages(
@@ -513,7 +548,9 @@ def train_ppo(
         groups.append({"params": [actor.log_std], "scale": cfg.log_std_lr_scale})
     for g in groups:
         g["lr"] = cfg.learning_rate * g["scale"]
-    opt = torch.optim.Adam(groups, lr=cfg.learning_rate, eps=1e-5)
+    # foreach: one fused call per step instead of a Python loop over parameters (the CPU
+    # default); the same numbers, bit for bit
+    opt = torch.optim.Adam(groups, lr=cfg.learning_rate, eps=1e-5, foreach=True)
     # Held-out check: targets from a differently seeded draw of the partition.
     from star.task_space import sample_targets
 
@@ -621,7 +658,8 @@ def train_ppo(
                 with torch.no_grad():
                     actor.log_std.add_(max(-0.1, min(0.1, step)))
         if cfg.hard_task_share > 0 and it % 25 == 0:
-            env.bank.set_priority(bank_distances(actor, env).numpy(), cfg.hard_task_share)
+            weight = bank_distances(actor, env).double().numpy() ** cfg.hard_task_power
+            env.bank.set_priority(weight, cfg.hard_task_share)
         # ---- rollout (Algorithm 2, lines 3-5) ----
         roll_d = []
         with torch.no_grad():
@@ -635,7 +673,7 @@ def train_ppo(
                 else:
                     eps = torch.randn_like(mean_u)
                 u = mean_u + std * eps
-                logp_buf[t] = torch.distributions.Normal(mean_u, std).log_prob(u).sum(-1)
+                logp_buf[t] = gaussian_log_prob(u, mean_u, std)
                 act_buf[t] = u
                 if uses_critic:
                     val_buf[t] = critic(next_obs)
@@ -665,8 +703,7 @@ def train_ppo(
             for s in range(0, mb * cfg.num_minibatches, mb):
                 idx = perm[s : s + mb]
                 mean_u = actor.forward_u(b_obs[idx])
-                dist = torch.distributions.Normal(mean_u, actor.log_std.exp())
-                logp = dist.log_prob(b_act[idx]).sum(-1)
+                logp = gaussian_log_prob(b_act[idx], mean_u, actor.log_std.exp())
                 log_ratio = logp - b_logp[idx]
                 ratio = log_ratio.exp()
                 with torch.no_grad():
@@ -683,8 +720,10 @@ def train_ppo(
                     v_loss = 0.5 * (critic(b_obs[idx]) - b_ret[idx]).pow(2).mean()
                 else:
                     v_loss = torch.zeros(())
-                entropy = dist.entropy().sum(-1).mean()
-                loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+                loss = pg_loss + cfg.vf_coef * v_loss
+                if cfg.ent_coef != 0:  # Table I's is 0: skip the term
+                    entropy = (0.5 + 0.5 * math.log(2 * math.pi) + actor.log_std).sum()
+                    loss = loss - cfg.ent_coef * entropy
                 if cfg.bound_coef > 0:
                     outside = (mean_u.abs() - 1.0).clamp_min(0.0)
                     loss = loss + cfg.bound_coef * outside.pow(2).sum(-1).mean()
@@ -710,12 +749,14 @@ def train_ppo(
                 for pe, p in zip(ema.parameters(), actor.parameters(), strict=True):
                     pe.mul_(decay).add_(p, alpha=1.0 - decay)
         # ---- diagnostics ----
-        d_ev = one_shot_check(actor, env, ev_start, ev_tar)
+        d_ev, *d_emas = one_shot_checks(
+            [actor] if ema is None else [actor, ema], env, ev_start, ev_tar
+        )
         success = float((d_ev <= env.cfg.tau).float().mean())
         med = float(d_ev.median())
         ema_success = ema_med = float("nan")
         if ema is not None:
-            d_ema = one_shot_check(ema, env, ev_start, ev_tar)
+            d_ema = d_emas[0]
             ema_success = float((d_ema <= env.cfg.tau).float().mean())
             ema_med = float(d_ema.median())
         # the actor this run would return now: the average if kept, else the iterate

@@ -335,6 +335,20 @@ def _load_layers(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
 # ---- the whole run -----------------------------------------------------------------------
 
 
+def _die_with_parent(parent_pid: int) -> None:
+    """In a worker: end when the parent process does (Linux), so that killing `star train`
+    does not leave its workers training partitions nobody will store. A restart continues
+    from their checkpoints."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent_pid:  # the parent was gone before the call
+            os._exit(1)
+
+
 def train_pool(
     spec: TrainSpec,
     budget: int,
@@ -376,6 +390,12 @@ def train_pool(
                 f"{pool_dir} holds a pool made with {have}, this command asks for {want}; "
                 "use another --out or the same options"
             )
+        # A pool continued by another command (say, without --only) records it, so its
+        # metadata says how every partition was made.
+        cmd = command or shlex.join(sys.argv)
+        if cmd != pool.meta.get("command") and cmd not in pool.meta.get("later_commands", []):
+            pool.meta.setdefault("later_commands", []).append(cmd)
+            pool.save_meta()
     else:
         pool = WeightPool.create(
             pool_dir,
@@ -431,7 +451,12 @@ def train_pool(
         import multiprocessing as mp
 
         spec_w = replace(spec, threads=1)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+        with ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=mp.get_context("spawn"),
+            initializer=_die_with_parent,
+            initargs=(os.getpid(),),
+        ) as ex:
             futs = [
                 ex.submit(train_partition, spec_w, P, i, str(run_root / f"partition_{i:04d}"))
                 for i in todo

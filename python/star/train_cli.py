@@ -129,6 +129,12 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         "on them (0 = all uniform; needs --actor-inputs target)",
     )
     r.add_argument(
+        "--hard-task-power",
+        type=float,
+        default=None,
+        help="those draws weight a target by its error to this power (1 = in proportion)",
+    )
+    r.add_argument(
         "--bound-coef",
         type=float,
         default=None,
@@ -194,6 +200,7 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
         ("keep_best", args.keep_best),
         ("std_joint_ratio", args.std_joint_ratio),
         ("hard_task_share", args.hard_task_share),
+        ("hard_task_power", args.hard_task_power),
         ("bound_coef", args.bound_coef),
     ):
         if val is not None:
@@ -249,22 +256,33 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"(actor {used} bytes; only the actor is deployed and counted)",
         file=sys.stderr,
     )
-    pool = train_pool(
-        spec,
-        budget,
-        args.precision,
-        args.out,
-        P=args.partitions,
-        rho=args.rho,
-        workers=args.workers,
-        start_P=args.search_start,
-        max_P=args.max_partitions,
-        bounds_files=args.bounds,
-        only=args.only,
-        command="star " + shlex.join(sys.argv[1:])
-        if sys.argv and sys.argv[0].endswith("star")
-        else shlex.join(sys.argv),
-    )
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        pool = train_pool(
+            spec,
+            budget,
+            args.precision,
+            args.out,
+            P=args.partitions,
+            rho=args.rho,
+            workers=args.workers,
+            start_P=args.search_start,
+            max_P=args.max_partitions,
+            bounds_files=args.bounds,
+            only=args.only,
+            command="star " + shlex.join(sys.argv[1:])
+            if sys.argv and sys.argv[0].endswith("star")
+            else shlex.join(sys.argv),
+        )
+    except BrokenProcessPool:
+        print(
+            "star: error: a worker process died (killed, or out of memory) while training; "
+            f"the partitions already in {args.out} are kept: run the same command again to "
+            "continue",
+            file=sys.stderr,
+        )
+        return 1
     rates = [pool.info(i)["success_rate"] for i in pool.finished()]
     print(
         json.dumps(
