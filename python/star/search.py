@@ -338,7 +338,7 @@ def _load_layers(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
 def _die_with_parent(parent_pid: int) -> None:
     """In a worker: end when the parent process does (Linux), so that killing `star train`
     does not leave its workers training partitions nobody will store. A restart continues
-    from their checkpoints."""
+    PPO partitions from their checkpoints (FK partitions, minutes long, start over)."""
     if sys.platform.startswith("linux"):
         import ctypes
         import signal
