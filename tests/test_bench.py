@@ -45,6 +45,7 @@ def setup(tmp_path_factory):
             "robot": "drv90l",
             "budget_bytes": 8192,
             "precision": "fp32",
+            "K": 22,
             "P": P,
             "success": s,
             "accepted": ok,
@@ -145,7 +146,7 @@ def test_fig9_uses_search_records(setup):
     }
     r = rows[("8192", "fp32")]
     assert r["P"] == "16" and float(r["success"]) == 0.985  # smallest accepted P
-    assert int(r["total_bytes"]) == 16 * 8192
+    assert int(r["total_bytes"]) == 16 * 7856  # 16 actors of K = 22 (8 KiB budget)
     assert rows[("1048576", "fp32")]["source"] == "not trained"
     # where a pool lands on a searched size, both rows are kept
     at4k = [r for r in csv.DictReader(open(out / "drv90l_fig9.csv")) if r["size_bytes"] == "4096"]
@@ -161,3 +162,18 @@ def test_cold_sram_row_reloads_every_task(setup):
     assert int(cold["loads"]) == 3  # every task (each needs inferences) loads its actor
     assert int(cold["loads"]) >= int(warm["loads"])
     assert cold["inferences"] == warm["inferences"]
+
+
+def test_fig9_plot_draws_the_least_storage_per_size():
+    from star.plots import fig9_curve
+
+    rows = [
+        dict(size_bytes=32768, precision="fp32", P=128, total_bytes=128 * 32476, success=0.99),
+        dict(size_bytes=32768, precision="fp32", P=8, total_bytes=8 * 32476, success=0.98),
+        dict(size_bytes=32768, precision="fp32", P=8, total_bytes=8 * 32476, success=0.99),
+        dict(size_bytes=65536, precision="fp32", P=None, total_bytes=None, success=None),
+        dict(size_bytes=16384, precision="int16", P=8, total_bytes=8 * 16238, success=0.97),
+    ]
+    got = {(r["size_bytes"], r["P"], r["success"]) for r in fig9_curve(rows, "fp32")}
+    assert got == {(32768, 8, 0.99)}
+    assert [r["P"] for r in fig9_curve(rows, "int16")] == [8]

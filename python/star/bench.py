@@ -550,7 +550,9 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
         if better:
             row.update(
                 P=int(r["P"]),
-                total_bytes=int(r["P"]) * key[0],
+                # the actors' own bytes (what a pool would store), as for pool rows
+                total_bytes=int(r["P"])
+                * (actor_bytes(robot.dof, int(r["K"]), key[1]) if "K" in r else key[0]),
                 success=r.get("success", r.get("success_rate")),
                 _ok=ok,
                 source=("search record, partition 0" + ("" if ok else ", below rho"))

@@ -123,11 +123,28 @@ def plot_fig8(
     return _save(fig, path)
 
 
-def plot_fig9(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
-    """Total storage (bars) and success rate (points) against per-network size (Fig. 9).
+def fig9_curve(rows: list[dict], precision: str) -> list[dict]:
+    """Per size, the row at `precision` with the least total storage (then the higher
+    success); rows without a total are skipped."""
+    best: dict[int, dict] = {}
+    for r in rows:
+        if r["precision"] != precision or not r["total_bytes"]:
+            continue
+        cur = best.get(r["size_bytes"])
+        key = (r["total_bytes"], -(r["success"] or 0.0))
+        if cur is None or key < (cur["total_bytes"], -(cur["success"] or 0.0)):
+            best[r["size_bytes"]] = r
+    return list(best.values())
 
-    rows: dicts with "size_bytes", "precision", "total_bytes" (or None),
-    "success" (or None).
+
+def plot_fig9(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
+    """Total storage (bars, labelled with P) and success rate (points) against
+    per-network size (Fig. 9).
+
+    rows: dicts with "size_bytes", "precision", "P", "total_bytes" (or None),
+    "success" (or None). Where several rows share a size and precision (a search
+    record and pools at other P), the one with the least total storage is drawn
+    (then the higher success): the trade-off curve, not every pool made on the way.
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
@@ -135,15 +152,24 @@ def plot_fig9(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
     sizes = sorted({r["size_bytes"] for r in rows}, reverse=True)
     x = {s: i for i, s in enumerate(sizes)}
     for k, prec in enumerate(("fp32", "int16")):
-        sel = [r for r in rows if r["precision"] == prec]
-        xs = [x[r["size_bytes"]] + (k - 0.5) * 0.35 for r in sel if r["total_bytes"]]
-        ys = [r["total_bytes"] / 1024 for r in sel if r["total_bytes"]]
-        ax.bar(xs, ys, width=0.35, alpha=0.6, label=f"total storage {prec}")
-        ps = [
-            (x[r["size_bytes"]] + (k - 0.5) * 0.35, r["success"])
-            for r in sel
-            if r["success"] is not None
-        ]
+        sel = fig9_curve(rows, prec)
+        xs = [x[r["size_bytes"]] + (k - 0.5) * 0.35 for r in sel]
+        bars = ax.bar(
+            xs,
+            [r["total_bytes"] / 1024 for r in sel],
+            width=0.35,
+            alpha=0.6,
+            label=f"total storage {prec}",
+        )
+        for bar, r in zip(bars, sel, strict=True):
+            ax.annotate(
+                f"P={r['P']}",
+                (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
+        ps = [(xi, r["success"]) for xi, r in zip(xs, sel, strict=True) if r["success"] is not None]
         if ps:
             ax2.plot(*zip(*ps, strict=True), "o", label=f"success {prec}")
     ax.set_xticks(range(len(sizes)))
