@@ -506,7 +506,10 @@ def _search_records(pools: list[Any]) -> list[dict]:
         if f.is_file() and f not in seen:
             seen.add(f)
             try:
-                recs += [r | {"_file": str(f)} for r in json.loads(f.read_text())["records"]]
+                # run_search writes K with every record; one without is not from it
+                recs += [
+                    r | {"_file": str(f)} for r in json.loads(f.read_text())["records"] if "K" in r
+                ]
             except (ValueError, KeyError):
                 continue
     return recs
@@ -551,8 +554,7 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
             row.update(
                 P=int(r["P"]),
                 # the actors' own bytes (what a pool would store), as for pool rows
-                total_bytes=int(r["P"])
-                * (actor_bytes(robot.dof, int(r["K"]), key[1]) if "K" in r else key[0]),
+                total_bytes=int(r["P"]) * actor_bytes(robot.dof, int(r["K"]), key[1]),
                 success=r.get("success", r.get("success_rate")),
                 _ok=ok,
                 source=("search record, partition 0" + ("" if ok else ", below rho"))
