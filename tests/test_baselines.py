@@ -109,3 +109,23 @@ def test_train_relative_runs_and_round_trips(robot, tmp_path):
     (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
     with pytest.raises(NetworkFileError, match="truncated or corrupted"):
         load_network(tmp_path / "cut")
+
+
+def test_memrich_ppo_command_writes_a_relative_network(robot, tmp_path, capsys):
+    from star.baselines import main
+
+    rc = main(
+        ["--robot", "drv90l", "--kind", "memrich-ppo", "--hidden", "8", "--steps", "2"]
+        + ["--out", str(tmp_path), "--run-dir", str(tmp_path / "run")]
+    )
+    assert rc == 0
+    layers, meta = load_network(tmp_path / "drv90l-memrich-ppo")
+    assert [W.shape for W, _ in layers] == [(o, i) for i, o in layer_sizes(robot.dof, 8)]
+    assert (meta["trainer"], meta["mapping"], meta["iterations"]) == (
+        "star.ppo.train_ppo",
+        "relative",
+        2,
+    )
+    assert meta["max_step"] == 0.25 and 0 <= meta["whole_space_success"] <= 1
+    assert "--kind memrich-ppo" in meta["command"]
+    assert (tmp_path / "run" / "checkpoint.pt").is_file()  # a stopped run can continue

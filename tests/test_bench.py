@@ -177,3 +177,16 @@ def test_fig9_plot_draws_the_least_storage_per_size():
     got = {(r["size_bytes"], r["P"], r["success"]) for r in fig9_curve(rows, "fp32")}
     assert got == {(32768, 8, 0.99)}
     assert [r["P"] for r in fig9_curve(rows, "int16")] == [8]
+
+
+def test_memory_rich_slot_prefers_the_ppo_trained_network(tmp_path):
+    robot = load_robot("drv90l")
+    meta = {"mapping": "relative", "max_step": 0.25, "command": "fixture", "seconds": 0.0}
+    save_network(tmp_path / "drv90l-memrich", _layers(robot.dof, 8, 1), meta | {"K": 8})
+    inp = bench.load_inputs("drv90l", [], str(tmp_path))
+    assert inp.baselines["memrich"][1]["kind"] == "memrich"  # the FK one while it is alone
+    save_network(tmp_path / "drv90l-memrich-ppo", _layers(robot.dof, 12, 2), meta | {"K": 12})
+    inp = bench.load_inputs("drv90l", [], str(tmp_path))
+    layers, got = inp.baselines["memrich"]
+    assert (got["kind"], got["K"], layers[0][0].shape[0]) == ("memrich-ppo", 12, 12)
+    assert any("drv90l-abs-p0of32 not found" in n for n in inp.notes)

@@ -67,6 +67,35 @@ def test_task_groups_share_a_task():
         TorchReachEnv(robot, 8, 2, 12, ReachConfig(episode_steps=3), bank_size=500, group=3)
 
 
+def test_relative_mapping_adds_a_clipped_joint_change():
+    robot = load_robot("drv90l")
+    env = TorchReachEnv(
+        robot,
+        1,
+        0,
+        32,
+        ReachConfig(episode_steps=4),
+        seed=2,
+        bank_size=500,
+        mapping="relative",
+        max_step=0.1,
+    )
+    env.reset()
+    q0 = env.q.clone()
+    a = torch.linspace(-0.3, 0.3, robot.dof).expand(32, -1)
+    _, _, _, _, info = env.step(a)
+    lo, hi = (torch.as_tensor(x, dtype=torch.float32) for x in robot.joint_limits)
+    want = torch.maximum(torch.minimum(q0 + a.clamp(-0.1, 0.1), hi), lo)
+    torch.testing.assert_close(info["final_obs"][:, : robot.dof], want)
+    assert not torch.equal(want, a)  # the step is relative, not the action itself
+    with pytest.raises(ValueError, match="max_step > 0"):
+        TorchReachEnv(robot, 1, 0, 4, bank_size=50, mapping="relative")
+    with pytest.raises(ValueError, match="absolute has none"):
+        TorchReachEnv(robot, 1, 0, 4, bank_size=50, max_step=0.1)
+    with pytest.raises(ValueError, match="'absolute' or 'relative'"):
+        TorchReachEnv(robot, 1, 0, 4, bank_size=50, mapping="delta", max_step=0.1)
+
+
 @pytest.mark.parametrize("name", ["panda", "drv90l"])
 def test_gym_env_checks_and_agrees_with_kinematic_env(name):
     from gymnasium.utils.env_checker import check_env

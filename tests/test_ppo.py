@@ -17,6 +17,7 @@ from star.ppo import (
     joint_sensitivity,
     one_shot_check,
     one_shot_checks,
+    rollout_checks,
     train_ppo,
 )
 from star.robots import load_robot
@@ -359,3 +360,67 @@ def test_ppo_learns_tiny_partition(group):
     res = train_ppo(env, 16, cfg, seed=0, progress=False)
     first = res.history[0]["median_distance"]
     assert res.median_distance < 0.25 * first, (first, res.median_distance)
+
+
+def _relative_env(cfg, episode_steps=20):
+    return TorchReachEnv(
+        load_robot("panda"),
+        1,
+        0,
+        cfg.num_envs,
+        ReachConfig(episode_steps=episode_steps),
+        seed=0,
+        bank_size=4000,
+        mapping="relative",
+        max_step=0.25,
+    )
+
+
+def test_relative_mapping_learns_to_approach_targets():
+    """PPO on the relative mapping (the baselines'): many steps per task, a critic."""
+    torch.set_num_threads(1)
+    cfg = PPOConfig(
+        max_iterations=20,
+        batch_size=2048,
+        num_steps=8,
+        gamma=0.95,
+        update_epochs=4,
+        num_minibatches=2,
+        critic_width=32,
+        eval_targets=256,
+        init_log_std=-1.0,
+    )
+    res = train_ppo(_relative_env(cfg), 32, cfg, seed=0, progress=False)
+    first, last = res.history[0]["median_distance"], res.history[-1]["median_distance"]
+    assert last < 0.75 * first, (first, last)
+    lo, hi = res.layers[-1][1].min(), res.layers[-1][1].max()
+    assert -0.25 < lo and hi < 0.25  # outputs are joint changes around zero, not angles
+
+
+def test_relative_check_is_the_runtime_rollout():
+    """rollout_checks (torch, training) and star.baselines.kinematic_rollout (the C++
+    core's float32 network, what the bench deploys) give the same final distances."""
+    from star.baselines import kinematic_rollout
+
+    cfg = PPOConfig(max_iterations=2, **TINY)
+    env = _relative_env(cfg, episode_steps=6)
+    res = train_ppo(env, 16, cfg, seed=0, progress=False)
+    rng = np.random.default_rng(4)
+    q0 = env.robot.sample_q(200, rng)
+    tar = env.robot.fk(env.robot.sample_q(200, rng))
+    (d,) = rollout_checks(
+        [res.actor],
+        env,
+        torch.as_tensor(q0, dtype=torch.float32),
+        torch.as_tensor(tar, dtype=torch.float32),
+    )
+    want = kinematic_rollout(env.robot, res.layers, 0.25, q0, tar, 6)
+    assert np.median(want) > 0.05  # a barely trained network: the tasks are not done
+    np.testing.assert_allclose(d.numpy(), want, atol=2e-4)
+
+
+@pytest.mark.parametrize("bad", [dict(std_feedback=2.0), dict(actor_inputs="target")])
+def test_relative_mapping_refuses_one_shot_options(bad):
+    cfg = PPOConfig(max_iterations=1, **TINY, **bad)
+    with pytest.raises(ValueError, match="relative mapping"):
+        train_ppo(_relative_env(cfg), 8, cfg, seed=0, progress=False)

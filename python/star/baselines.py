@@ -13,19 +13,26 @@ through the partitions in between and loads each one's network on entering it.
 
 What is trained here, and what is charged (say it wherever a number is shown):
 
-* A relative network of hidden width K (default 128, ~200 KB fp32) is trained
-  for the whole task space by gradient descent through the differentiable FK,
-  unrolled over ``unroll`` small steps (each step's joint change clipped to
-  ``max_step`` rad). It is the *accuracy stand-in* of the memory-rich network:
-  its outputs drive the arm, while the accelerator is charged for the full
-  1 MiB network's shape (``memory_rich_shape``). A 1 MiB network was not
-  trained: on 2 CPU cores it would not finish in the time we had.
-* The heuristic's P networks are not trained one by one either (512 of them
-  per robot would not fit the time); its motion is produced by the same
-  whole-space relative stand-in, and the accelerator is charged for the
-  network of the current partition, sized as ``heuristic_bytes(P)``, each time
-  the end effector enters a new partition. The load count, the thing Fig. 7
-  measures, follows from the path the arm takes.
+* ``memrich-ppo`` (what star-bench uses): the memory-rich network trained as
+  the DRL reaching works do it, by PPO (``star.ppo.train_ppo`` on a
+  ``TorchReachEnv`` with the relative mapping): episodes of up to
+  MEMRICH_STEPS joint changes of at most RELATIVE_MAX_STEP rad per joint, from
+  a start anywhere to a target anywhere, reward Eq. (4) per step, a critic
+  and GAE (``memrich_ppo_config``). Its width is the --hidden given; where it
+  is below the 1 MiB shape, the accelerator is still charged for the full
+  1 MiB network (``memory_rich_shape``) and the trained one is its *accuracy
+  stand-in*.
+* ``memrich``: an older relative network of width 128 trained by gradient
+  descent through the differentiable FK, unrolled over ``unroll`` small steps
+  (``train_relative``). Kept for comparison; star-bench falls back to it only
+  when there is no ``memrich-ppo``.
+* The heuristic's P networks are not trained one by one (512 of them per
+  robot would not fit the time); its motion is produced by the same
+  whole-space relative network as the memory-rich one, and the accelerator is
+  charged for the network of the current partition, sized as
+  ``heuristic_bytes(P)``, each time the end effector enters a new partition.
+  The load count, the thing Fig. 7 measures, follows from the path the arm
+  takes.
 * For Fig. 8, a relative network is trained with starts and targets both in
   partition 0 of 32 (the conventional set-up), beside an absolute (STAR)
   actor for the same partition trained with ``star.fk_trainer`` (starts
@@ -36,7 +43,9 @@ Weights live in models/baselines/<name>.npz, a star.network_file (W0, b0,
 max_step, the training config, the command that produced it, the training
 time and the measured kinematic success. Produce them with::
 
-    python -m star.baselines --robot panda --kind memrich --out models/baselines
+    python -m star.baselines --robot panda --kind memrich-ppo --out models/baselines
+
+(the exact commands of the shipped files are in models/baselines/README.md).
 """
 
 from __future__ import annotations
@@ -58,7 +67,9 @@ from star.runtime import RELATIVE, Controller, Network
 Layers = list[tuple[np.ndarray, np.ndarray]]
 
 MEMORY_RICH_BYTES = 1024 * 1024  # the paper's "up to 1 MB" network (read as 1 MiB)
-KINDS = ("memrich", "rel-p0of32", "abs-p0of32")
+KINDS = ("memrich", "memrich-ppo", "rel-p0of32", "abs-p0of32")
+RELATIVE_MAX_STEP = 0.25  # rad, the largest joint change per inference of every relative net
+MEMRICH_STEPS = 50  # inferences per task, in training and at run time
 
 
 def baselines_dir() -> Path:
@@ -75,7 +86,7 @@ class RelativeConfig:
     """Training of one relative-mapping network through the differentiable FK."""
 
     K: int = 128
-    max_step: float = 0.25  # rad, the largest joint change per inference
+    max_step: float = RELATIVE_MAX_STEP
     unroll: int = 8  # steps per task the loss looks at
     batch_size: int = 1024
     steps: int = 3000
@@ -214,6 +225,48 @@ def train_relative(robot: Any, cfg: RelativeConfig, log: Any = None) -> tuple[La
         "history": hist,
     }
     return layers, info
+
+
+def memrich_ppo_config(max_iterations: int, max_seconds: float) -> Any:
+    """PPO for the memory-rich network's relative mapping: episodes of up to
+    MEMRICH_STEPS joint changes from a start uniform in the limits to a target
+    anywhere in the task space, reward Eq. (4) per step with the adaptive alpha,
+    a critic with GAE (the multi-step return needs one). Measured in
+    docs/results.md; the one-shot options (steered std, task groups) do not apply."""
+    from star.ppo import PPOConfig
+
+    return PPOConfig(
+        batch_size=2048 * 16,
+        num_steps=16,
+        gamma=0.95,
+        gae_lambda=0.95,
+        clip_coef=0.2,
+        desired_kl=0.01,
+        init_log_std=-1.0,
+        critic_width=128,
+        alpha_adapt=3.0,
+        keep_best=True,
+        eval_targets=1024,
+        max_iterations=max_iterations,
+        max_seconds=max_seconds,
+    )
+
+
+def whole_space_check(
+    robot: Any, layers: Layers, max_step: float, n: int = 2048, seed: int = 777
+) -> dict[str, float]:
+    """Kinematic success (d <= 5 mm within MEMRICH_STEPS inferences) and median final
+    distance (m) of a relative network on n tasks with starts uniform in the joint
+    limits and targets uniform over the reachable set: one yardstick for every
+    memory-rich network, however it was trained."""
+    rng = np.random.default_rng(seed)
+    q0 = robot.sample_q(n, rng)
+    tar = robot.fk(robot.sample_q(n, rng))
+    d = kinematic_rollout(robot, layers, max_step, q0, tar, MEMRICH_STEPS)
+    return {
+        "whole_space_success": float(np.mean(d <= 0.005)),
+        "whole_space_median_distance_m": float(np.median(d)),
+    }
 
 
 def kinematic_rollout(
@@ -438,8 +491,40 @@ def _train_kind(
             "mapping": "relative",
             "K": cfg.K,
             "max_step": cfg.max_step,
+            "trainer": "star.baselines.train_relative",
             "config": cfg.to_dict(),
             **info,
+            **whole_space_check(robot, layers, cfg.max_step),
+        }
+    if kind == "memrich-ppo":
+        from star.envs import ReachConfig, TorchReachEnv
+        from star.ppo import train_ppo
+
+        K = args.hidden or 128
+        cfg = memrich_ppo_config(args.steps, args.max_seconds)
+        env = TorchReachEnv(
+            robot,
+            1,
+            0,
+            cfg.num_envs,
+            ReachConfig(episode_steps=MEMRICH_STEPS),
+            seed=args.seed,
+            mapping="relative",
+            max_step=RELATIVE_MAX_STEP,
+        )
+        res = train_ppo(env, K, cfg, seed=args.seed, run_dir=args.run_dir, progress=True)
+        return res.layers, {
+            "mapping": "relative",
+            "K": K,
+            "max_step": RELATIVE_MAX_STEP,
+            "trainer": "star.ppo.train_ppo",
+            "config": cfg.to_dict(),
+            "episode_steps": MEMRICH_STEPS,
+            "iterations": res.iterations,
+            "seconds": res.seconds,
+            "held_out_success": res.success,
+            "held_out_median_distance_m": res.median_distance,
+            **whole_space_check(robot, res.layers, RELATIVE_MAX_STEP),
         }
     if kind == "abs-p0of32":
         from star.envs import TorchReachEnv
@@ -474,10 +559,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kind", required=True, choices=KINDS)
     ap.add_argument("--out", default=str(Path("models") / "baselines"))
     ap.add_argument("--hidden", type=int, default=None)
-    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument(
+        "--steps", type=int, default=3000, help="gradient steps (memrich-ppo: PPO iterations)"
+    )
     ap.add_argument("--max-seconds", type=float, default=300.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument(
+        "--run-dir",
+        default=None,
+        help="memrich-ppo: folder for the PPO log and checkpoint; a run stopped there continues",
+    )
     args = ap.parse_args(argv)
     import torch
 

@@ -199,21 +199,25 @@ def load_inputs(robot_name: str, pool_paths: list[str], baselines_dir: str | Non
     else:
         pools = find_pools(robot_name)
     inp = Inputs(robot, pools)
-    for kind in ("memrich", "rel-p0of32", "abs-p0of32"):
-        path = find_baseline(robot_name, kind, baselines_dir)
-        if path is None:
+    for slot in ("memrich", "rel-p0of32", "abs-p0of32"):
+        # the memory-rich slot takes the PPO-trained network (the paper's DRL baseline)
+        # where there is one, else the FK-trained one
+        kinds = ("memrich-ppo", "memrich") if slot == "memrich" else (slot,)
+        found = [(k, p) for k in kinds if (p := find_baseline(robot_name, k, baselines_dir))]
+        if not found:
             inp.notes.append(
-                f"baseline {robot_name}-{kind} not found (train it: python -m "
-                f"star.baselines --robot {robot_name} --kind {kind})"
+                f"baseline {robot_name}-{kinds[0]} not found (train it: python -m "
+                f"star.baselines --robot {robot_name} --kind {kinds[0]})"
             )
             continue
+        kind, path = found[0]
         layers, meta = load_network(path)
         if meta.get("model_sha256") not in (None, robot.model_sha256):
             inp.notes.append(
                 f"baseline {path} was trained on another {robot_name} model "
                 "file; used anyway, its accuracy may not hold"
             )
-        inp.baselines[kind] = (layers, meta | {"path": str(path)})
+        inp.baselines[slot] = (layers, meta | {"path": str(path), "kind": kind})
     return inp
 
 
@@ -686,17 +690,19 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
     )
     for p in inp.pools:
         md.append(f"- pool: {pool_label(p)}")
-    for kind, (_, meta) in inp.baselines.items():
+    for _, meta in inp.baselines.values():
         md.append(
-            f"- baseline `{kind}`: {meta['path']} (K={meta['K']}, {meta['mapping']}, "
+            f"- baseline `{meta['kind']}`: {meta['path']} (K={meta['K']}, {meta['mapping']}, "
             f"{meta.get('seconds', 0):.0f} s training; made by: `{meta['command']}`)"
         )
-    k_mr = inp.baselines.get("memrich", (None, {"K": "?"}))[1]["K"]
-    md.append(
-        f"- Memory-rich and Heuristic compute with the K={k_mr} relative stand-in and "
-        "are charged for their full shapes (1 MiB / the per-partition size); see "
-        "star.baselines."
-    )
+    if "memrich" in inp.baselines:
+        mr = inp.baselines["memrich"][1]
+        md.append(
+            f"- Memory-rich and Heuristic move the arm with the K={mr['K']} relative network "
+            f"`{mr['kind']}` (trainer `{mr.get('trainer', 'star.baselines.train_relative')}`) "
+            "and are charged for their full shapes (1 MiB / the per-partition size); see "
+            "star.baselines."
+        )
     md += [f"- note: {n}" for n in inp.notes]
     md.append("")
     headline = {}

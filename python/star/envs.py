@@ -151,6 +151,12 @@ class TorchReachEnv:
     group G (episode_steps = 1 only): environments j, j + N/G, j + 2N/G, ... (N =
     num_envs) always hold the same task, so PPO can compare G actions on one
     task (star.ppo.PPOConfig.group_size, antithetic).
+
+    mapping "absolute" (STAR): an action is the joint target itself. "relative"
+    (the baselines' mapping, paper IV-B): an action is a joint change, clipped to
+    +-max_step rad per joint and added to the current joints, so a task takes
+    many steps; the runtime moves a relative network's arm the same way
+    (star.runtime, Network.max_step).
     """
 
     def __init__(
@@ -164,9 +170,17 @@ class TorchReachEnv:
         bank_size: int = 200_000,
         bank: TargetBank | None = None,
         group: int = 1,
+        mapping: str = "absolute",
+        max_step: float | None = None,
     ) -> None:
         import torch
 
+        if mapping not in ("absolute", "relative"):
+            raise ValueError(f"mapping must be 'absolute' or 'relative', got {mapping!r}")
+        if mapping == "relative" and not (max_step is not None and max_step > 0):
+            raise ValueError(f"a relative mapping needs max_step > 0 rad, got {max_step!r}")
+        if mapping == "absolute" and max_step is not None:
+            raise ValueError("max_step is the relative mapping's joint change; absolute has none")
         if group < 1 or num_envs % group:
             raise ValueError(f"group {group} must be >= 1 and divide num_envs {num_envs}")
         if group > 1 and (cfg or ReachConfig()).episode_steps != 1:
@@ -175,6 +189,8 @@ class TorchReachEnv:
                 "use group 1 (star train --group-size 1) for multi-step tasks"
             )
         self.group = int(group)
+        self.mapping = mapping
+        self.max_step = None if max_step is None else float(max_step)
         self.robot = robot
         self.cfg = cfg or ReachConfig()
         self.num_envs = int(num_envs)
@@ -224,7 +240,10 @@ class TorchReachEnv:
     def step(self, action: torch.Tensor) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         import torch
 
-        q = torch.maximum(torch.minimum(action.detach().to(torch.float32), self.hi), self.lo)
+        a = action.detach().to(torch.float32)
+        if self.mapping == "relative":
+            a = self.q + a.clamp(-self.max_step, self.max_step)
+        q = torch.maximum(torch.minimum(a, self.hi), self.lo)
         self.q = q
         self.p = self._fk(q)
         d = torch.linalg.vector_norm(self.p - self.tar, dim=-1)

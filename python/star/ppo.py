@@ -28,9 +28,13 @@ best actor on the held-out check, a steered std shaped across joints by each
 joint's effect on the end effector, more practice on the targets the actor
 still misses, and a penalty on a mean outside the joint limits.
 
+The same loop trains the baselines' relative mapping (an env built with
+mapping "relative": actions are joint changes, many steps per task, the
+held-out check runs the policy mean for up to episode_steps steps).
+
 Logged per iteration (CSV, and a one-line progress bar on stderr): success
 rate and mean / median final distance of a deterministic (policy-mean) one-shot
-check on held-out targets, the rollout's success rate, approx KL, clip
+(relative: multi-step) check on held-out targets, the rollout's success rate, approx KL, clip
 fraction, explained variance, learning rate, mean std.
 
 Same seed, same thread count, CPU: same weights. A checkpoint (every
@@ -341,6 +345,31 @@ def one_shot_checks(
     return list(d.split(len(targets)))
 
 
+@torch.no_grad()
+def rollout_checks(
+    actors: Sequence[Actor], env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
+) -> list[torch.Tensor]:
+    """Relative mapping: final distances (m) of each actor's policy mean run kinematically
+    from `starts` for up to env.cfg.episode_steps steps, a task stopping once d <= tau
+    (as the runtime stops it)."""
+    k = len(actors)
+    tar = targets.repeat(k, 1)
+    q = starts.repeat(k, 1).clone()
+    p = env._fk(q)
+    d = (p - tar).norm(dim=-1)
+    for _ in range(env.cfg.episode_steps):
+        act = d > env.cfg.tau
+        if not act.any():
+            break
+        obs = _task_obs(env, q, tar)
+        dq = torch.cat([a(o) for a, o in zip(actors, obs.split(len(targets)), strict=True)])
+        q_new = _clip(env, q + dq.clamp(-env.max_step, env.max_step))
+        q = torch.where(act[:, None], q_new, q)
+        p = env._fk(q)
+        d = (p - tar).norm(dim=-1)
+    return list(d.split(len(targets)))
+
+
 def one_shot_check(
     actor: Actor, env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
 ) -> torch.Tensor:
@@ -517,13 +546,26 @@ def train_ppo(
             f"group_size {cfg.group_size} needs an env built with group={cfg.group_size}"
         )
     cfg.check()
+    relative = env.mapping == "relative"
+    if relative and (
+        cfg.actor_inputs != "all" or cfg.hard_task_share or cfg.std_feedback or cfg.group_size > 1
+    ):
+        raise ValueError(
+            "a relative mapping reads the current joints and takes many steps per task: it "
+            "needs actor_inputs 'all', no hard_task_share, no std_feedback and group_size 1"
+        )
     torch.manual_seed(seed)
     eval_rng = np.random.default_rng([seed, 424242])
-    lo, hi = env.robot.joint_limits
+    if relative:  # the actor's range is the joint change per step
+        lo, hi = np.full(env.dof, -env.max_step), np.full(env.dof, env.max_step)
+    else:
+        lo, hi = env.robot.joint_limits
     norm = measure_normaliser(env, seed=seed)
     actor = Actor(norm, K, lo, hi, cfg.init_log_std)
     critic = Critic(Normaliser(norm.mean, norm.std), cfg.critic_width)
-    if cfg.zero_init_nuisance:
+    # a relative step depends on where the arm is, so only the absolute mapping starts
+    # blind to the start
+    if cfg.zero_init_nuisance and not relative:
         n_j = env.dof
         with torch.no_grad():
             for net in (actor.net, critic.net):
@@ -749,7 +791,7 @@ def train_ppo(
                 for pe, p in zip(ema.parameters(), actor.parameters(), strict=True):
                     pe.mul_(decay).add_(p, alpha=1.0 - decay)
         # ---- diagnostics ----
-        d_ev, *d_emas = one_shot_checks(
+        d_ev, *d_emas = (rollout_checks if relative else one_shot_checks)(
             [actor] if ema is None else [actor, ema], env, ev_start, ev_tar
         )
         success = float((d_ev <= env.cfg.tau).float().mean())
