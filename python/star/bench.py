@@ -181,7 +181,12 @@ class Inputs:
     notes: list[str] = field(default_factory=list)
 
 
-def load_inputs(robot_name: str, pool_paths: list[str], baselines_dir: str | None) -> Inputs:
+def load_inputs(
+    robot_name: str, pool_paths: list[str], baselines_dir: str | None, memrich: str = "ppo"
+) -> Inputs:
+    """The robot, its pools and its baseline networks. memrich "ppo": the memory-rich
+    slot takes the PPO-trained network (the paper's DRL baseline) where there is one,
+    else the FK-trained one; "fk": the FK-trained one only."""
     from star.baselines import find_baseline, load_network
     from star.pool import WeightPool
     from star.robots import load_robot
@@ -200,9 +205,9 @@ def load_inputs(robot_name: str, pool_paths: list[str], baselines_dir: str | Non
         pools = find_pools(robot_name)
     inp = Inputs(robot, pools)
     for slot in ("memrich", "rel-p0of32", "abs-p0of32"):
-        # the memory-rich slot takes the PPO-trained network (the paper's DRL baseline)
-        # where there is one, else the FK-trained one
-        kinds = ("memrich-ppo", "memrich") if slot == "memrich" else (slot,)
+        kinds = (slot,)
+        if slot == "memrich":
+            kinds = {"ppo": ("memrich-ppo", "memrich"), "fk": ("memrich",)}[memrich]
         found = [(k, p) for k in kinds if (p := find_baseline(robot_name, k, baselines_dir))]
         if not found:
             inp.notes.append(
@@ -681,7 +686,7 @@ def run_sweep(rows7: list[dict], spec: Any) -> list[dict]:
 def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> str:
     from star import plots
 
-    inp = load_inputs(name, args.pool, args.baselines)
+    inp = load_inputs(name, args.pool, args.baselines, args.memrich)
     md = [f"## {name}", ""]
     tag = f" [spec `{spec.name}`, backend `{BACKEND}`]"
     md.append(
@@ -890,6 +895,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--sram", default=None, help="override the spec's SRAM capacity (bytes or e.g. 32KiB)"
+    )
+    ap.add_argument(
+        "--memrich",
+        choices=["ppo", "fk"],
+        default="ppo",
+        help="memory-rich network: the PPO-trained <robot>-memrich-ppo (default; falls back to "
+        "the FK-trained one where it is missing) or the FK-trained <robot>-memrich",
     )
     ap.add_argument("--out", default="out/bench", help="folder for CSV, PNG and results.md")
     ap.add_argument("--tasks", type=int, default=20, help="Fig. 7 tasks per method")
