@@ -111,21 +111,24 @@ def test_train_relative_runs_and_round_trips(robot, tmp_path):
         load_network(tmp_path / "cut")
 
 
-def test_memrich_ppo_command_writes_a_relative_network(robot, tmp_path, capsys):
+@pytest.mark.parametrize("kind", ["memrich-ppo", "rel-p0of32-ppo"])
+def test_ppo_kinds_write_a_relative_network(robot, tmp_path, kind):
     from star.baselines import main
 
     rc = main(
-        ["--robot", "drv90l", "--kind", "memrich-ppo", "--hidden", "8", "--steps", "2"]
+        ["--robot", "drv90l", "--kind", kind, "--hidden", "8", "--steps", "2"]
         + ["--out", str(tmp_path), "--run-dir", str(tmp_path / "run")]
     )
     assert rc == 0
-    layers, meta = load_network(tmp_path / "drv90l-memrich-ppo")
+    layers, meta = load_network(tmp_path / f"drv90l-{kind}")
     assert [W.shape for W, _ in layers] == [(o, i) for i, o in layer_sizes(robot.dof, 8)]
     assert (meta["trainer"], meta["mapping"], meta["iterations"]) == (
         "star.ppo.train_ppo",
         "relative",
         2,
     )
-    assert meta["max_step"] == 0.25 and 0 <= meta["whole_space_success"] <= 1
-    assert "--kind memrich-ppo" in meta["command"]
+    assert meta["max_step"] == 0.25 and 0 <= meta["held_out_success"] <= 1
+    # the whole-space yardstick is for whole-space networks only
+    assert ("whole_space_success" in meta) == (kind == "memrich-ppo")
+    assert f"--kind {kind}" in meta["command"]
     assert (tmp_path / "run" / "checkpoint.pt").is_file()  # a stopped run can continue

@@ -189,6 +189,7 @@ def test_memory_rich_slot_prefers_the_ppo_trained_network(tmp_path):
     inp = bench.load_inputs("drv90l", [], str(tmp_path))
     layers, got = inp.baselines["memrich"]
     assert (got["kind"], got["K"], layers[0][0].shape[0]) == ("memrich-ppo", 12, 12)
-    fk = bench.load_inputs("drv90l", [], str(tmp_path), memrich="fk")  # star-bench --memrich fk
+    # star-bench --relative-trainer fk
+    fk = bench.load_inputs("drv90l", [], str(tmp_path), relative="fk")
     assert fk.baselines["memrich"][1]["kind"] == "memrich"
     assert any("drv90l-abs-p0of32 not found" in n for n in inp.notes)

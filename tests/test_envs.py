@@ -144,3 +144,30 @@ def test_physics_evaluation_loop():
     bad = run_tasks(robot, tar, starts, [constant_actor(q_off)] * 3, 4, 0.005, 3.0)
     assert bad["success"] == 0.0 and bad["mean_inferences"] == 4.0
     assert bad["median_distance_m"] > 0.01
+
+
+def test_start_bank_puts_every_start_in_its_partition():
+    """Fig. 8's relative network trains from starts in its own partition."""
+    from star.envs import TargetBank
+
+    robot = load_robot("panda")
+    starts = TargetBank(robot, 32, 0, 500, seed=1)
+    env = TorchReachEnv(
+        robot,
+        32,
+        0,
+        64,
+        ReachConfig(episode_steps=2),
+        bank_size=500,
+        starts=starts,
+        mapping="relative",
+        max_step=0.25,
+    )
+    p0 = env.reset()[:, robot.dof : robot.dof + 3].double().numpy()
+    assert (partition_of(p0, 32) == 0).all()
+    q = env.sample_starts(200, np.random.default_rng(0))
+    assert (partition_of(robot.fk(q), 32) == 0).all()
+    free = TorchReachEnv(robot, 32, 0, 64, bank_size=500)  # STAR: starts anywhere
+    assert (
+        len(set(partition_of(robot.fk(free.sample_starts(200, np.random.default_rng(0))), 32))) > 8
+    )

@@ -18,7 +18,7 @@ What is trained here, and what is charged (say it wherever a number is shown):
   ``TorchReachEnv`` with the relative mapping): episodes of up to
   MEMRICH_STEPS joint changes of at most RELATIVE_MAX_STEP rad per joint, from
   a start anywhere to a target anywhere, reward Eq. (4) per step, a critic
-  and GAE (``memrich_ppo_config``). Its width is the --hidden given; where it
+  and GAE (``relative_ppo_config``). Its width is the --hidden given; where it
   is below the 1 MiB shape, the accelerator is still charged for the full
   1 MiB network (``memory_rich_shape``) and the trained one is its *accuracy
   stand-in*.
@@ -34,9 +34,10 @@ What is trained here, and what is charged (say it wherever a number is shown):
   The load count, the thing Fig. 7 measures, follows from the path the arm
   takes.
 * For Fig. 8, a relative network is trained with starts and targets both in
-  partition 0 of 32 (the conventional set-up), beside an absolute (STAR)
-  actor for the same partition trained with ``star.fk_trainer`` (starts
-  anywhere, as STAR trains).
+  partition 0 of 32 (the conventional set-up): ``rel-p0of32-ppo`` by PPO as
+  above (star-bench's choice), ``rel-p0of32`` through the FK. Beside it, an
+  absolute (STAR) actor for the same partition trained with
+  ``star.fk_trainer`` (starts anywhere, as STAR trains).
 
 Weights live in models/baselines/<name>.npz, a star.network_file (W0, b0,
 ..., float32, no pickle) whose JSON meta holds the kind, mapping, K,
@@ -67,7 +68,7 @@ from star.runtime import RELATIVE, Controller, Network
 Layers = list[tuple[np.ndarray, np.ndarray]]
 
 MEMORY_RICH_BYTES = 1024 * 1024  # the paper's "up to 1 MB" network (read as 1 MiB)
-KINDS = ("memrich", "memrich-ppo", "rel-p0of32", "abs-p0of32")
+KINDS = ("memrich", "memrich-ppo", "rel-p0of32", "rel-p0of32-ppo", "abs-p0of32")
 RELATIVE_MAX_STEP = 0.25  # rad, the largest joint change per inference of every relative net
 MEMRICH_STEPS = 50  # inferences per task, in training and at run time
 
@@ -227,12 +228,11 @@ def train_relative(robot: Any, cfg: RelativeConfig, log: Any = None) -> tuple[La
     return layers, info
 
 
-def memrich_ppo_config(max_iterations: int, max_seconds: float) -> Any:
-    """PPO for the memory-rich network's relative mapping: episodes of up to
-    MEMRICH_STEPS joint changes from a start uniform in the limits to a target
-    anywhere in the task space, reward Eq. (4) per step with the adaptive alpha,
-    a critic with GAE (the multi-step return needs one). Measured in
-    docs/results.md; the one-shot options (steered std, task groups) do not apply."""
+def relative_ppo_config(max_iterations: int, max_seconds: float) -> Any:
+    """PPO for a relative mapping (the memory-rich network, Fig. 8's relative one):
+    episodes of up to MEMRICH_STEPS joint changes, reward Eq. (4) per step with the
+    adaptive alpha, a critic with GAE (the multi-step return needs one). Measured in
+    docs/training.md; the one-shot options (steered std, task groups) do not apply."""
     from star.ppo import PPOConfig
 
     return PPOConfig(
@@ -496,23 +496,31 @@ def _train_kind(
             **info,
             **whole_space_check(robot, layers, cfg.max_step),
         }
-    if kind == "memrich-ppo":
-        from star.envs import ReachConfig, TorchReachEnv
+    if kind in ("memrich-ppo", "rel-p0of32-ppo"):
+        from star.envs import ReachConfig, TargetBank, TorchReachEnv
         from star.ppo import train_ppo
 
-        K = args.hidden or 128
-        cfg = memrich_ppo_config(args.steps, args.max_seconds)
+        cfg = relative_ppo_config(args.steps, args.max_seconds)
+        if kind == "memrich-ppo":  # the whole task space, starts anywhere
+            K, P, starts = args.hidden or 128, 1, None
+        else:  # Fig. 8: starts and targets in partition 0 of 32 (the conventional set-up)
+            K, P = args.hidden or 64, 32
+            starts = TargetBank(robot, P, 0, 200_000, seed=args.seed + 1)
         env = TorchReachEnv(
             robot,
-            1,
+            P,
             0,
             cfg.num_envs,
             ReachConfig(episode_steps=MEMRICH_STEPS),
             seed=args.seed,
             mapping="relative",
             max_step=RELATIVE_MAX_STEP,
+            starts=starts,
         )
         res = train_ppo(env, K, cfg, seed=args.seed, run_dir=args.run_dir, progress=True)
+        check = (
+            {} if starts is not None else whole_space_check(robot, res.layers, RELATIVE_MAX_STEP)
+        )
         return res.layers, {
             "mapping": "relative",
             "K": K,
@@ -524,7 +532,7 @@ def _train_kind(
             "seconds": res.seconds,
             "held_out_success": res.success,
             "held_out_median_distance_m": res.median_distance,
-            **whole_space_check(robot, res.layers, RELATIVE_MAX_STEP),
+            **check,
         }
     if kind == "abs-p0of32":
         from star.envs import TorchReachEnv
@@ -560,7 +568,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(Path("models") / "baselines"))
     ap.add_argument("--hidden", type=int, default=None)
     ap.add_argument(
-        "--steps", type=int, default=3000, help="gradient steps (memrich-ppo: PPO iterations)"
+        "--steps", type=int, default=3000, help="gradient steps (*-ppo kinds: PPO iterations)"
     )
     ap.add_argument("--max-seconds", type=float, default=300.0)
     ap.add_argument("--seed", type=int, default=0)
@@ -568,7 +576,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--run-dir",
         default=None,
-        help="memrich-ppo: folder for the PPO log and checkpoint; a run stopped there continues",
+        help="*-ppo kinds: folder for the PPO log and checkpoint; a run stopped there continues",
     )
     args = ap.parse_args(argv)
     import torch

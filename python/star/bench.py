@@ -182,11 +182,12 @@ class Inputs:
 
 
 def load_inputs(
-    robot_name: str, pool_paths: list[str], baselines_dir: str | None, memrich: str = "ppo"
+    robot_name: str, pool_paths: list[str], baselines_dir: str | None, relative: str = "ppo"
 ) -> Inputs:
-    """The robot, its pools and its baseline networks. memrich "ppo": the memory-rich
-    slot takes the PPO-trained network (the paper's DRL baseline) where there is one,
-    else the FK-trained one; "fk": the FK-trained one only."""
+    """The robot, its pools and its baseline networks. relative "ppo": each relative
+    network's slot (the memory-rich one, Fig. 8's relative one) takes the PPO-trained
+    network (as the paper's DRL baselines are trained) where there is one, else the
+    FK-trained one; "fk": the FK-trained ones only."""
     from star.baselines import find_baseline, load_network
     from star.pool import WeightPool
     from star.robots import load_robot
@@ -206,8 +207,8 @@ def load_inputs(
     inp = Inputs(robot, pools)
     for slot in ("memrich", "rel-p0of32", "abs-p0of32"):
         kinds = (slot,)
-        if slot == "memrich":
-            kinds = {"ppo": ("memrich-ppo", "memrich"), "fk": ("memrich",)}[memrich]
+        if slot != "abs-p0of32":
+            kinds = {"ppo": (f"{slot}-ppo", slot), "fk": (slot,)}[relative]
         found = [(k, p) for k in kinds if (p := find_baseline(robot_name, k, baselines_dir))]
         if not found:
             inp.notes.append(
@@ -686,7 +687,7 @@ def run_sweep(rows7: list[dict], spec: Any) -> list[dict]:
 def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> str:
     from star import plots
 
-    inp = load_inputs(name, args.pool, args.baselines, args.memrich)
+    inp = load_inputs(name, args.pool, args.baselines, args.relative_trainer)
     md = [f"## {name}", ""]
     tag = f" [spec `{spec.name}`, backend `{BACKEND}`]"
     md.append(
@@ -897,11 +898,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--sram", default=None, help="override the spec's SRAM capacity (bytes or e.g. 32KiB)"
     )
     ap.add_argument(
-        "--memrich",
+        "--relative-trainer",
         choices=["ppo", "fk"],
         default="ppo",
-        help="memory-rich network: the PPO-trained <robot>-memrich-ppo (default; falls back to "
-        "the FK-trained one where it is missing) or the FK-trained <robot>-memrich",
+        help="relative baselines (memory-rich, Fig. 8's relative network): the PPO-trained "
+        "<robot>-<kind>-ppo (default; the FK-trained one where it is missing) or the FK-trained "
+        "<robot>-<kind>",
     )
     ap.add_argument("--out", default="out/bench", help="folder for CSV, PNG and results.md")
     ap.add_argument("--tasks", type=int, default=20, help="Fig. 7 tasks per method")

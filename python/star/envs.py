@@ -157,6 +157,10 @@ class TorchReachEnv:
     +-max_step rad per joint and added to the current joints, so a task takes
     many steps; the runtime moves a relative network's arm the same way
     (star.runtime, Network.max_step).
+
+    starts (optional): a TargetBank whose joint configurations the tasks start
+    from (the conventional relative set-up of Fig. 8: starts in the training
+    partition); None starts them uniformly in the joint limits (STAR).
     """
 
     def __init__(
@@ -172,6 +176,7 @@ class TorchReachEnv:
         group: int = 1,
         mapping: str = "absolute",
         max_step: float | None = None,
+        starts: TargetBank | None = None,
     ) -> None:
         import torch
 
@@ -191,6 +196,7 @@ class TorchReachEnv:
         self.group = int(group)
         self.mapping = mapping
         self.max_step = None if max_step is None else float(max_step)
+        self.starts = starts
         self.robot = robot
         self.cfg = cfg or ReachConfig()
         self.num_envs = int(num_envs)
@@ -211,6 +217,13 @@ class TorchReachEnv:
         """FK in float32 (within 0.2 um of float64 on both robots), differentiable."""
         return self.robot.fk(q)
 
+    def sample_starts(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n start configurations (rad): uniform in the joint limits, or drawn from the
+        `starts` bank's configurations when the env has one."""
+        if self.starts is None:
+            return self.robot.sample_q(n, rng)
+        return self.starts.q[rng.integers(0, len(self.starts.q), size=n)]
+
     def _restart(self, idx: torch.Tensor) -> None:
         import torch
 
@@ -219,7 +232,7 @@ class TorchReachEnv:
             return
         # With groups every task ends each step, so idx is all N environments.
         m = n // self.group
-        q0 = torch.as_tensor(self.robot.sample_q(m, self.rng), dtype=torch.float32)
+        q0 = torch.as_tensor(self.sample_starts(m, self.rng), dtype=torch.float32)
         tar = torch.as_tensor(self.bank.draw(m, self.rng), dtype=torch.float32)
         if self.group > 1:
             q0, tar = q0.repeat(self.group, 1), tar.repeat(self.group, 1)

@@ -301,12 +301,13 @@ def measure_normaliser(env: TorchReachEnv, n: int = 8192, seed: int = 0) -> Norm
     """Mean / std (floored at 1e-3) of n initial task observations of env's partition.
 
     Tasks drawn as the environment draws them (start uniform in the joint
-    limits, target from the partition), with their own seeded generator.
+    limits or from its start bank, target from the partition), with their own
+    seeded generator.
     """
     from star.envs import observation
 
     rng = np.random.default_rng([seed, env.partition, 5])
-    q = torch.as_tensor(env.robot.sample_q(n, rng), dtype=torch.float32)
+    q = torch.as_tensor(env.sample_starts(n, rng), dtype=torch.float32)
     tar = torch.as_tensor(env.bank.draw(n, rng), dtype=torch.float32)
     obs = observation(q, env._fk(q), tar)
     return Normaliser(obs.mean(0), obs.std(0).clamp_min(1e-3))
@@ -598,7 +599,7 @@ def train_ppo(
 
     ev_xyz, _ = sample_targets(env.robot, env.P, env.partition, cfg.eval_targets, eval_rng)
     ev_tar = torch.as_tensor(ev_xyz, dtype=torch.float32)
-    ev_start = torch.as_tensor(env.robot.sample_q(cfg.eval_targets, eval_rng), dtype=torch.float32)
+    ev_start = torch.as_tensor(env.sample_starts(cfg.eval_targets, eval_rng), dtype=torch.float32)
 
     start_it, seconds_before, history = 0, 0.0, []
     sens: torch.Tensor | None = None  # joint_sensitivity, for std_joint_ratio
