@@ -132,3 +132,23 @@ def test_ppo_kinds_write_a_relative_network(robot, tmp_path, kind):
     assert ("whole_space_success" in meta) == (kind == "memrich-ppo")
     assert f"--kind {kind}" in meta["command"]
     assert (tmp_path / "run" / "checkpoint.pt").is_file()  # a stopped run can continue
+
+
+def test_ppo_kind_refuses_a_run_folder_of_another_shape(robot, tmp_path, capsys):
+    from star.baselines import main
+
+    args = ["--robot", "drv90l", "--kind", "memrich-ppo", "--steps", "1", "--out", str(tmp_path)]
+    assert main(args + ["--hidden", "8", "--run-dir", str(tmp_path / "run")]) == 0
+    before = (tmp_path / "drv90l-memrich-ppo.npz").read_bytes()
+    capsys.readouterr()
+    assert main(args + ["--hidden", "12", "--run-dir", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot be continued" in err and "'K': 8" in err
+    # the same shape, another kind: its checkpoint would have been loaded without a word
+    other = ["--robot", "drv90l", "--kind", "rel-p0of32-ppo", "--hidden", "8", "--steps", "1"]
+    assert main(other + ["--out", str(tmp_path), "--run-dir", str(tmp_path / "run")]) == 2
+    assert "'kind': 'memrich-ppo'" in capsys.readouterr().err
+    assert (tmp_path / "drv90l-memrich-ppo.npz").read_bytes() == before  # nothing overwritten
+    assert not (tmp_path / "drv90l-rel-p0of32-ppo.npz").exists()
+    assert main(["--robot", "ur5", "--kind", "memrich-ppo", "--out", str(tmp_path)]) == 2
+    assert "unknown robot 'ur5'" in capsys.readouterr().err

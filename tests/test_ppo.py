@@ -424,3 +424,10 @@ def test_relative_mapping_refuses_one_shot_options(bad):
     cfg = PPOConfig(max_iterations=1, **TINY, **bad)
     with pytest.raises(ValueError, match="relative mapping"):
         train_ppo(_relative_env(cfg), 8, cfg, seed=0, progress=False)
+
+
+def test_a_checkpoint_of_another_width_is_a_clear_error(tmp_path):
+    cfg = PPOConfig(max_iterations=1, **TINY)
+    train_ppo(_env(cfg), 8, cfg, seed=0, run_dir=tmp_path, progress=False)
+    with pytest.raises(ValueError, match="K=8, not 12.*cannot be continued"):
+        train_ppo(_env(cfg), 12, cfg, seed=0, run_dir=tmp_path, progress=False)

@@ -470,6 +470,26 @@ def relative_controller(
 # --------------------------------------------------------------------------- CLI
 
 
+def _claim_run_dir(run_dir: str | None, ident: dict[str, Any]) -> None:
+    """Record which run a --run-dir belongs to; refuse a folder that holds another one
+    (its checkpoint would silently start this run from that run's weights)."""
+    if run_dir is None:
+        return
+    from star.files import atomic_write_json
+
+    f = Path(run_dir) / "run.json"
+    if f.is_file():
+        had = json.loads(f.read_text())
+        if had != ident:
+            raise ValueError(
+                f"{run_dir} holds the run {had}, not {ident}, so it cannot be continued; "
+                "use an empty run folder"
+            )
+        return
+    f.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(f, ident)
+
+
 def _train_kind(
     robot: Any, kind: str, args: argparse.Namespace, log: Any
 ) -> tuple[Layers, dict[str, Any]]:
@@ -494,7 +514,7 @@ def _train_kind(
             "trainer": "star.baselines.train_relative",
             "config": cfg.to_dict(),
             **info,
-            **whole_space_check(robot, layers, cfg.max_step),
+            **(whole_space_check(robot, layers, cfg.max_step) if kind == "memrich" else {}),
         }
     if kind in ("memrich-ppo", "rel-p0of32-ppo"):
         from star.envs import ReachConfig, TargetBank, TorchReachEnv
@@ -517,6 +537,7 @@ def _train_kind(
             max_step=RELATIVE_MAX_STEP,
             starts=starts,
         )
+        _claim_run_dir(args.run_dir, {"robot": robot.name, "kind": kind, "K": K, "seed": args.seed})
         res = train_ppo(env, K, cfg, seed=args.seed, run_dir=args.run_dir, progress=True)
         check = (
             {} if starts is not None else whole_space_check(robot, res.layers, RELATIVE_MAX_STEP)
@@ -576,7 +597,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--run-dir",
         default=None,
-        help="*-ppo kinds: folder for the PPO log and checkpoint; a run stopped there continues",
+        help="*-ppo kinds: folder for the PPO log and checkpoint; a run stopped there continues "
+        "(a folder holding another run is refused)",
     )
     args = ap.parse_args(argv)
     import torch
@@ -584,9 +606,13 @@ def main(argv: list[str] | None = None) -> int:
     from star.robots import load_robot
 
     torch.set_num_threads(args.threads)
-    robot = load_robot(args.robot)
     t0 = time.time()
-    layers, meta = _train_kind(robot, args.kind, args, sys.stderr)
+    try:
+        robot = load_robot(args.robot)
+        layers, meta = _train_kind(robot, args.kind, args, sys.stderr)
+    except ValueError as exc:  # an unknown robot, a --run-dir holding another run
+        print(f"python -m star.baselines: error: {exc}", file=sys.stderr)
+        return 2
     meta.update(
         {
             "robot": robot.name,

@@ -609,9 +609,16 @@ def train_ppo(
         Path(run_dir).mkdir(parents=True, exist_ok=True)
     if ckpt_path is not None and ckpt_path.is_file():
         ck = torch.load(ckpt_path, weights_only=False)
-        actor.load_state_dict(ck["actor"])
-        critic.load_state_dict(ck["critic"])
-        opt.load_state_dict(ck["optimizer"])
+        try:
+            actor.load_state_dict(ck["actor"])
+            critic.load_state_dict(ck["critic"])
+            opt.load_state_dict(ck["optimizer"])
+        except (RuntimeError, ValueError) as exc:  # another robot, K or critic width
+            raise ValueError(
+                f"{ckpt_path} holds a run of another shape (K={ck.get('K')}, not {K}, or "
+                f"another robot or critic width), so it cannot be continued; use an empty "
+                f"run folder ({str(exc).splitlines()[0]})"
+            ) from exc
         start_it, seconds_before, history = ck["iteration"], ck["seconds"], ck["history"]
         if ema is not None and ck.get("ema") is not None:
             ema.load_state_dict(ck["ema"])
