@@ -16,7 +16,7 @@ What is trained here, and what is charged (say it wherever a number is shown):
 * ``memrich-ppo`` (what star-bench uses): the memory-rich network trained as
   the DRL reaching works do it, by PPO (``star.ppo.train_ppo`` on a
   ``TorchReachEnv`` with the relative mapping): episodes of up to
-  MEMRICH_STEPS joint changes of at most RELATIVE_MAX_STEP rad per joint, from
+  RELATIVE_STEPS joint changes of at most RELATIVE_MAX_STEP rad per joint, from
   a start anywhere to a target anywhere, reward Eq. (4) per step, a critic
   and GAE (``relative_ppo_config``). Its width is the --hidden given; where it
   is below the 1 MiB shape, the accelerator is still charged for the full
@@ -70,7 +70,7 @@ Layers = list[tuple[np.ndarray, np.ndarray]]
 MEMORY_RICH_BYTES = 1024 * 1024  # the paper's "up to 1 MB" network (read as 1 MiB)
 KINDS = ("memrich", "memrich-ppo", "rel-p0of32", "rel-p0of32-ppo", "abs-p0of32")
 RELATIVE_MAX_STEP = 0.25  # rad, the largest joint change per inference of every relative net
-MEMRICH_STEPS = 50  # inferences per task, in training and at run time
+RELATIVE_STEPS = 50  # inferences per task of every relative net, in training and at run time
 
 
 def baselines_dir() -> Path:
@@ -204,7 +204,12 @@ def train_relative(robot: Any, cfg: RelativeConfig, log: Any = None) -> tuple[La
         step += 1
         if step % 200 == 0 or step == cfg.steps:
             d = kinematic_rollout(
-                robot, actor.export_layers(), cfg.max_step, ev_q.numpy(), ev_tar.numpy(), 50
+                robot,
+                actor.export_layers(),
+                cfg.max_step,
+                ev_q.numpy(),
+                ev_tar.numpy(),
+                RELATIVE_STEPS,
             )
             rec = {
                 "step": step,
@@ -217,7 +222,7 @@ def train_relative(robot: Any, cfg: RelativeConfig, log: Any = None) -> tuple[La
             if log is not None:
                 print(json.dumps(rec), file=log, flush=True)
     layers = actor.export_layers()
-    d = kinematic_rollout(robot, layers, cfg.max_step, ev_q.numpy(), ev_tar.numpy(), 50)
+    d = kinematic_rollout(robot, layers, cfg.max_step, ev_q.numpy(), ev_tar.numpy(), RELATIVE_STEPS)
     info = {
         "steps": step,
         "seconds": time.monotonic() - t0,
@@ -230,7 +235,7 @@ def train_relative(robot: Any, cfg: RelativeConfig, log: Any = None) -> tuple[La
 
 def relative_ppo_config(max_iterations: int, max_seconds: float) -> Any:
     """PPO for a relative mapping (the memory-rich network, Fig. 8's relative one):
-    episodes of up to MEMRICH_STEPS joint changes, reward Eq. (4) per step with the
+    episodes of up to RELATIVE_STEPS joint changes, reward Eq. (4) per step with the
     adaptive alpha, a critic with GAE (the multi-step return needs one). Measured in
     docs/training.md; the one-shot options (steered std, task groups) do not apply."""
     from star.ppo import PPOConfig
@@ -255,14 +260,14 @@ def relative_ppo_config(max_iterations: int, max_seconds: float) -> Any:
 def whole_space_check(
     robot: Any, layers: Layers, max_step: float, n: int = 2048, seed: int = 777
 ) -> dict[str, float]:
-    """Kinematic success (d <= 5 mm within MEMRICH_STEPS inferences) and median final
+    """Kinematic success (d <= 5 mm within RELATIVE_STEPS inferences) and median final
     distance (m) of a relative network on n tasks with starts uniform in the joint
     limits and targets uniform over the reachable set: one yardstick for every
     memory-rich network, however it was trained."""
     rng = np.random.default_rng(seed)
     q0 = robot.sample_q(n, rng)
     tar = robot.fk(robot.sample_q(n, rng))
-    d = kinematic_rollout(robot, layers, max_step, q0, tar, MEMRICH_STEPS)
+    d = kinematic_rollout(robot, layers, max_step, q0, tar, RELATIVE_STEPS)
     return {
         "whole_space_success": float(np.mean(d <= 0.005)),
         "whole_space_median_distance_m": float(np.median(d)),
@@ -356,7 +361,7 @@ def memory_rich_controller(
     precision: str = "fp32",
     accelerator: Any = None,
     budget: int = MEMORY_RICH_BYTES,
-    max_inferences: int = 50,
+    max_inferences: int = RELATIVE_STEPS,
     **kw: Any,
 ) -> Controller:
     """One relative network for every step; charged as the full `budget`-byte network."""
@@ -393,7 +398,7 @@ def heuristic_controller(
     per_network_bytes: int,
     precision: str = "fp32",
     accelerator: Any = None,
-    max_inferences: int = 50,
+    max_inferences: int = RELATIVE_STEPS,
     **kw: Any,
 ) -> Controller:
     """P relative networks; the current partition's network drives each step (Fig. 2b).
@@ -441,7 +446,7 @@ def relative_controller(
     P: int,
     precision: str = "fp32",
     accelerator: Any = None,
-    max_inferences: int = 50,
+    max_inferences: int = RELATIVE_STEPS,
     **kw: Any,
 ) -> Controller:
     """A single relative network charged at its own size (Fig. 8's relative mapping)."""
@@ -531,7 +536,7 @@ def _train_kind(
             P,
             0,
             cfg.num_envs,
-            ReachConfig(episode_steps=MEMRICH_STEPS),
+            ReachConfig(episode_steps=RELATIVE_STEPS),
             seed=args.seed,
             mapping="relative",
             max_step=RELATIVE_MAX_STEP,
@@ -548,7 +553,7 @@ def _train_kind(
             "max_step": RELATIVE_MAX_STEP,
             "trainer": "star.ppo.train_ppo",
             "config": cfg.to_dict(),
-            "episode_steps": MEMRICH_STEPS,
+            "episode_steps": RELATIVE_STEPS,
             "iterations": res.iterations,
             "seconds": res.seconds,
             "held_out_success": res.success,

@@ -435,7 +435,7 @@ def run_fig7(
 def run_fig8(
     inp: Inputs, spec: Any, per_partition: int, parts: list[int], seed: int, prec: str = "fp32"
 ) -> list[dict]:
-    from star.baselines import relative_controller
+    from star.baselines import RELATIVE_STEPS, relative_controller
     from star.runtime import Network
     from star.task_space import fit_task_space, sample_targets
 
@@ -464,7 +464,7 @@ def run_fig8(
                 FIG8_P,
                 precision=prec,
                 accelerator=make_accelerator(spec),
-                max_inferences=50,
+                max_inferences=RELATIVE_STEPS,
             )
     rng = np.random.default_rng([seed, 8])
     for k in parts:
