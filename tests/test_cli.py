@@ -95,3 +95,38 @@ def test_train_refuses_bad_ppo_options_before_making_a_pool(tmp_path, capsys, ex
     assert main([*args, "--group-size", "8", *extra, "--out", str(out)]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()  # nothing written, so a corrected command can use the folder
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--partitions", "0"], "--partitions 0: must be >= 1"),
+        (["--partitions", "-1"], "--partitions -1: must be >= 1"),
+        (["--partitions", str(2**40)], "must be >= 1 and <= 65536"),
+        (["--partitions", "4", "--fk-steps", "0"], "--fk-steps 0: must be >= 1"),
+        (["--partitions", "4", "--max-seconds", "nan"], "--max-seconds nan"),
+        (["--partitions", "4", "--max-seconds", "-5"], "--max-seconds -5.0: must be > 0"),
+        (["--partitions", "4", "--tau", "0"], "--tau 0.0: must be > 0"),
+        (["--partitions", "4", "--rho", "1.5"], "--rho 1.5: must be > 0 and <= 1"),
+        (["--partitions", "4", "--workers", "0"], "--workers 0"),
+        (["--partitions", "4", "--threads", "0"], "--threads 0"),
+        (["--partitions", "4", "--hidden", "0"], "--hidden 0"),
+        (["--partitions", "4", "--eval-targets", "0"], "--eval-targets 0"),
+        (["--partitions", "4", "--bank-size", "0"], "--bank-size 0"),
+        (["--partitions", "4", "--fine-tune-seconds", "inf"], "--fine-tune-seconds inf"),
+        (["--partitions", "4", "--seeds", "4"], "--seeds 4: must be a partition in [0, 4)"),
+        (["--partitions", "2", "--budget", "99999999999999999999GiB"], "give a smaller budget"),
+    ],
+)
+def test_train_refuses_nonsense_settings_before_writing(tmp_path, capsys, extra, message):
+    out = tmp_path / "pool"
+    args = ["train", "--robot", "panda", "--budget", "1KiB", *extra, "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_eval_refuses_zero_targets(capsys):
+    assert main(["eval", "--pool", "nowhere", "--targets", "0"]) == 2
+    assert "--targets 0: must be >= 1" in capsys.readouterr().err

@@ -120,7 +120,7 @@ def test_gym_env_checks_and_agrees_with_kinematic_env(name):
 
 
 def test_physics_evaluation_loop():
-    from star.evaluate import run_tasks
+    from star.evaluate import policy, run_tasks
     from star.sizing import layer_sizes
 
     robot = load_robot("drv90l")
@@ -135,7 +135,7 @@ def test_physics_evaluation_loop():
             for i, o in layer_sizes(robot.dof, 4)
         ]
         layers[-1] = (layers[-1][0], q.astype(np.float32))
-        return layers
+        return policy(robot, layers, "fp32")
 
     good = run_tasks(robot, tar, starts, [constant_actor(q_star)] * 3, 15, 0.005, 3.0)
     assert good["success_one_shot"] == 1.0 and good["mean_inferences"] == 1.0

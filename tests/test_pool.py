@@ -110,3 +110,148 @@ def test_rejects_wrong_shapes(tmp_path):
         pool.write_partition(0, bad)
     with pytest.raises(PoolError, match="partition index"):
         pool.write_partition(4, _layers(7, 5))
+
+
+def _edit_meta(root, fn):
+    meta = json.loads((root / "pool.json").read_text())
+    fn(meta)
+    (root / "pool.json").write_text(json.dumps(meta))
+
+
+def _sha(path):
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize(
+    "attack", ["dotdot", "absolute", "symlink", "fifo", "oversize", "other-name"]
+)
+def test_a_pool_cannot_name_files_outside_itself(tmp_path, attack):
+    """Every file a pool names is a regular file in the pool folder, named as the writer
+    names it, of bounded size; anything else is a PoolError before it is read."""
+    import os
+
+    robot = load_robot("panda")
+    pool = _pool(tmp_path, robot)
+    pool.write_partition(1, _layers(7, 5), success_rate=1.0)
+    root = tmp_path / "pool"
+    outside = tmp_path / "secret.npz"
+    outside.write_bytes((root / "partition_0001.npz").read_bytes())
+    target = {
+        "dotdot": "../secret.npz",
+        "absolute": str(outside),
+        "other-name": "weights.npz",
+    }.get(attack)
+    if target is not None:
+        _edit_meta(root, lambda m: m["partitions"]["1"].update(file=target))
+        with pytest.raises(PoolError, match="must name its file"):
+            WeightPool.load(root, "panda")
+        return
+    f = root / "partition_0001.npz"
+    f.unlink()
+    if attack == "symlink":
+        f.symlink_to(outside)
+    elif attack == "fifo":
+        os.mkfifo(f)
+    else:
+        with open(f, "wb") as fh:
+            fh.truncate((64 << 20) + 1)  # sparse: no real disk used
+    loaded = WeightPool.load(root, "panda")
+    with pytest.raises(PoolError, match="plain file|not a regular file|larger than"):
+        loaded.actor(1)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda m: m.update(P=2.5), "P must be an integer"),
+        (lambda m: m.update(P=True), "P must be an integer"),
+        (lambda m: m.update(P=0), "P must be an integer"),
+        (lambda m: m.update(K="5"), "K must be an integer"),
+        (lambda m: m.update(partitions=[1, 2]), "partitions must be an object"),
+        (lambda m: m["partitions"].update({"9": m["partitions"]["1"]}), "not an index"),
+        (lambda m: m["partitions"].update({"01": m["partitions"]["1"]}), "not an index"),
+        (lambda m: m.update(P=1), "lists 2 partitions but P is 1"),
+        (lambda m: m["partitions"]["1"].update(sha256=None), "no valid sha256"),
+    ],
+)
+def test_pool_metadata_is_checked_before_it_is_trusted(tmp_path, edit, message):
+    robot = load_robot("panda")
+    pool = _pool(tmp_path, robot)
+    pool.write_partition(1, _layers(7, 5), success_rate=1.0)
+    pool.write_partition(3, _layers(7, 5), success_rate=1.0)
+    _edit_meta(tmp_path / "pool", edit)
+    with pytest.raises(PoolError, match=message):
+        WeightPool.load(tmp_path / "pool", "panda")
+
+
+def test_deep_json_and_a_truncated_npz_with_a_fixed_sha_are_pool_errors(tmp_path):
+    robot = load_robot("panda")
+    pool = _pool(tmp_path, robot)
+    pool.write_partition(1, _layers(7, 5), success_rate=1.0)
+    root = tmp_path / "pool"
+    f = root / "partition_0001.npz"
+    f.write_bytes(f.read_bytes()[:200])  # truncated, and the sha "fixed up" to match
+    _edit_meta(root, lambda m: m["partitions"]["1"].update(sha256=_sha(f)))
+    with pytest.raises(PoolError, match="cannot be read"):
+        WeightPool.load(root, "panda").actor(1)
+    (root / "pool.json").write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(PoolError, match="nested too deeply|not valid JSON"):
+        WeightPool.load(root, "panda")
+
+
+WRITER = r"""
+import sys, types
+import numpy as np
+from star.pool import WeightPool
+from star.sizing import layer_sizes
+
+root, seed = sys.argv[1], int(sys.argv[2])
+robot = types.SimpleNamespace(name="panda", dof=7, model_path="panda.xml", model_sha256="x" * 64)
+try:
+    pool = WeightPool.load(root, check_model=False)
+except Exception:
+    pool = WeightPool.create(root, robot=robot, P=3, K=5, precision="fp32", budget_bytes=1,
+                             trainer="t", train_config={}, seed=0, command="c", task_space={})
+rng = np.random.default_rng(seed)
+print("ready", flush=True)
+while True:  # rewrite partitions until killed
+    i = int(rng.integers(0, 3))
+    layers = [(rng.standard_normal((o, n)), rng.standard_normal(o)) for n, o in layer_sizes(7, 5)]
+    pool.write_partition(i, layers, success_rate=float(rng.random()))
+"""
+
+
+def test_killing_a_pool_writer_at_random_points_loses_nothing(tmp_path):
+    """SIGKILL while partitions are rewritten, many times: after each kill every
+    partition pool.json names loads with its sha256, and the next writer's clean-up
+    leaves no stray file."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = tmp_path / "pool"
+    script = tmp_path / "writer.py"
+    script.write_text(WRITER)
+    rng = np.random.default_rng(0)
+    seen = 0
+    for k in range(25):
+        proc = subprocess.Popen(
+            [sys.executable, str(script), str(root), str(k)], stdout=subprocess.PIPE, text=True
+        )
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(float(rng.uniform(0.0, 0.05)))
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        pool = WeightPool.load(root, check_model=False)
+        for i in pool.finished():  # raises PoolError on a torn pair
+            assert len(pool.actor(i)) == 5
+        seen += len(pool.finished())
+        pool.remove_strays()
+        named = {pool.info(i)["file"] for i in pool.finished()}
+        left = {f.name for f in root.iterdir()} - named - {"pool.json"}
+        assert not left, left
+    assert seen > 0

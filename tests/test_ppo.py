@@ -1,6 +1,7 @@
 """PPO (Algorithm 2): GAE, export folding, determinism, resume, logging, learning."""
 
 import csv
+import os
 
 import numpy as np
 import pytest
@@ -431,3 +432,30 @@ def test_a_checkpoint_of_another_width_is_a_clear_error(tmp_path):
     train_ppo(_env(cfg), 8, cfg, seed=0, run_dir=tmp_path, progress=False)
     with pytest.raises(ValueError, match="K=8, not 12.*cannot be continued"):
         train_ppo(_env(cfg), 12, cfg, seed=0, run_dir=tmp_path, progress=False)
+
+
+class _RunsOnLoad:
+    """A pickled object that would run code when a full unpickler builds it."""
+
+    def __reduce__(self):
+        return (os.system, ("touch pwned",))
+
+
+@pytest.mark.parametrize("kind", ["code", "junk", "not-ours"])
+def test_a_hostile_or_foreign_checkpoint_is_refused_without_running_it(tmp_path, kind):
+    cfg = PPOConfig(max_iterations=1, **TINY)
+    ck = tmp_path / "checkpoint.pt"
+    if kind == "code":
+        torch.save({"actor": _RunsOnLoad()}, ck)
+    elif kind == "junk":
+        ck.write_bytes(b"\x80\x04not a checkpoint at all")
+    else:
+        torch.save({"weights": torch.zeros(3)}, ck)
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with pytest.raises(ValueError, match="not a STAR training checkpoint"):
+            train_ppo(_env(cfg), 8, cfg, seed=0, run_dir=tmp_path, progress=False)
+    finally:
+        os.chdir(cwd)
+    assert not (tmp_path / "pwned").exists()

@@ -88,6 +88,8 @@ def _cmd(out, extra=()):
         "5",
         "--bank-size",
         "2000",
+        "--fine-tune-seconds",
+        "0",
         "--out",
         str(out),
         *extra,
@@ -161,7 +163,8 @@ def _alive(pid):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="parent-death signal: Linux")
 def test_killing_star_train_ends_its_workers(tmp_path):
-    cmd = _cmd(tmp_path / "pool", ["--partitions", "2", "--workers", "2"])
+    # two seeds: both trained in full, at once (with transfer, 1 would start from 0)
+    cmd = _cmd(tmp_path / "pool", ["--partitions", "2", "--workers", "2", "--seeds", "0", "1"])
     cmd[cmd.index("--fk-steps") + 1] = "10000000"  # would train for minutes
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0, workers = time.monotonic(), []
@@ -180,7 +183,8 @@ def test_killing_star_train_ends_its_workers(tmp_path):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_a_killed_worker_is_a_clear_error(tmp_path):
-    cmd = _cmd(tmp_path / "pool", ["--partitions", "2", "--workers", "2"])
+    # two seeds: both trained in full, at once (with transfer, 1 would start from 0)
+    cmd = _cmd(tmp_path / "pool", ["--partitions", "2", "--workers", "2", "--seeds", "0", "1"])
     cmd[cmd.index("--fk-steps") + 1] = "10000000"
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0, workers = time.monotonic(), []
@@ -230,3 +234,19 @@ def test_search_rejudges_records_and_reports_failure(tmp_path):
         train_pool(_spec(), 1024, "fp32", out, P=None, rho=2.0, max_P=2)
     recs = json.loads((out / "search.json").read_text())["records"]
     assert [r["P"] for r in recs] == [1, 2]  # P = 1 re-judged as failing, only P = 2 trained
+
+
+def test_a_second_writer_on_one_pool_is_refused(tmp_path):
+    """Two `star train` on one --out would each rewrite pool.json and lose the other's
+    partitions; the second is refused while the first holds the pool folder's lock."""
+    from star.files import folder_lock
+
+    out = tmp_path / "pool"
+    out.mkdir()
+    with folder_lock(out, "weight pool"):
+        with pytest.raises(PoolError, match=r"another process \(pid \d+\) is writing"):
+            train_pool(_spec(), 1024, "fp32", out, P=2, only=[1])
+    assert not (out / "pool.json").exists()
+    # the lock goes with its holder: a later writer gets in
+    train_pool(_spec(), 1024, "fp32", out, P=2, only=[0], command="later")
+    assert WeightPool.load(out, "panda").finished() == [0]

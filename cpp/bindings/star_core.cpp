@@ -506,7 +506,12 @@ PYBIND11_MODULE(_core, m) {
         return y;
       }, py::arg("xq"), "int16 input (input_frac) -> int16 output (output_frac): the integer network.")
       .def("forward_q_reference", [](const star::Int16Mlp& n, const py::object& x_in) {
-        auto x = py::array_t<std::int16_t, py::array::c_style | py::array::forcecast>::ensure(x_in);
+        const py::array raw = py::array::ensure(x_in);
+        if (!raw || raw.dtype().kind() == 'f' || raw.dtype().kind() == 'c' || raw.dtype().kind() == 'O') {
+          throw py::value_error("forward_q_reference takes int16 input");
+        }
+        auto x = py::array_t<std::int16_t, py::array::c_style | py::array::forcecast>::ensure(raw);
+        if (!x) throw py::value_error("forward_q_reference takes int16 input");
         const std::size_t rows = rows_of(x, n.input_dim(), "input");
         py::array_t<std::int16_t> y = make_output<std::int16_t>(x, rows, n.output_dim());
         n.forward_q_reference(x.data(), rows, y.mutable_data());

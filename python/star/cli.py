@@ -85,6 +85,26 @@ def _cmd_plot_task_space(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_plot_pool(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plot-pool",
+        help="draw a pool's per-partition success, and where transfer started each one",
+    )
+    p.add_argument("--pool", required=True, help="weight pool folder")
+    p.add_argument("-o", "--output", required=True, help="PNG file to write")
+    p.set_defaults(func=_cmd_plot_pool)
+
+
+def _cmd_plot_pool(args: argparse.Namespace) -> int:
+    from star.plots import plot_pool_training
+    from star.pool import WeightPool
+
+    pool = WeightPool.load(args.pool)
+    title = f"{pool.robot_name} pool {pool.path.name}: P={pool.P}, K={pool.K}, {pool.precision}"
+    print(f"wrote {plot_pool_training(pool.meta, args.output, title)}")
+    return 0
+
+
 def _add_train(sub: argparse._SubParsersAction) -> None:
     from star.train_cli import add_train_parser
 
@@ -107,6 +127,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
 REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_info,
     _add_plot_task_space,
+    _add_plot_pool,
     _add_train,
     _add_eval,
     _add_export,

@@ -21,8 +21,24 @@ from typing import Any
 
 import numpy as np
 
-from star.envs import observation
+from star.envs import calibration_observations, observation
 from star.pool import WeightPool, layers_forward
+
+PRECISIONS = ("fp32", "int16")
+
+
+def policy(robot: Any, layers: list[tuple[np.ndarray, np.ndarray]], precision: str) -> Any:
+    """obs (1, n + 7) -> joint targets (1, n) rad: the float actor ("fp32", float64
+    reference arithmetic), or ("int16") the actor quantised on the runtime's calibration
+    observations and run by star._core's fixed-point core, as it is deployed."""
+    if precision == "fp32":
+        return lambda obs: layers_forward(layers, obs)
+    if precision == "int16":
+        from star.quantize import quantize
+
+        net = quantize(layers, calibration_observations(robot)).to_core()
+        return lambda obs: np.asarray(net.forward(obs.astype(np.float32)), dtype=np.float64)
+    raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
 
 
 def evaluate_actor(
@@ -35,15 +51,17 @@ def evaluate_actor(
     tau: float = 0.005,
     seed: int = 2024,
     settle_seconds: float = 3.0,
+    precision: str = "fp32",
 ) -> dict[str, Any]:
     """Success and distances of one partition's actor on n_targets physics tasks (metres)."""
     from star.task_space import sample_targets
 
+    act = policy(robot, layers, precision)
     rng = np.random.default_rng([seed, 99])
     tar, _ = sample_targets(robot, P, partition, n_targets, rng)
     starts = robot.sample_q(n_targets, rng)
-    res = run_tasks(robot, tar, starts, [layers] * n_targets, max_inferences, tau, settle_seconds)
-    return {"P": P, "partition": partition, "seed": seed, **res}
+    res = run_tasks(robot, tar, starts, [act] * n_targets, max_inferences, tau, settle_seconds)
+    return {"P": P, "partition": partition, "seed": seed, "precision": precision, **res}
 
 
 def evaluate_pool(
@@ -55,8 +73,10 @@ def evaluate_pool(
     tau: float = 0.005,
     seed: int = 2024,
     settle_seconds: float = 3.0,
+    precision: str = "fp32",
 ) -> dict[str, Any]:
-    """Evaluate one partition of `pool`, or (partition None) the whole task space.
+    """Evaluate one partition of `pool`, or (partition None) the whole task space, with
+    the actors deployed at `precision` ("fp32" or "int16").
 
     The whole-space evaluation draws targets from uniform joint configurations
     and lets the weight selector (partition_of) pick each task's actor; it needs
@@ -83,6 +103,7 @@ def evaluate_pool(
                 tau,
                 seed,
                 settle_seconds,
+                precision,
             ),
         }
     if not pool.is_complete():
@@ -94,23 +115,24 @@ def evaluate_pool(
     tar = robot.fk(robot.sample_q(n_targets, rng))
     part = np.asarray(partition_of(tar, pool.P))
     starts = robot.sample_q(n_targets, rng)
-    actors = {int(i): pool.actor(int(i)) for i in np.unique(part)}
+    acts = {int(i): policy(robot, pool.actor(int(i)), precision) for i in np.unique(part)}
     res = run_tasks(
-        robot, tar, starts, [actors[int(k)] for k in part], max_inferences, tau, settle_seconds
+        robot, tar, starts, [acts[int(k)] for k in part], max_inferences, tau, settle_seconds
     )
-    return {**head, "P": pool.P, "partition": None, "seed": seed, **res}
+    return {**head, "P": pool.P, "partition": None, "seed": seed, "precision": precision, **res}
 
 
 def run_tasks(
     robot: Any,
     tar: np.ndarray,
     starts: np.ndarray,
-    layers_per_task: list[list[tuple[np.ndarray, np.ndarray]]],
+    policies: list[Any],
     max_inferences: int,
     tau: float,
     settle_seconds: float,
 ) -> dict[str, Any]:
-    """Run each task (start q, target, actor) in MuJoCo physics; aggregate the results."""
+    """Run each task (start q, target, policy: obs -> joint targets) in MuJoCo physics;
+    aggregate the results."""
     if max_inferences < 1:
         raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
     n = len(tar)
@@ -121,12 +143,12 @@ def run_tasks(
     t0 = time.monotonic()
     for j in range(n):
         data = robot.new_data(starts[j])
-        layers = layers_per_task[j]
+        act = policies[j]
         for k in range(max_inferences):
             q = np.asarray(data.qpos[: robot.dof], dtype=np.float64)
             p = robot.ee_pos(data)
             obs = observation(q[None], p[None], tar[j][None])
-            q_cmd = robot.clip_q(layers_forward(layers, obs)[0])
+            q_cmd = robot.clip_q(act(obs)[0])
             s = robot.settle(data, q_cmd, max_seconds=settle_seconds)
             sim_s[j] += s if np.isfinite(s) else settle_seconds
             d = float(np.linalg.norm(robot.ee_pos(data) - tar[j]))

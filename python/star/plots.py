@@ -216,3 +216,51 @@ def plot_sweep(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
         ax.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
+
+
+def plot_pool_training(meta: dict, path: str | os.PathLike, title: str) -> Path:
+    """Per partition of a pool (pool.json's metadata): the physics success it stored,
+    and for partitions made by transfer the kinematic success of their turned start
+    and after fine-tuning; seeds and fine-tuned partitions marked, rho drawn."""
+    plt = _pyplot()
+    parts = meta["partitions"]
+    idx = sorted(int(k) for k in parts)
+    phys = [parts[str(i)].get("success_rate", np.nan) for i in idx]
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(idx, phys, ".", ms=3, color="k", label="stored, MuJoCo physics")
+    moved = [i for i in idx if "start_from" in parts[str(i)]]
+    if moved:
+        before = [parts[str(i)]["kinematic_success_before"] for i in moved]
+        after = [parts[str(i)]["kinematic_success_after"] for i in moved]
+        ax.plot(moved, before, ".", ms=2, color="tab:blue", label="turned neighbour (kinematic)")
+        ax.plot(moved, after, ".", ms=2, color="tab:green", label="after fine-tune (kinematic)")
+        tuned = [i for i in moved if parts[str(i)].get("ppo_iterations", 0) > 0]
+        ax.plot(
+            tuned,
+            [parts[str(i)]["kinematic_success_after"] for i in tuned],
+            "o",
+            ms=3,
+            mfc="none",
+            color="tab:green",
+            label=f"fine-tuned ({len(tuned)})",
+        )
+    seeds = [i for i in idx if "start_from" not in parts[str(i)]]
+    ax.plot(
+        seeds,
+        [parts[str(i)].get("success_rate", np.nan) for i in seeds],
+        "r*",
+        ms=10,
+        label="seed, trained in full",
+    )
+    rho = meta.get("transfer", {}).get("rho", meta.get("rho"))
+    if rho is not None:
+        ax.axhline(float(rho), color="r", lw=0.6, ls="--", label=f"rho {rho}")
+    lo = np.nanmin([*phys, 1.0]) if phys else 0.0
+    ax.set_ylim(max(0.0, min(lo, 0.9) - 0.02), 1.005)
+    ax.set_xlim(-0.5, meta["P"] - 0.5)
+    ax.set_xlabel(f"partition (azimuth sector of {meta['P']})")
+    ax.set_ylabel("success rate within tau")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)

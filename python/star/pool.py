@@ -33,6 +33,8 @@ import hashlib
 import io
 import json
 import os
+import re
+import stat
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -57,8 +59,11 @@ class PoolError(ValueError):
     """A weight pool is missing, inconsistent, corrupted, or made for another robot."""
 
 
-def partition_file(i: int) -> str:
-    return f"partition_{i:04d}.npz"
+def partition_file(i: int, alt: bool = False) -> str:
+    """The file name of partition i: one of two, so that a partition is rewritten under
+    the name not in use and pool.json switches to it last (a kill in between leaves the
+    old pair intact)."""
+    return f"partition_{i:04d}{'.b' if alt else ''}.npz"
 
 
 def check_layers(layers: Sequence[tuple[np.ndarray, np.ndarray]], dof: int, K: int) -> Layers:
@@ -107,6 +112,82 @@ def layers_forward(layers: Layers, obs: np.ndarray) -> np.ndarray:
         if li < len(layers) - 1:
             x = np.tanh(x)
     return x
+
+
+# Far above any actor a budget of this project sizes (a 1 MiB fp32 network is ~1 MB),
+# far below what would exhaust memory: a bigger file is not one we wrote.
+MAX_PARTITION_BYTES = 64 << 20
+MAX_META_BYTES = 64 << 20
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+_PARTITION_NAME = re.compile(r"partition_[0-9]{4,}(\.b)?\.npz")
+
+
+def _read_meta(meta_path: Path) -> dict[str, Any]:
+    """pool.json, checked field by field: one PoolError naming what is wrong."""
+    if meta_path.is_symlink() or not meta_path.is_file():
+        raise PoolError(f"{meta_path.parent} is not a weight pool: {META_FILE} not found")
+    if meta_path.stat().st_size > MAX_META_BYTES:
+        raise PoolError(f"{meta_path} is larger than {MAX_META_BYTES} bytes: not a pool file")
+    try:
+        meta = json.loads(meta_path.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        what = "nested too deeply" if isinstance(exc, RecursionError) else f"not valid JSON: {exc}"
+        raise PoolError(f"{meta_path} is corrupted ({what})") from None
+    if not isinstance(meta, dict) or meta.get("format") != POOL_FORMAT:
+        raise PoolError(f"{meta_path} is not a STAR weight pool (format {POOL_FORMAT!r})")
+    if meta.get("version") != POOL_VERSION:
+        raise PoolError(
+            f"{meta_path}: pool format version {meta.get('version')} is not supported "
+            f"(this STAR reads version {POOL_VERSION})"
+        )
+    for key in ("robot", "dof", "model_sha256", "P", "K", "precision", "partitions"):
+        if key not in meta:
+            raise PoolError(f"{meta_path} lacks the field {key!r}")
+    for key, top in (("P", 2**31 - 1), ("K", 1 << 20), ("dof", 64)):
+        v = meta[key]
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= top:
+            raise PoolError(f"{meta_path}: {key} must be an integer in [1, {top}], got {v!r}")
+    if not isinstance(meta["robot"], str) or meta["precision"] not in ("fp32", "int16"):
+        raise PoolError(f"{meta_path}: robot must be a name and precision fp32 or int16")
+    parts = meta["partitions"]
+    if not isinstance(parts, dict):
+        raise PoolError(f"{meta_path}: partitions must be an object, got {type(parts).__name__}")
+    if len(parts) > meta["P"]:
+        raise PoolError(f"{meta_path} lists {len(parts)} partitions but P is {meta['P']}")
+    for k, e in parts.items():
+        if not (k.isdigit() and str(int(k)) == k and int(k) < meta["P"]):
+            raise PoolError(f"{meta_path}: partition key {k!r} is not an index in [0, P)")
+        names = (partition_file(int(k)), partition_file(int(k), alt=True))
+        if not isinstance(e, dict) or e.get("file") not in names:
+            raise PoolError(
+                f"{meta_path}: partition {k} must name its file {names[0]!r} or {names[1]!r}, "
+                f"got {e.get('file') if isinstance(e, dict) else e!r}"
+            )
+        if not isinstance(e.get("sha256"), str) or not _SHA256.fullmatch(e["sha256"]):
+            raise PoolError(f"{meta_path}: partition {k} has no valid sha256")
+    return meta
+
+
+def _read_partition_file(fpath: Path) -> bytes:
+    """The bytes of a partition file: a regular file in the pool folder itself (no symlink,
+    no device or pipe), at most MAX_PARTITION_BYTES; else PoolError before any read."""
+    try:
+        fd = os.open(
+            fpath, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+        )
+    except FileNotFoundError:
+        raise PoolError(f"partition file {fpath} is missing") from None
+    except OSError as exc:  # ELOOP: a symlink
+        raise PoolError(
+            f"partition file {fpath} cannot be opened as a plain file ({exc})"
+        ) from None
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise PoolError(f"partition file {fpath} is not a regular file")
+        if st.st_size > MAX_PARTITION_BYTES:
+            raise PoolError(f"partition file {fpath} is larger than {MAX_PARTITION_BYTES} bytes")
+        return f.read(MAX_PARTITION_BYTES + 1)
 
 
 class WeightPool:
@@ -182,12 +263,28 @@ class WeightPool:
             arrays[f"b{li}"] = b
         np.savez(buf, **arrays)
         data = buf.getvalue()
-        name = partition_file(i)
+        old = self.meta["partitions"].get(str(i), {}).get("file")
+        name = partition_file(i, alt=old == partition_file(i))
         atomic_write_bytes(self.path / name, data)
         entry = {"file": name, "sha256": hashlib.sha256(data).hexdigest()}
         entry.update(info)
         self.meta["partitions"][str(i)] = entry
-        self.save_meta()
+        self.save_meta()  # the switch: until here pool.json names the old, intact file
+        if old is not None and old != name:
+            (self.path / old).unlink(missing_ok=True)
+
+    def remove_strays(self) -> list[str]:
+        """Delete what a killed writer may have left: temporary files and partition files
+        pool.json does not name. Call it only while holding the pool's folder lock."""
+        named = {e["file"] for e in self.meta["partitions"].values()}
+        gone = []
+        for f in self.path.iterdir():
+            stray_tmp = f.name.startswith(".") and f.name.endswith(".tmp")
+            stray_npz = _PARTITION_NAME.fullmatch(f.name) and f.name not in named
+            if (stray_tmp or stray_npz) and (f.is_file() or f.is_symlink()):
+                f.unlink()
+                gone.append(f.name)
+        return gone
 
     # ---- reading -----------------------------------------------------------------------
     @classmethod
@@ -203,20 +300,7 @@ class WeightPool:
         meta_path = path / META_FILE
         if not meta_path.is_file():
             raise PoolError(f"{path} is not a weight pool: {META_FILE} not found")
-        try:
-            meta = json.loads(meta_path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise PoolError(f"{meta_path} is corrupted (not valid JSON: {exc})") from None
-        if not isinstance(meta, dict) or meta.get("format") != POOL_FORMAT:
-            raise PoolError(f"{meta_path} is not a STAR weight pool (format {POOL_FORMAT!r})")
-        if meta.get("version") != POOL_VERSION:
-            raise PoolError(
-                f"{meta_path}: pool format version {meta.get('version')} is not supported "
-                f"(this STAR reads version {POOL_VERSION})"
-            )
-        for key in ("robot", "dof", "model_sha256", "P", "K", "precision", "partitions"):
-            if key not in meta:
-                raise PoolError(f"{meta_path} lacks the field {key!r}")
+        meta = _read_meta(meta_path)
         if robot is not None:
             name = robot if isinstance(robot, str) else robot.name
             if name != meta["robot"]:
@@ -277,10 +361,7 @@ class WeightPool:
         """Partition i's actor as [(W (out, in) float32, b (out,) float32)] x 5."""
         entry = self.info(i)
         fpath = self.path / entry["file"]
-        try:
-            data = fpath.read_bytes()
-        except FileNotFoundError:
-            raise PoolError(f"partition file {fpath} is missing") from None
+        data = _read_partition_file(fpath)
         if hashlib.sha256(data).hexdigest() != entry["sha256"]:
             raise PoolError(
                 f"partition file {fpath} is corrupted or truncated (sha256 does not match "
@@ -289,8 +370,10 @@ class WeightPool:
         try:
             with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 layers = [(z[f"W{li}"], z[f"b{li}"]) for li in range(N_LAYERS)]
-        except (ValueError, KeyError, OSError) as exc:
-            raise PoolError(f"partition file {fpath} cannot be read: {exc}") from None
+        except Exception as exc:  # zipfile.BadZipFile, ValueError, KeyError, EOFError, ...
+            raise PoolError(
+                f"partition file {fpath} cannot be read ({type(exc).__name__}: {exc})"
+            ) from None
         return check_layers(layers, self.dof, self.K)
 
     def torch_actor(self, i: int) -> torch.nn.Sequential:

@@ -262,6 +262,36 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.centre + self.half_range * self.forward_u(obs)
 
+    def import_layers(self, layers: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
+        """Set the weights so that export_layers() gives `layers` back (a warm start from
+        a deployed actor, e.g. a neighbour's turned one). Inputs this actor's mask holds
+        at zero must have zero weights in `layers`."""
+        lins = [m for m in self.net if isinstance(m, nn.Linear)]
+        if len(layers) != len(lins):
+            raise ValueError(f"expected {len(lins)} layers, got {len(layers)}")
+        mask = self.input_mask.double().numpy()
+        for li, (lin, (W, b)) in enumerate(zip(lins, layers, strict=True)):
+            W = np.asarray(W, dtype=np.float64)
+            b = np.asarray(b, dtype=np.float64)
+            if W.shape != tuple(lin.weight.shape) or b.shape != tuple(lin.bias.shape):
+                raise ValueError(
+                    f"layer {li}: W {W.shape}, b {b.shape} do not fit "
+                    f"{tuple(lin.weight.shape)}, {tuple(lin.bias.shape)}"
+                )
+            if li == 0:
+                if np.any(W[:, mask == 0.0] != 0.0):
+                    raise ValueError("the actor reads inputs this actor's mask holds at zero")
+                mean = self.norm.mean.double().numpy()
+                b = b + W @ mean
+                W = W * self.norm.std.double().numpy()[None, :]
+            if li == len(lins) - 1:
+                half = self.half_range.double().numpy()
+                W = W / half[:, None]
+                b = (b - self.centre.double().numpy()) / half
+            with torch.no_grad():
+                lin.weight.copy_(torch.from_numpy(W))
+                lin.bias.copy_(torch.from_numpy(b))
+
     def export_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The deployable actor: 5 (W (out, in), b) float32 pairs on raw observations.
 
@@ -369,6 +399,17 @@ def rollout_checks(
         p = env._fk(q)
         d = (p - tar).norm(dim=-1)
     return list(d.split(len(targets)))
+
+
+def held_out_tasks(env: TorchReachEnv, n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The (start q, target) pairs of the per-iteration held-out check (rad, metres):
+    a draw of env's partition seeded apart from the training targets."""
+    from star.task_space import sample_targets
+
+    rng = np.random.default_rng([seed, 424242])
+    xyz, _ = sample_targets(env.robot, env.P, env.partition, n, rng)
+    starts = torch.as_tensor(env.sample_starts(n, rng), dtype=torch.float32)
+    return starts, torch.as_tensor(xyz, dtype=torch.float32)
 
 
 def one_shot_check(
@@ -525,6 +566,32 @@ LOG_FIELDS = [
 ]
 
 
+CHECKPOINT_KEYS = ("actor", "critic", "optimizer", "iteration", "seconds", "history", "K")
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """A run's checkpoint.pt, loaded with torch's weights-only unpickler (tensors, plain
+    containers and numbers; no other object is ever built, so a shared run folder cannot
+    carry code that runs on resume). Anything else is a ValueError saying so."""
+    import pickle
+
+    try:
+        ck = torch.load(path, weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(
+            f"{path} is not a STAR training checkpoint that can be loaded safely "
+            f"({first[:200]}); move it away to start the run afresh"
+        ) from None
+    if not isinstance(ck, dict) or any(k not in ck for k in CHECKPOINT_KEYS):
+        raise ValueError(
+            f"{path} is not a STAR training checkpoint (it lacks "
+            f"{[k for k in CHECKPOINT_KEYS if not isinstance(ck, dict) or k not in ck]}); "
+            "move it away to start the run afresh"
+        )
+    return ck
+
+
 def train_ppo(
     env: TorchReachEnv,
     K: int,
@@ -556,7 +623,6 @@ def train_ppo(
             "needs actor_inputs 'all', no hard_task_share, no std_feedback and group_size 1"
         )
     torch.manual_seed(seed)
-    eval_rng = np.random.default_rng([seed, 424242])
     if relative:  # the actor's range is the joint change per step
         lo, hi = np.full(env.dof, -env.max_step), np.full(env.dof, env.max_step)
     else:
@@ -594,12 +660,16 @@ def train_ppo(
     # foreach: one fused call per step instead of a Python loop over parameters (the CPU
     # default); the same numbers, bit for bit
     opt = torch.optim.Adam(groups, lr=cfg.learning_rate, eps=1e-5, foreach=True)
-    # Held-out check: targets from a differently seeded draw of the partition.
-    from star.task_space import sample_targets
-
-    ev_xyz, _ = sample_targets(env.robot, env.P, env.partition, cfg.eval_targets, eval_rng)
-    ev_tar = torch.as_tensor(ev_xyz, dtype=torch.float32)
-    ev_start = torch.as_tensor(env.sample_starts(cfg.eval_targets, eval_rng), dtype=torch.float32)
+    ev_start, ev_tar = held_out_tasks(env, cfg.eval_targets, seed)
+    if init_actor is not None and cfg.keep_best:
+        # a warm start competes too, so fine-tuning never returns a worse actor than it got
+        d0 = (rollout_checks if relative else one_shot_checks)([actor], env, ev_start, ev_tar)[0]
+        best = {
+            "success": float((d0 <= env.cfg.tau).float().mean()),
+            "median": float(d0.median()),
+            "iteration": 0,
+            "state": copy.deepcopy(actor.state_dict()),
+        }
 
     start_it, seconds_before, history = 0, 0.0, []
     sens: torch.Tensor | None = None  # joint_sensitivity, for std_joint_ratio
@@ -608,7 +678,7 @@ def train_ppo(
     if run_dir:
         Path(run_dir).mkdir(parents=True, exist_ok=True)
     if ckpt_path is not None and ckpt_path.is_file():
-        ck = torch.load(ckpt_path, weights_only=False)
+        ck = load_checkpoint(ckpt_path)
         try:
             actor.load_state_dict(ck["actor"])
             critic.load_state_dict(ck["critic"])
@@ -625,7 +695,7 @@ def train_ppo(
         best = ck.get("best", best)
         sens = ck.get("sensitivity")
         if ck.get("bank_priority") is not None:
-            env.bank.set_priority(ck["bank_priority"], cfg.hard_task_share)
+            env.bank.set_priority(ck["bank_priority"].numpy(), cfg.hard_task_share)
         torch.set_rng_state(ck["torch_rng"])
         env.rng.bit_generator.state = ck["env_rng"]
         env.q, env.p, env.tar, env.t = (ck["env_state"][k] for k in ("q", "p", "tar", "t"))
@@ -671,7 +741,9 @@ def train_ppo(
                 "ema": None if ema is None else ema.state_dict(),
                 "best": best,
                 "sensitivity": sens,
-                "bank_priority": env.bank.priority,
+                "bank_priority": None
+                if env.bank.priority is None
+                else torch.from_numpy(env.bank.priority),
                 "config": cfg.to_dict(),
                 "K": K,
                 "seed": seed,

@@ -29,7 +29,7 @@ import os
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -37,10 +37,11 @@ from typing import Any
 import numpy as np
 
 from star.envs import ReachConfig
-from star.files import atomic_write_json
+from star.files import FolderBusyError, atomic_write_json, folder_lock
 from star.fk_trainer import FKConfig
 from star.pool import PoolError, WeightPool, check_layers
 from star.ppo import PPOConfig
+from star.transfer import wave_parents
 
 TRAINERS = ("ppo", "fk", "fk+ppo")
 
@@ -123,7 +124,6 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
     import torch
 
     from star.envs import TorchReachEnv
-    from star.evaluate import evaluate_actor
     from star.robots import load_robot
 
     torch.set_num_threads(spec.threads)
@@ -163,8 +163,12 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
             fk_actor = fk_res.actor
             # The FK actor reads every input and is already precise: keep all inputs and
             # start the exploration small (std e^-5 of the half range, about 0.02 rad).
+            # (hard-task draws need a target-only actor, so they are off here)
             ppo_cfg = replace(
-                spec.ppo, actor_inputs="all", init_log_std=min(spec.ppo.init_log_std, -5.0)
+                spec.ppo,
+                actor_inputs="all",
+                init_log_std=min(spec.ppo.init_log_std, -5.0),
+                hard_task_share=0.0,
             )
 
             def warm(actor: Any) -> None:
@@ -177,7 +181,22 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
         extra["ppo_iterations"] = res.iterations
         extra["ppo_seconds"] = res.seconds
         extra["ppo_kinematic_success"] = res.success
-    train_s = time.monotonic() - t0
+    extra["trainer"] = spec.trainer
+    return _measured(spec, robot, P, i, layers, time.monotonic() - t0, extra)
+
+
+def _measured(
+    spec: TrainSpec,
+    robot: Any,
+    P: int,
+    i: int,
+    layers: Any,
+    train_s: float,
+    extra: dict[str, Any],
+) -> dict[str, Any]:
+    """A trained partition's result: its layers and its success in MuJoCo physics."""
+    from star.evaluate import evaluate_actor
+
     ev = evaluate_actor(
         robot,
         layers,
@@ -199,6 +218,105 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
         "eval_targets": spec.eval_targets,
         **extra,
     }
+
+
+def transfer_partition(
+    spec: TrainSpec,
+    P: int,
+    i: int,
+    sources: dict[int, Any],
+    rho: float,
+    max_seconds: float,
+    run_dir: str | None,
+) -> dict[str, Any]:
+    """Partition i from its trained neighbours' actors (`sources`: partition -> layers),
+    turned into sector i (star.transfer): every (neighbour, joint-1 shift) is checked on
+    PPO's held-out targets of sector i, the best kept; if it is below rho, PPO fine-tunes
+    it for at most max_seconds (stopping at rho). Below rho means below by more than
+    twice the check's standard error, so noise alone does not start a fine-tune. Then
+    measured in physics like any partition. Runs in a worker process too, so it takes
+    and returns plain data."""
+    import torch
+
+    from star.envs import TorchReachEnv
+    from star.pool import layers_to_torch
+    from star.ppo import held_out_tasks, one_shot_checks, train_ppo
+    from star.robots import load_robot
+    from star.transfer import joint_shifts, turn_actor
+
+    torch.set_num_threads(spec.threads)
+    robot = load_robot(spec.robot)
+    t0 = time.monotonic()
+    cfg = spec.ppo
+    env = TorchReachEnv(
+        robot,
+        P,
+        i,
+        cfg.num_envs,
+        spec.reach,
+        seed=spec.seed,
+        bank_size=spec.bank_size,
+        group=cfg.group_size,
+    )
+    starts, targets = held_out_tasks(env, cfg.eval_targets, spec.seed)
+    cands = [
+        (j, beta, turn_actor(robot, layers, j, i, P, beta))
+        for j, layers in sorted(sources.items())
+        for beta in joint_shifts(robot, j, i, P)
+    ]
+    dists = one_shot_checks([layers_to_torch(c[2]) for c in cands], env, starts, targets)
+    scores = [(float((d <= spec.reach.tau).float().mean()), -float(d.median())) for d in dists]
+    k = max(range(len(cands)), key=lambda c: scores[c])
+    src, beta, layers = cands[k]
+    extra: dict[str, Any] = {
+        "start_from": {"partition": src, "joint1_shift_rad": beta},
+        "candidates": [
+            {"partition": j, "joint1_shift_rad": b, "kinematic_success": sc[0]}
+            for (j, b, _), sc in zip(cands, scores, strict=True)
+        ],
+        "kinematic_success_before": scores[k][0],
+        "ppo_iterations": 0,
+        "trainer": "turned",
+    }
+    # The check has n targets, so a partition as good as rho reads rho +- its standard
+    # error; fine-tune only one that is below rho by more than twice that.
+    n = len(targets)
+    extra["fine_tune_below"] = rho - 2.0 * math.sqrt(rho * (1.0 - rho) / n)
+    if scores[k][0] < extra["fine_tune_below"] and max_seconds > 0:
+        # reads p_tar only (the default trainer's actors): keep it so; else read all inputs
+        target_only = not np.any(np.asarray(layers[0][0])[:, : robot.dof + 3] != 0) and not (
+            np.any(np.asarray(layers[0][0])[:, -1] != 0)
+        )
+        ft = replace(
+            cfg,
+            init_log_std=WARM_LOG_STD,
+            max_seconds=max_seconds,
+            stop_success=rho,
+            keep_best=True,
+            actor_inputs="target" if target_only else "all",
+            hard_task_share=cfg.hard_task_share if target_only else 0.0,
+        )
+        res = train_ppo(
+            env,
+            spec.K,
+            ft,
+            seed=spec.seed,
+            run_dir=_sub(run_dir, "ppo"),
+            init_actor=lambda actor: actor.import_layers(layers),
+            progress=False,
+        )
+        layers = res.layers
+        extra.update(ppo_iterations=res.iterations, ppo_seconds=res.seconds, trainer="turned+ppo")
+        extra["kinematic_success_after"] = res.success
+    else:
+        extra["kinematic_success_after"] = scores[k][0]
+    return _measured(spec, robot, P, i, layers, time.monotonic() - t0, extra)
+
+
+# Initial log-std (normalised action units) of a fine-tuned warm start: about where the
+# steered std of a converged seed partition ends (e^-5.5 = 0.004 of the half range), so
+# that the first updates do not explore far from an actor that already works.
+WARM_LOG_STD = -5.5
 
 
 def _sub(run_dir: str | None, name: str) -> str | None:
@@ -362,13 +480,55 @@ def train_pool(
     bounds_files: list[str] | None = None,
     command: str | None = None,
     only: list[int] | None = None,
+    transfer: TransferSpec | None = None,
 ) -> WeightPool:
-    """Algorithm 1 end to end; P given skips the search. Resumes whatever `out` holds."""
-    from star.robots import load_robot
-    from star.task_space import fit_task_space
+    """Algorithm 1 end to end; P given skips the search. Resumes whatever `out` holds.
+
+    transfer: train the partitions by transfer between sectors (TransferSpec); None
+    trains every partition from scratch.
+    """
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        with folder_lock(out, "weight pool"):
+            return _train_pool_locked(
+                spec,
+                budget,
+                precision,
+                out,
+                P,
+                rho,
+                workers,
+                start_P,
+                max_P,
+                bounds_files,
+                command,
+                only,
+                transfer,
+            )
+    except FolderBusyError as exc:
+        raise PoolError(str(exc)) from None
+
+
+def _train_pool_locked(
+    spec: TrainSpec,
+    budget: int,
+    precision: str,
+    out: Path,
+    P: int | None,
+    rho: float,
+    workers: int,
+    start_P: int,
+    max_P: int,
+    bounds_files: list[str] | None,
+    command: str | None,
+    only: list[int] | None,
+    transfer: TransferSpec | None,
+) -> WeightPool:
+    from star.robots import load_robot
+    from star.task_space import fit_task_space
+
     robot = load_robot(spec.robot)
     search_rec = None
     if P is None:
@@ -376,6 +536,7 @@ def train_pool(
     pool_dir = out
     if (pool_dir / "pool.json").is_file():
         pool = WeightPool.load(pool_dir, robot)
+        pool.remove_strays()
         want = {
             "P": P,
             "K": spec.K,
@@ -389,6 +550,12 @@ def train_pool(
             raise PoolError(
                 f"{pool_dir} holds a pool made with {have}, this command asks for {want}; "
                 "use another --out or the same options"
+            )
+        rec = pool.meta.get("transfer")
+        if transfer is not None and rec is not None and rec.get("requested") != transfer.to_dict():
+            raise PoolError(
+                f"{pool_dir} was trained by transfer with {rec.get('requested')}, this command "
+                f"asks for {transfer.to_dict()}; use the same --seeds and --fine-tune-seconds"
             )
         # A pool continued by another command (say, without --only) records it, so its
         # metadata says how every partition was made.
@@ -430,40 +597,54 @@ def train_pool(
     wanted = range(P) if only is None else sorted(set(only))
     if any(not 0 <= i < P for i in wanted):
         raise ValueError(f"--only partitions must be in [0, {P}), got {only}")
-    todo = [i for i in wanted if i not in set(pool.finished())]
     t0 = time.monotonic()
 
     def store(res: dict[str, Any]) -> None:
         i = res.pop("partition")
         pool.write_partition(i, res.pop("layers"), **res)
         done = len(pool.finished())
+        how = ""
+        if "start_from" in res:
+            how = (
+                f" (from partition {res['start_from']['partition']}: kinematic "
+                f"{res['kinematic_success_before']:.3f} -> {res['kinematic_success_after']:.3f}, "
+                f"{res['ppo_iterations']} PPO iterations)"
+            )
         print(
             f"star train: partition {i} stored ({done}/{P}), success "
-            f"{res['success_rate']:.3f}, {res['train_seconds']:.0f}s",
+            f"{res['success_rate']:.3f}, {res['train_seconds']:.0f}s{how}",
             file=sys.stderr,
         )
 
     run_root = out / "train"
-    if workers <= 1:
-        for i in todo:
-            store(train_partition(spec, P, i, str(run_root / f"partition_{i:04d}")))
-    else:
-        import multiprocessing as mp
 
-        spec_w = replace(spec, threads=1)
-        with ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=mp.get_context("spawn"),
-            initializer=_die_with_parent,
-            initargs=(os.getpid(),),
-        ) as ex:
-            futs = [
-                ex.submit(train_partition, spec_w, P, i, str(run_root / f"partition_{i:04d}"))
-                for i in todo
-            ]
-            for f in as_completed(futs):
-                store(f.result())
-    pool.meta["train_wall_seconds_this_run"] = time.monotonic() - t0
+    def train_job(i: int) -> tuple[Any, tuple]:
+        seed_spec = spec
+        if transfer is not None and transfer.seed_trainer:
+            seed_spec = replace(spec, trainer=transfer.seed_trainer)
+        return train_partition, (seed_spec, P, i, str(run_root / f"partition_{i:04d}"))
+
+    if transfer is None or P == 1:
+        jobs = {i: ([], train_job) for i in wanted}
+    else:
+        if "transfer" not in pool.meta:
+            pool.meta["transfer"] = {"requested": transfer.to_dict(), "seeds": None}
+            pool.save_meta()
+        pool.meta["transfer"]["rho"] = rho  # the bar this run fine-tunes to
+        seeds = _resolve_seeds(pool, spec, P, rho, transfer, wanted, train_job, workers, store)
+        parents = wave_parents(P, seeds)
+
+        def transfer_job(i: int) -> tuple[Any, tuple]:
+            sources = {j: pool.actor(j) for j in parents[i]}
+            run = str(run_root / f"partition_{i:04d}")
+            return transfer_partition, (spec, P, i, sources, rho, transfer.fine_tune_seconds, run)
+
+        jobs = {i: (parents.get(i, []), train_job if i in seeds else transfer_job) for i in wanted}
+    _run_jobs(pool, jobs, spec, workers, store)
+    runs = pool.meta.setdefault("train_wall_seconds_runs", [])
+    runs.append(time.monotonic() - t0)
+    pool.meta["train_wall_seconds_this_run"] = runs[-1]
+    pool.meta["train_wall_seconds_total"] = sum(runs)
     pool.meta["training_seconds_total"] = sum(
         float(e.get("train_seconds", 0.0)) for e in pool.meta["partitions"].values()
     )
@@ -471,12 +652,125 @@ def train_pool(
     return pool
 
 
+@dataclass
+class TransferSpec:
+    """Pool training by transfer: seed partitions trained in full, every other one started
+    from its neighbours' turned actors (star.transfer) and fine-tuned only below rho."""
+
+    seeds: list[int] | None = None  # None: partition 0, plus the sector it serves worst
+    fine_tune_seconds: float = 120.0
+    # trainer of the seeds not yet trained (None: the pool's); recorded per partition
+    seed_trainer: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        seeds = "auto" if self.seeds is None else sorted(set(self.seeds))
+        return {"seeds": seeds, "fine_tune_seconds": self.fine_tune_seconds}
+
+
+def _resolve_seeds(
+    pool: WeightPool,
+    spec: TrainSpec,
+    P: int,
+    rho: float,
+    transfer: TransferSpec,
+    wanted: Any,
+    train_job: Any,
+    workers: int,
+    store: Any,
+) -> list[int]:
+    """The seed partitions of a transfer run, recorded in pool.json (a resumed run keeps
+    them). "auto": partition 0 is trained first; the second seed is the sector where its
+    turned actor scores worst, when that is below rho (the arm needs another
+    configuration there, which a fine-tune from a turned neighbour rarely finds)."""
+    from star.robots import load_robot
+    from star.transfer import turned_scores
+
+    rec = pool.meta.get("transfer", {})
+    if rec.get("seeds") is not None:
+        return list(rec["seeds"])
+    if transfer.seeds is not None:
+        seeds = sorted(set(transfer.seeds))
+        if any(not 0 <= s < P for s in seeds):
+            raise ValueError(f"--seeds must be in [0, {P}), got {transfer.seeds}")
+    else:
+        if 0 not in pool.finished():
+            if 0 not in wanted:
+                raise ValueError(
+                    "transfer starts from partition 0: train it first (--only 0) or "
+                    "train without transfer (--no-transfer)"
+                )
+            _run_jobs(pool, {0: ([], train_job)}, spec, workers, store)
+        scores = turned_scores(load_robot(spec.robot), pool.actor(0), 0, P, tau=spec.reach.tau)
+        worst = int(np.argmin(scores))
+        seeds = [0] + ([worst] if scores[worst] < rho and worst != 0 else [])
+        rec["turned_seed0_kinematic_success"] = [round(float(x), 4) for x in scores]
+        print(
+            f"star train: partition 0 turned into every sector scores {scores.min():.3f}-"
+            f"{scores.max():.3f} (kinematic); seeds {seeds}",
+            file=sys.stderr,
+        )
+    rec["seeds"] = seeds
+    pool.meta["transfer"] = rec
+    pool.save_meta()
+    return seeds
+
+
+def _run_jobs(
+    pool: WeightPool,
+    jobs: dict[int, tuple[list[int], Any]],
+    spec: TrainSpec,
+    workers: int,
+    store: Any,
+) -> None:
+    """Run every job whose partition is not stored yet, each once its dependencies are
+    stored (in this process, or in `workers` processes with one torch thread each)."""
+    pending = {i: job for i, job in jobs.items() if i not in set(pool.finished())}
+    for i, (deps, _) in pending.items():
+        missing = [d for d in deps if d not in pending and d not in set(pool.finished())]
+        if missing:
+            raise ValueError(
+                f"partition {i} starts from partition(s) {missing}, which are neither trained "
+                "nor asked for: add them to --only"
+            )
+
+    def ready() -> list[int]:
+        done = set(pool.finished())
+        return sorted(i for i, (deps, _) in pending.items() if all(d in done for d in deps))
+
+    if workers <= 1:
+        while pending:
+            i = ready()[0]
+            fn, args = pending.pop(i)[1](i)
+            store(fn(*args))
+        return
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    with ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=mp.get_context("spawn"),
+        initializer=_die_with_parent,
+        initargs=(os.getpid(),),
+    ) as ex:
+        running: set[Any] = set()
+        while pending or running:
+            for i in ready():
+                fn, args = pending.pop(i)[1](i)
+                args = (replace(args[0], threads=1), *args[1:])  # spec first: one thread each
+                running.add(ex.submit(fn, *args))
+            finished, running = wait(running, return_when=FIRST_COMPLETED)
+            for f in finished:
+                store(f.result())
+
+
 __all__ = [
     "TRAINERS",
     "TrainSpec",
+    "TransferSpec",
     "next_candidate",
     "prior_bounds",
     "run_search",
     "train_partition",
     "train_pool",
+    "transfer_partition",
 ]

@@ -13,6 +13,10 @@ import math
 import shlex
 import sys
 
+# Far beyond any useful split (the paper's largest is 512) and small enough that a
+# pool's bookkeeping stays in memory.
+MAX_PARTITIONS = 1 << 16
+
 
 def add_train_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -64,6 +68,40 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--bank-size", type=int, default=200_000, help="training targets drawn per partition"
+    )
+    x = p.add_argument_group(
+        "transfer between partitions (sectors are turns of each other about joint 1)"
+    )
+    x.add_argument(
+        "--transfer",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="train seed partitions in full, start every other one from its trained "
+        "neighbours' turned actors and fine-tune it by PPO only while it is below --rho "
+        "(default; --no-transfer trains every partition from scratch)",
+    )
+    x.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="I",
+        help="seed partitions trained in full (default: 0, plus the sector where partition "
+        "0's turned actor scores worst if it is below --rho)",
+    )
+    x.add_argument(
+        "--seed-trainer",
+        choices=["ppo", "fk", "fk+ppo"],
+        default=None,
+        help="trainer of the seed partitions (default: --trainer); fk+ppo warms PPO up "
+        "with the FK trainer, which finds the arm's other configuration at the joint-1 "
+        "wrap far sooner",
+    )
+    x.add_argument(
+        "--fine-tune-seconds",
+        type=float,
+        default=120.0,
+        help="at most this long fine-tuning a transferred partition (0 = none)",
     )
     t = p.add_argument_group("training length (per partition; first limit reached stops)")
     t.add_argument("--max-seconds", type=float, default=600.0)
@@ -164,6 +202,13 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-inferences", type=int, default=15)
     p.add_argument("--tau", type=float, default=0.005, help="metres")
     p.add_argument("--seed", type=int, default=2024)
+    p.add_argument(
+        "--precision",
+        choices=["fp32", "int16"],
+        default="fp32",
+        help="deploy the actors as float, or quantised to int16 and run by the fixed-point "
+        "core (calibrated as the runtime calibrates them)",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_eval)
 
@@ -177,6 +222,11 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
 
     budget = parse_budget(args.budget)
     K = args.hidden or max_hidden_width(budget, robot_dof, args.precision)
+    if K > _TRAIN_RANGES["hidden"][1]:
+        raise ValueError(
+            f"--budget {args.budget}: sizes the actor to K = {K} hidden units, beyond the "
+            f"{_TRAIN_RANGES['hidden'][1]} this trainer supports; give a smaller budget"
+        )
     reach: ReachConfig = default_reach_config(args.tau)
     ppo: PPOConfig = default_ppo_config()
     for attr, val in (
@@ -238,11 +288,51 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
     return spec, budget
 
 
+# flag: (lowest, highest, lowest allowed itself?); None means unbounded on that side
+_TRAIN_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
+    "partitions": (1, MAX_PARTITIONS, True),
+    "rho": (0.0, 1.0, False),
+    "tau": (0.0, None, False),
+    "workers": (1, 256, True),
+    "threads": (1, 1024, True),
+    "hidden": (1, 1 << 16, True),
+    "eval_targets": (1, None, True),
+    "bank_size": (1, None, True),
+    "max_seconds": (0.0, None, False),
+    "max_iterations": (1, None, True),
+    "fk_steps": (1, None, True),
+    "fine_tune_seconds": (0.0, None, True),
+    "search_start": (1, MAX_PARTITIONS, True),
+    "max_partitions": (1, MAX_PARTITIONS, True),
+}
+
+
+def check_ranges(args: argparse.Namespace, ranges: dict) -> None:
+    """ValueError naming the first flag outside its range (NaN and inf included), before
+    anything is written."""
+    for name, (lo, hi, closed) in ranges.items():
+        v = getattr(args, name, None)
+        if v is None:
+            continue
+        flag = "--" + name.replace("_", "-")
+        bad = not math.isfinite(v) or (lo is not None and (v < lo or (v == lo and not closed)))
+        bad = bad or (hi is not None and v > hi)
+        if bad:
+            low = "" if lo is None else f"{'>=' if closed else '>'} {lo:g}"
+            high = "" if hi is None else f"<= {hi:g}"
+            raise ValueError(f"{flag} {v!r}: must be {' and '.join(x for x in (low, high) if x)}")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
+    check_ranges(args, _TRAIN_RANGES)
+    for i in args.seeds or []:
+        if args.partitions is not None and not 0 <= i < args.partitions:
+            raise ValueError(f"--seeds {i}: must be a partition in [0, {args.partitions})")
+
     from star.robots import load_robot
-    from star.search import train_pool
+    from star.search import TransferSpec, train_pool
     from star.sizing import actor_bytes
 
     torch.set_num_threads(args.threads)
@@ -271,6 +361,9 @@ def cmd_train(args: argparse.Namespace) -> int:
             max_P=args.max_partitions,
             bounds_files=args.bounds,
             only=args.only,
+            transfer=TransferSpec(args.seeds, args.fine_tune_seconds, args.seed_trainer)
+            if args.transfer
+            else None,
             command="star " + shlex.join(sys.argv[1:])
             if sys.argv and sys.argv[0].endswith("star")
             else shlex.join(sys.argv),
@@ -291,8 +384,10 @@ def cmd_train(args: argparse.Namespace) -> int:
                 "P": pool.P,
                 "K": pool.K,
                 "partitions_done": len(rates),
-                "min_success": min(rates) if rates else math.nan,
-                "mean_success": sum(rates) / len(rates) if rates else math.nan,
+                "min_success": min(rates) if rates else None,
+                "mean_success": sum(rates) / len(rates) if rates else None,
+                "wall_seconds_this_run": round(pool.meta["train_wall_seconds_this_run"], 1),
+                "wall_seconds_total": round(pool.meta["train_wall_seconds_total"], 1),
             }
         )
     )
@@ -304,10 +399,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from star.pool import WeightPool
     from star.robots import load_robot
 
+    check_ranges(
+        args,
+        {"targets": (1, None, True), "max_inferences": (1, 1000, True), "tau": (0, None, False)},
+    )
+
     pool = WeightPool.load(args.pool, args.robot)
     robot = load_robot(pool.robot_name)
     res = evaluate_pool(
-        pool, robot, args.partition, args.targets, args.max_inferences, args.tau, args.seed
+        pool,
+        robot,
+        args.partition,
+        args.targets,
+        args.max_inferences,
+        args.tau,
+        args.seed,
+        precision=args.precision,
     )
     if args.json:
         print(json.dumps(res, indent=2))
@@ -315,7 +422,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         where = "whole task space" if args.partition is None else f"partition {args.partition}"
         print(
             f"{robot.name} pool {args.pool} (P={pool.P}, K={pool.K}), {where}, "
-            f"{res['targets']} tasks in MuJoCo physics, tau = {1000 * args.tau:g} mm"
+            f"{res['targets']} tasks in MuJoCo physics, tau = {1000 * args.tau:g} mm, "
+            f"{args.precision}"
         )
         print(f"  success one-shot            {res['success_one_shot']:.4f}")
         print(f"  success within {args.max_inferences:>2} inferences {res['success']:.4f}")
