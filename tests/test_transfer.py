@@ -183,9 +183,10 @@ def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
     assert meta["transfer"]["seeds"] == [0]
     assert meta["transfer"]["requested"] == {"seeds": [0], "fine_tune_seconds": 1.0}
     assert "start_from" not in meta["partitions"]["0"]  # the seed is trained in full
-    for i, parent in ((1, 0), (3, 0), (2, 1)):
+    for i, starts in ((1, {0}), (3, {0}), (2, {0, 1, 3})):  # wave neighbours and the seed
         e = meta["partitions"][str(i)]
-        assert e["start_from"]["partition"] == parent
+        assert e["start_from"]["partition"] in starts
+        assert {c["partition"] for c in e["candidates"]} == starts
         assert 0.0 <= e["kinematic_success_before"] <= 1.0
         assert e["kinematic_success_after"] >= e["kinematic_success_before"]
         assert len(e["candidates"]) >= 1

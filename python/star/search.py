@@ -229,7 +229,8 @@ def transfer_partition(
     max_seconds: float,
     run_dir: str | None,
 ) -> dict[str, Any]:
-    """Partition i from its trained neighbours' actors (`sources`: partition -> layers),
+    """Partition i from trained partitions' actors (`sources`: partition -> layers; its
+    wave neighbours and the seeds),
     turned into sector i (star.transfer): every (neighbour, joint-1 shift) is checked on
     PPO's held-out targets of sector i, the best kept; if it is below rho, PPO fine-tunes
     it for at most max_seconds (stopping at rho). Below rho means below by more than
@@ -632,14 +633,17 @@ def _train_pool_locked(
             pool.save_meta()
         pool.meta["transfer"]["rho"] = rho  # the bar this run fine-tunes to
         seeds = _resolve_seeds(pool, spec, P, rho, transfer, wanted, train_job, workers, store)
-        parents = wave_parents(P, seeds)
+        # A partition starts from the best of its wave neighbours and of every seed turned
+        # into its sector: a seed trained elsewhere may carry over better than the
+        # neighbours' (itself a seed turned, where they were not fine-tuned).
+        starts = {i: sorted(set(ps) | set(seeds)) for i, ps in wave_parents(P, seeds).items()}
 
         def transfer_job(i: int) -> tuple[Any, tuple]:
-            sources = {j: pool.actor(j) for j in parents[i]}
+            sources = {j: pool.actor(j) for j in starts[i]}
             run = str(run_root / f"partition_{i:04d}")
             return transfer_partition, (spec, P, i, sources, rho, transfer.fine_tune_seconds, run)
 
-        jobs = {i: (parents.get(i, []), train_job if i in seeds else transfer_job) for i in wanted}
+        jobs = {i: (starts.get(i, []), train_job if i in seeds else transfer_job) for i in wanted}
     _run_jobs(pool, jobs, spec, workers, store)
     runs = pool.meta.setdefault("train_wall_seconds_runs", [])
     runs.append(time.monotonic() - t0)
