@@ -193,3 +193,18 @@ def test_memory_rich_slot_prefers_the_ppo_trained_network(tmp_path):
     fk = bench.load_inputs("drv90l", [], str(tmp_path), relative="fk")
     assert fk.baselines["memrich"][1]["kind"] == "memrich"
     assert any("drv90l-abs-p0of32 not found" in n for n in inp.notes)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--spec", "no-such-spec"], "unknown hardware spec 'no-such-spec'"),
+        (["--robot", "nosuch"], "unknown robot 'nosuch'"),
+    ],
+)
+def test_bench_bad_input_is_one_line(tmp_path, capsys, args, message):
+    from star.bench import main as bench_main
+
+    assert bench_main([*args, "--quick", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err

@@ -917,7 +917,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of `star-bench`; a bad spec, robot or pool is one line, exit status 2."""
+    try:
+        return _main(argv)
+    except (ValueError, FileNotFoundError) as exc:  # SpecError and PoolError are ValueErrors
+        print(f"star-bench: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    from star.robots import ROBOT_NAMES
+
+    unknown = [r for r in args.robot if r not in ROBOT_NAMES]
+    if unknown:
+        raise ValueError(f"unknown robot {unknown[0]!r}; known robots: {', '.join(ROBOT_NAMES)}")
     if args.quick:
         args.tasks = min(args.tasks, 3)
         args.heuristic_p = [8, 512]
