@@ -93,8 +93,10 @@ def test_core_entry_points_survive_random_input(tmp_path):
     script = tmp_path / "fuzz.py"
     script.write_text(FUZZ)
     for seed in (0, 1):
+        # the interpreter's own flags (-S under cpp/run_sanitized_python.sh) carry over
+        flags = subprocess._args_from_interpreter_flags()
         res = subprocess.run(
-            [sys.executable, str(script), str(seed), "4"],
+            [sys.executable, *flags, str(script), str(seed), "4"],
             capture_output=True,
             text=True,
             timeout=120,
