@@ -23,8 +23,13 @@ different model file, or a partition file that is missing, truncated or
 altered, is an error (PoolError) that says what is wrong.
 
 Only the process that owns the pool writes it (the partition search's parent
-process); every write is a temp file + os.replace, so a killed run leaves
-either the old or the new file, never half a file.
+process, holding star.files.folder_lock on the folder); every write is a temp
+file + os.replace, so a killed run leaves either the old or the new file, never
+half a file. A partition is rewritten under the other of its two names
+(partition_IIII.npz / partition_IIII.b.npz) and pool.json switches to it last,
+so the pair stays consistent through a kill. Loading checks every field and
+opens only regular files of the folder named as above (docs/training.md, "Weight
+pool").
 """
 
 from __future__ import annotations

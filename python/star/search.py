@@ -116,6 +116,22 @@ def default_ppo_config() -> PPOConfig:
     )
 
 
+def ppo_env(spec: TrainSpec, robot: Any, P: int, i: int) -> Any:
+    """The kinematic environment PPO trains partition i of P in (spec's tasks and groups)."""
+    from star.envs import TorchReachEnv
+
+    return TorchReachEnv(
+        robot,
+        P,
+        i,
+        spec.ppo.num_envs,
+        spec.reach,
+        seed=spec.seed,
+        bank_size=spec.bank_size,
+        group=spec.ppo.group_size,
+    )
+
+
 def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dict[str, Any]:
     """Train partition i of P and evaluate it in physics. Returns layers + measurements.
 
@@ -147,16 +163,7 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
     if spec.trainer in ("ppo", "fk+ppo"):
         from star.ppo import train_ppo
 
-        env = TorchReachEnv(
-            robot,
-            P,
-            i,
-            spec.ppo.num_envs,
-            spec.reach,
-            seed=spec.seed,
-            bank_size=spec.bank_size,
-            group=spec.ppo.group_size,
-        )
+        env = ppo_env(spec, robot, P, i)
         warm = None
         ppo_cfg = spec.ppo
         if spec.trainer == "fk+ppo":
@@ -239,7 +246,6 @@ def transfer_partition(
     and returns plain data."""
     import torch
 
-    from star.envs import TorchReachEnv
     from star.pool import layers_to_torch
     from star.ppo import held_out_tasks, one_shot_checks, train_ppo
     from star.robots import load_robot
@@ -249,16 +255,7 @@ def transfer_partition(
     robot = load_robot(spec.robot)
     t0 = time.monotonic()
     cfg = spec.ppo
-    env = TorchReachEnv(
-        robot,
-        P,
-        i,
-        cfg.num_envs,
-        spec.reach,
-        seed=spec.seed,
-        bank_size=spec.bank_size,
-        group=cfg.group_size,
-    )
+    env = ppo_env(spec, robot, P, i)
     starts, targets = held_out_tasks(env, cfg.eval_targets, spec.seed)
     cands = [
         (j, beta, turn_actor(robot, layers, j, i, P, beta))
