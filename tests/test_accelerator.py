@@ -83,6 +83,11 @@ def write_spec(tmp_path, mutate):
         (lambda d: d["spec"].update(supports_fp32=1), "'supports_fp32' must be true or false"),
         (lambda d: d["spec"].update(static_power_mw="0"), "'static_power_mw' must be a number"),
         (lambda d: d["spec"].update(parallel_macs=True), "'parallel_macs' must be a number"),
+        # each field is fine, their product (what the cost model divides by) wraps to 0
+        (
+            lambda d: d["spec"].update(spi_bits_per_transfer=2**32, spi_lanes=2**32),
+            "x spi_lanes must be at most 2^53",
+        ),
         (lambda d: d["sources"].pop("sram_bytes"), "'sram_bytes' has no source"),
         (lambda d: d["sources"].update(foo="x"), "unknown field(s) ['foo']"),
         (lambda d: d.pop("sources"), "missing top-level key"),

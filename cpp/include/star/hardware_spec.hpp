@@ -163,6 +163,15 @@ struct HardwareSpec {
         }
       }
     }
+    // Derived quantities the cost model divides by: their product must not wrap around
+    // (2^32 bits x 2^32 lanes is 0 in 64 bits, and a division by it kills the process).
+    std::uint64_t bits_per_transfer = 0;
+    if (__builtin_mul_overflow(spi_bits_per_transfer, spi_lanes, &bits_per_transfer) ||
+        bits_per_transfer > (std::uint64_t(1) << 53)) {
+      throw std::invalid_argument(where("spi_bits_per_transfer") + "x spi_lanes must be at most 2^53 bits per "
+                                  "transfer, got " + std::to_string(spi_bits_per_transfer) + " x " +
+                                  std::to_string(spi_lanes));
+    }
     if (!supports_fp32 && !supports_int16) {
       throw std::invalid_argument(where("supports_fp32") + "and supports_int16 are both false; "
                                                            "the accelerator must run at least one precision");
