@@ -17,7 +17,7 @@ else
   py="$(command -v python3 || command -v python)"
 fi
 
-cmake -S "$root" -B "$build" -G Ninja \
+cmake -S "$root" -B "$build" \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DSTAR_SANITIZE=ON -DSTAR_BUILD_TESTS=OFF -DSTAR_BUILD_PYTHON=ON \
   -Dpybind11_DIR="$("$py" -m pybind11 --cmakedir)" \
