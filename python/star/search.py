@@ -641,7 +641,7 @@ def _train_pool_locked(
             return transfer_partition, (spec, P, i, sources, rho, transfer.fine_tune_seconds, run)
 
         jobs = {i: (starts.get(i, []), train_job if i in seeds else transfer_job) for i in wanted}
-    _run_jobs(pool, jobs, spec, workers, store)
+    _run_jobs(pool, jobs, workers, store)
     runs = pool.meta.setdefault("train_wall_seconds_runs", [])
     runs.append(time.monotonic() - t0)
     pool.meta["train_wall_seconds_this_run"] = runs[-1]
@@ -700,7 +700,7 @@ def _resolve_seeds(
                     "transfer starts from partition 0: train it first (--only 0) or "
                     "train without transfer (--no-transfer)"
                 )
-            _run_jobs(pool, {0: ([], train_job)}, spec, workers, store)
+            _run_jobs(pool, {0: ([], train_job)}, workers, store)
         scores = turned_scores(load_robot(spec.robot), pool.actor(0), 0, P, tau=spec.reach.tau)
         worst = int(np.argmin(scores))
         seeds = [0] + ([worst] if scores[worst] < rho and worst != 0 else [])
@@ -717,11 +717,7 @@ def _resolve_seeds(
 
 
 def _run_jobs(
-    pool: WeightPool,
-    jobs: dict[int, tuple[list[int], Any]],
-    spec: TrainSpec,
-    workers: int,
-    store: Any,
+    pool: WeightPool, jobs: dict[int, tuple[list[int], Any]], workers: int, store: Any
 ) -> None:
     """Run every job whose partition is not stored yet, each once its dependencies are
     stored (in this process, or in `workers` processes with one torch thread each)."""
@@ -740,6 +736,8 @@ def _run_jobs(
 
     if workers <= 1:
         while pending:
+            if not ready():  # cannot happen: every dependency is a seed or nearer one
+                raise RuntimeError(f"partitions {sorted(pending)} wait on each other")
             i = ready()[0]
             fn, args = pending.pop(i)[1](i)
             store(fn(*args))
@@ -759,6 +757,8 @@ def _run_jobs(
                 fn, args = pending.pop(i)[1](i)
                 args = (replace(args[0], threads=1), *args[1:])  # spec first: one thread each
                 running.add(ex.submit(fn, *args))
+            if not running:  # cannot happen: every dependency is a seed or nearer one
+                raise RuntimeError(f"partitions {sorted(pending)} wait on each other")
             finished, running = wait(running, return_when=FIRST_COMPLETED)
             for f in finished:
                 store(f.result())
