@@ -9,15 +9,8 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 build="$(mktemp -d "${TMPDIR:-/tmp}/star-sanitized.XXXXXX")"
 trap 'rm -rf "$build"' EXIT
-# The Python that owns the cmeel-eigen install (Eigen's headers come from PyPI):
-# $PYTHON, else the active virtual environment's, else python3 on PATH.
-if [ -n "${PYTHON:-}" ]; then
-  py="$PYTHON"
-elif [ -n "${VIRTUAL_ENV:-}" ] && [ -x "$VIRTUAL_ENV/bin/python" ]; then
-  py="$VIRTUAL_ENV/bin/python"
-else
-  py="$(command -v python3 || command -v python)"
-fi
+# shellcheck source=cpp/find_python.sh
+. "$root/cpp/find_python.sh"
 
 cmake -S "$root" -B "$build" \
   -DCMAKE_BUILD_TYPE=RelWithDebInfo \
