@@ -249,3 +249,25 @@ def test_export_from_a_shipped_pool_partition_matches_the_runtime(tmp_path):
         )
         == 2
     )
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--prefix", "ab\n"], "is not a C identifier"),
+        (["--prefix", "9lives"], "is not a C identifier"),
+        (["--header-dir"], "is a directory"),
+    ],
+)
+def test_export_bad_prefix_or_header_is_one_line(tmp_path, capsys, extra, message):
+    from star.cli import main
+    from star.paths import models_dir
+
+    pool = models_dir() / "pools" / "panda-32KiB-fp32-ppo-P128"
+    header = str(tmp_path) if extra == ["--header-dir"] else str(tmp_path / "x.h")
+    extra = [] if extra == ["--header-dir"] else extra
+    args = ["export", "--pool", str(pool), "--partition", "0", "--header", header, *extra]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "x.h").exists()

@@ -55,7 +55,7 @@ from star.quantize import (
     tanh_table,
 )
 
-_PREFIX = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_PREFIX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 def _c_array(name: str, values: np.ndarray, per_line: int = 16) -> str:
@@ -118,7 +118,7 @@ def render_header(
                 "(quantise with star.quantize.quantize first)"
             )
         n.to_core()  # the C++ core validates formats and weight ranges
-    if not _PREFIX.match(prefix):
+    if not _PREFIX.fullmatch(prefix):  # fullmatch: "$" would let a trailing newline in
         raise ValueError(f"prefix {prefix!r} is not a C identifier")
     in_dims = {n.input_dim for n in nets}
     out_dims = {n.output_dim for n in nets}
@@ -393,7 +393,7 @@ def export_header(
     text = render_header(
         nets if len(nets) > 1 else nets[0], prefix=prefix, source=source, partitions=partitions
     )
-    header = Path(header)
+    header = _header_path(header)
     header.parent.mkdir(parents=True, exist_ok=True)
     return atomic_write_bytes(header, text.encode())
 
@@ -468,6 +468,13 @@ def _pool_networks(
     return nets, P, f"weight pool {Path(pool_dir).name} ({robot.name}, P = {pool.P}, {which})"
 
 
+def _header_path(header: str | os.PathLike) -> Path:
+    path = Path(header)
+    if path.is_dir():
+        raise ValueError(f"--header {header} is a directory; give the header's file name")
+    return path
+
+
 def run_export_command(args: Any) -> int:
     calib = None
     if args.calibration:
@@ -479,7 +486,7 @@ def run_export_command(args: Any) -> int:
         text = render_header(
             nets if len(nets) > 1 else nets[0], prefix=args.prefix, source=source, partitions=P
         )
-        header = Path(args.header)
+        header = _header_path(args.header)
         header.parent.mkdir(parents=True, exist_ok=True)
         print(f"wrote {atomic_write_bytes(header, text.encode())}")
         return 0
