@@ -83,6 +83,8 @@ def write_spec(tmp_path, mutate):
         (lambda d: d["spec"].update(supports_fp32=1), "'supports_fp32' must be true or false"),
         (lambda d: d["spec"].update(static_power_mw="0"), "'static_power_mw' must be a number"),
         (lambda d: d["spec"].update(parallel_macs=True), "'parallel_macs' must be a number"),
+        (lambda d: d["spec"].update(sram_bytes=10**400), "'sram_bytes' is too large"),
+        (lambda d: d["spec"].update(spi_ns_per_transfer=10**400), "is too large for a number"),
         # each field is fine, their product (what the cost model divides by) wraps to 0
         (
             lambda d: d["spec"].update(spi_bits_per_transfer=2**32, spi_lanes=2**32),
@@ -266,3 +268,27 @@ def test_batched_inference_releases_the_gil():
     for t in ts:
         t.join()
     assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+
+
+def test_huge_counts_are_errors_not_wrapped_counters_or_endless_loops():
+    """Issue 13: counts past 2^64 wrapped to small numbers, and a 1-byte SRAM made a
+    load loop once per byte."""
+    import time
+
+    rng = np.random.default_rng(0)
+    fp = _core.Fp32Network(actor(rng, [14, 8, 7]))
+    acc = make_accelerator(load_spec("star-paper"))
+    with pytest.raises(ValueError, match="overflow 64 bits"):
+        acc.account(fp, 2**62)
+    assert acc.counters.inferences == 0  # nothing half-counted
+    acc.account(fp, 2**40)
+    with pytest.raises(ValueError, match="overflow 64 bits"):
+        acc.account(fp, 2**60)  # fits alone, not on top of what is counted
+    assert acc.counters.inferences == 2**40
+    tiny = make_accelerator(with_fields("star-paper", sram_bytes=1))
+    t0 = time.monotonic()
+    r = tiny.load_cost(2**59)
+    assert time.monotonic() - t0 < 0.1
+    assert r.loads == 2**59 and r.sram_writes == 2**59  # 8 bits per 64-bit access -> 1 each
+    with pytest.raises(ValueError, match="beyond the 2\\^60 bytes"):
+        tiny.load_cost(2**63)

@@ -199,7 +199,14 @@ star::HardwareSpec spec_from_dict(const py::dict& d, const std::string& name) {
     // Unknown names go through too: from_fields names them in its error.
     double value = 0.0;
     if (py::isinstance<py::bool_>(v) || py::isinstance<py::int_>(v) || py::isinstance<py::float_>(v)) {
-      value = v.cast<double>();
+      // An int beyond a double's range (10**400) cannot be cast; say which field it is.
+      const double as_float = PyFloat_AsDouble(v.ptr());
+      if (as_float == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        throw py::value_error(where + "is too large for a number, got " + std::string(py::repr(v)).substr(0, 40) +
+                              "...");
+      }
+      value = as_float;
     }
     kv.emplace_back(key, value);
   }
@@ -230,7 +237,9 @@ py::tuple accel_infer(star::Accelerator& acc, const Net& net, const py::object& 
   py::array_t<float> y = forward_float(net, x_in);
   const std::size_t n = (y.ndim() == 1) ? 1 : static_cast<std::size_t>(y.shape(0));
   star::Report r;
-  acc.account(net, n, &r);  // with the GIL held: the accelerator's state is not shared unguarded
+  // with the GIL held: the accelerator's state is not shared unguarded
+  const star::Status st = acc.account(net, n, &r);
+  if (st != star::Status::ok) throw py::value_error(star::status_message(st));
   return py::make_tuple(y, r);
 }
 
@@ -247,7 +256,9 @@ star::Report accel_load(star::Accelerator& acc, const Net& net) {
 template <class Net>
 star::Report accel_account(star::Accelerator& acc, const Net& net, std::uint64_t n) {
   star::Report r;
-  if (acc.account(net, n, &r) != star::Status::ok) {
+  const star::Status st = acc.account(net, n, &r);
+  if (st == star::Status::count_overflow) throw py::value_error(star::status_message(st));
+  if (st != star::Status::ok) {
     throw py::value_error("hardware spec '" + acc.spec().name + "' does not run " +
                           star::precision_name(net.precision()) + " networks");
   }
@@ -602,7 +613,12 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("counters", [](const star::Accelerator& a) { return a.counters(); })
       .def("reset_counters", &star::Accelerator::reset_counters)
       .def("evict", &star::Accelerator::evict, "Forget the resident network (the next use reloads it).")
-      .def("load_cost", &star::Accelerator::load_cost, py::arg("nbytes"), "Cost of moving nbytes over SPI (pure).")
+      .def("load_cost", [](const star::Accelerator& a, std::uint64_t nbytes) {
+        if (nbytes > star::kMaxLoadBytes) {
+          throw py::value_error("nbytes " + std::to_string(nbytes) + " is beyond the 2^60 bytes a load may have");
+        }
+        return a.load_cost(nbytes);
+      }, py::arg("nbytes"), "Cost of moving nbytes over SPI (pure).")
       .def("inference_cost", [](const star::Accelerator& a, const star::Fp32Mlp& n) {
         return a.inference_cost(n.shape(), n.precision());
       }, py::arg("net"), "Cost of one inference with the weights already in SRAM (pure).")

@@ -75,6 +75,18 @@ struct Report {
     static_pj += o.static_pj;
     return *this;
   }
+  // Whether r * n and (*this + r) keep every count below 2^64 (checked before the
+  // unchecked arithmetic below, so a counter never wraps around).
+  bool counts_fit(std::uint64_t n, const Report& base) const noexcept {
+    const std::uint64_t mine[] = {inferences, loads, bytes_loaded, macs, activations, sram_reads, sram_writes};
+    const std::uint64_t theirs[] = {base.inferences, base.loads,      base.bytes_loaded, base.macs,
+                                    base.activations, base.sram_reads, base.sram_writes};
+    for (int k = 0; k < 7; ++k) {
+      std::uint64_t prod = 0, sum = 0;
+      if (__builtin_mul_overflow(mine[k], n, &prod) || __builtin_add_overflow(prod, theirs[k], &sum)) return false;
+    }
+    return true;
+  }
   // r * n: n repetitions of r.
   Report times(std::uint64_t n) const noexcept {
     Report r = *this;
@@ -98,6 +110,8 @@ struct Report {
 };
 
 inline constexpr std::uint64_t kNoNetwork = 0;  // resident_id() when SRAM holds none
+// Largest load load_cost() accounts (1 EiB): its bit counts stay below 2^64.
+inline constexpr std::uint64_t kMaxLoadBytes = std::uint64_t(1) << 60;
 
 inline std::uint64_t ceil_div(std::uint64_t a, std::uint64_t b) noexcept { return a / b + (a % b != 0 ? 1 : 0); }
 
@@ -128,15 +142,19 @@ class Accelerator {
   Report load_cost(std::uint64_t bytes) const noexcept {
     Report r;
     const std::uint64_t bits_per_transfer = spec_.spi_bits_per_transfer * spec_.spi_lanes;
-    std::uint64_t left = bytes;
-    while (left > 0) {
-      const std::uint64_t b = left < spec_.sram_bytes ? left : spec_.sram_bytes;
-      r.loads += 1;
-      r.load_ns += spec_.spi_setup_ns_per_load +
-                   static_cast<double>(ceil_div(8 * b, bits_per_transfer)) * spec_.spi_ns_per_transfer;
-      r.sram_writes += ceil_div(8 * b, spec_.sram_access_bits);
-      left -= b;
-    }
+    // Full tiles of sram_bytes, then the rest: closed form, so the cost of any size is
+    // O(1) (a loop over tiles would run 2^64 times for a 1-byte SRAM and a huge load).
+    // 8 * b cannot overflow: b <= sram_bytes <= 2^53 (HardwareSpec::set).
+    const std::uint64_t full = bytes / spec_.sram_bytes, rest = bytes % spec_.sram_bytes;
+    const auto tile_ns = [&](std::uint64_t b) {
+      return spec_.spi_setup_ns_per_load +
+             static_cast<double>(ceil_div(8 * b, bits_per_transfer)) * spec_.spi_ns_per_transfer;
+    };
+    r.loads = full + (rest > 0 ? 1 : 0);
+    r.load_ns = static_cast<double>(full) * tile_ns(spec_.sram_bytes) + (rest > 0 ? tile_ns(rest) : 0.0);
+    // bytes <= kMaxLoadBytes keeps 8 * bytes, and so every count here, below 2^64
+    r.sram_writes = full * ceil_div(8 * spec_.sram_bytes, spec_.sram_access_bits) +
+                    (rest > 0 ? ceil_div(8 * rest, spec_.sram_access_bits) : 0);
     r.bytes_loaded = bytes;
     r.load_pj = static_cast<double>(bytes) * spec_.spi_energy_pj_per_byte +
                 static_cast<double>(r.sram_writes) * spec_.sram_write_energy_pj;
@@ -196,15 +214,18 @@ class Accelerator {
     if (n > 0) {
       const Report per = inference_cost(net.shape(), net.precision());
       if (fits(net)) {
-        if (!is_resident(net)) {
-          r = load_cost(net.param_bytes());
-          resident_ = net.id();
-        }
+        const Report first = is_resident(net) ? Report{} : load_cost(net.param_bytes());
+        Report total = counters_;
+        total += first;
+        if (!per.counts_fit(n, total)) return Status::count_overflow;
+        r = first;
+        if (!is_resident(net)) resident_ = net.id();
         r += per.times(n);
       } else {
         // Streamed through the SRAM on every inference; nothing stays resident.
         Report one = load_cost(net.param_bytes());
         one += per;
+        if (!one.counts_fit(n, counters_)) return Status::count_overflow;
         r = one.times(n);
         resident_ = kNoNetwork;
       }

@@ -51,6 +51,7 @@ enum class Status : int {
   ok = 0,
   non_finite_input = 1,         // an input element is NaN or +-inf
   precision_not_supported = 2,  // accelerator: the spec cannot run this precision
+  count_overflow = 3,           // accelerator: a count of this call would pass 2^64
 };
 
 inline const char* status_message(Status s) noexcept {
@@ -61,6 +62,9 @@ inline const char* status_message(Status s) noexcept {
       return "input is not finite (NaN or inf)";
     case Status::precision_not_supported:
       return "the hardware spec does not support this network's precision";
+    case Status::count_overflow:
+      return "the accelerator's counts would overflow 64 bits (too many inferences for one "
+             "account; reset_counters() between very long runs)";
   }
   return "unknown status";
 }
