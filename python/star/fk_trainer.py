@@ -16,11 +16,14 @@ p_cur = FK of it), i.e. the same repeated-inference loop the runtime runs.
 The distance term is in metres (an L1-like loss, which favours the success
 rate at tau over the mean squared error). Adam with a cosine learning-rate
 decay; stops at max_steps, max_seconds, or when the held-out one-shot success
-(the same check PPO logs) reaches stop_success.
+(the same check PPO logs) reaches stop_success. A run cut off by max_seconds
+returns the best actor its checks saw (its schedule had not annealed), and the
+success it reports is always that of the actor it returns.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
 import math
 import os
@@ -101,7 +104,8 @@ def train_fk(
     bar = ProgressBar(cfg.max_steps, max_seconds=cfg.max_seconds) if progress else None
     t0 = time.monotonic()
     success = med = float("nan")
-    step = 0
+    step = checked = 0
+    best: tuple[float, float, Any] = (-1.0, math.inf, None)  # success, median, weights
     B = cfg.batch_size
     while step < cfg.max_steps and time.monotonic() - t0 < cfg.max_seconds:
         q = torch.as_tensor(env.robot.sample_q(B, rng), dtype=torch.float32)
@@ -130,8 +134,21 @@ def train_fk(
                     )
             if bar is not None:
                 bar.update(step, f"{secs:.0f}s success {success:.3f} median {1000 * med:.2f}mm")
+            checked = step
+            if (success, -med) > (best[0], -best[1]):
+                best = (success, med, copy.deepcopy(actor.state_dict()))
             if success >= cfg.stop_success:
                 break
+    if step != checked or step == 0:  # stopped by the clock between checks: measure it
+        d = one_shot_check(actor, env, ev_start, ev_tar)
+        success, med = float((d <= env.cfg.tau).float().mean()), float(d.median())
+    if step < cfg.max_steps and success < cfg.stop_success and best[2] is not None:
+        # Cut off by the clock, the cosine schedule has not annealed and the last weights
+        # are a noisy iterate: return the best checked actor (a full or early-stopped run
+        # returns its last weights, as before).
+        if (best[0], -best[1]) > (success, -med):
+            success, med = best[0], best[1]
+            actor.load_state_dict(best[2])
     if bar is not None:
         bar.update(step, f"done success {success:.3f} median {1000 * med:.2f}mm", force=True)
         bar.close()
