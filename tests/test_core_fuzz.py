@@ -73,6 +73,20 @@ FUZZ = textwrap.dedent(
         lambda: acc.load_cost(value()),
         lambda: acc.load(value()),
         lambda: acc.fits(value()),
+        lambda: acc.is_resident(value()),
+        lambda: acc.inference_cost(value()),
+        lambda: acc.account(iq, value()),
+        lambda: acc.infer(value(), value()),
+        lambda: acc.evict(),
+        lambda: acc.reset_counters() if rng.random() < 0.05 else None,
+        lambda: acc.counters + value(),
+        lambda: spec[value()],
+        lambda: getattr(spec, str(value())),
+        lambda: _core.mac_rate_probe(float(rng.choice([-1.0, 0.0, float("nan"), 1e300, 1e-4]))),
+        lambda: _core.tanh_table(),
+        lambda: _core.simd_kernel(),
+        lambda: fp.layers(),
+        lambda: iq.formats(),
     ]
     n = errors = 0
     t0 = time.monotonic()
@@ -82,7 +96,7 @@ FUZZ = textwrap.dedent(
         try:
             f()
         except (ValueError, TypeError, OverflowError, RuntimeError, KeyError, IndexError,
-                MemoryError):
+                AttributeError, MemoryError):
             errors += 1
     print(n, errors)
     """

@@ -290,6 +290,10 @@ void common_network_api(Cls& c) {
 // kernels use, accumulating in int32 (wrapping) in registers: an upper bound
 // no exact kernel can beat. Returns MACs per second.
 double mac_rate_probe(double seconds) {
+  // the loop below cannot be interrupted: keep it short
+  if (!(seconds > 0.0 && seconds <= 10.0)) {
+    throw py::value_error("mac_rate_probe: seconds must be in (0, 10], got " + std::to_string(seconds));
+  }
   py::gil_scoped_release release;
   std::uint64_t macs = 0;
   const auto t0 = std::chrono::steady_clock::now();
