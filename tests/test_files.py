@@ -34,3 +34,16 @@ def test_failed_write_keeps_the_old_file_and_leaves_no_temp(tmp_path, monkeypatc
         files.atomic_write_bytes(p, b"new")
     assert p.read_bytes() == b"old"
     assert [q.name for q in tmp_path.iterdir()] == ["partition_0000.npz"]
+
+
+def test_no_nan_is_ever_written_into_json(tmp_path):
+    """Issue 13: a pool.json holding NaN is not JSON; strict readers refuse it."""
+    import json
+
+    p = tmp_path / "pool.json"
+    files.atomic_write_json(
+        p, {"P": float("nan"), "x": [1.0, float("inf"), {"y": -float("inf")}], "ok": 0.5}
+    )
+    text = p.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text) == {"P": None, "x": [1.0, None, {"y": None}], "ok": 0.5}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator
@@ -41,9 +42,22 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return path
 
 
+def _finite(obj: Any) -> Any:
+    """obj with every NaN / inf float replaced by None (JSON has no such numbers)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """atomic_write_bytes of obj as indented JSON."""
-    return atomic_write_bytes(path, (json.dumps(obj, indent=2) + "\n").encode())
+    """atomic_write_bytes of obj as indented JSON; a NaN or infinite number is written as
+    null, never as the NaN / Infinity that strict JSON readers refuse."""
+    text = json.dumps(_finite(obj), indent=2, allow_nan=False)
+    return atomic_write_bytes(path, (text + "\n").encode())
 
 
 def sha256_file(path: str | os.PathLike) -> str:
