@@ -164,53 +164,41 @@ def _tiny_spec():
     )
 
 
-def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
+def _transfer_pool(out, seeds):
+    """A P = 4 pool of tiny FK seeds, every other partition turned (no fine-tune, so the
+    stored actors are the turned ones; fine-tuning is tested below)."""
     from star.search import TransferSpec, train_pool
 
+    transfer = TransferSpec(seeds=seeds, fine_tune_seconds=0.0)
+    return train_pool(_tiny_spec(), 1024, "fp32", out, P=4, rho=0.5, transfer=transfer)
+
+
+def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
+    from star.pool import PoolError
+
     out = tmp_path / "pool"
-    pool = train_pool(
-        _tiny_spec(),
-        1024,
-        "fp32",
-        out,
-        P=4,
-        rho=0.5,
-        transfer=TransferSpec(seeds=[0], fine_tune_seconds=1.0),
-        command="t",
-    )
+    pool = _transfer_pool(out, [0])
     assert pool.is_complete()
     meta = json.loads((out / "pool.json").read_text())
     assert meta["transfer"]["seeds"] == [0]
-    assert meta["transfer"]["requested"] == {"seeds": [0], "fine_tune_seconds": 1.0}
+    assert meta["transfer"]["requested"] == {"seeds": [0], "fine_tune_seconds": 0.0}
     assert "start_from" not in meta["partitions"]["0"]  # the seed is trained in full
+    assert meta["train_wall_seconds_total"] > 0
+    robot = load_robot("panda")
     for i, starts in ((1, {0}), (3, {0}), (2, {0, 1, 3})):  # wave neighbours and the seed
         e = meta["partitions"][str(i)]
         assert e["start_from"]["partition"] in starts
         assert {c["partition"] for c in e["candidates"]} == starts
-        assert 0.0 <= e["kinematic_success_before"] <= 1.0
-        assert e["kinematic_success_after"] >= e["kinematic_success_before"]
-        assert len(e["candidates"]) >= 1
-    assert meta["train_wall_seconds_total"] > 0
-    # A transferred partition with no fine-tune is its parent turned, exactly.
-    robot = load_robot("panda")
-    e = meta["partitions"]["1"]
-    if e["ppo_iterations"] == 0:
-        want = turn_actor(robot, pool.actor(0), 0, 1, 4, e["start_from"]["joint1_shift_rad"])
-        for (W, b), (W2, b2) in zip(want, pool.actor(1), strict=True):
+        assert e["ppo_iterations"] == 0 and e["trainer"] == "turned"
+        assert e["kinematic_success_after"] == e["kinematic_success_before"]
+        # the stored actor is its start turned, exactly
+        src, beta = e["start_from"]["partition"], e["start_from"]["joint1_shift_rad"]
+        want = turn_actor(robot, pool.actor(src), src, i, 4, beta)
+        for (W, b), (W2, b2) in zip(want, pool.actor(i), strict=True):
             assert np.array_equal(W, W2) and np.array_equal(b, b2)
-    # the same run asked with other transfer settings is refused, not mixed
-    from star.pool import PoolError
-
+    # the same folder asked for other transfer settings is refused, not mixed
     with pytest.raises(PoolError, match="trained by transfer"):
-        train_pool(
-            _tiny_spec(),
-            1024,
-            "fp32",
-            out,
-            P=4,
-            rho=0.5,
-            transfer=TransferSpec(seeds=[0, 2], fine_tune_seconds=1.0),
-        )
+        _transfer_pool(out, [0, 2])
 
 
 def test_fine_tune_never_returns_a_worse_actor(tmp_path):
