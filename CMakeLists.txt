@@ -38,11 +38,12 @@ if(Python_Interpreter_FOUND)
 endif()
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
-# The int16 kernels use AVX2 / AVX-512 VNNI when the compiler targets them.
-# Built from source, the default is this machine's instruction set; turn
-# STAR_NATIVE off for a binary that must run on other x86-64 CPUs (results are
-# bit-identical either way, only speed differs).
-option(STAR_NATIVE "Compile for this machine's CPU (-march=native)" ON)
+# The int16 kernels use AVX2 / AVX-512 VNNI when the compiler targets them. The
+# default build is portable (the compiler's baseline, SSE2 on x86-64), so a wheel
+# built on one machine runs on any other; STAR_NATIVE=ON (pip install . -C
+# cmake.define.STAR_NATIVE=ON) compiles for this machine's CPU instead. Results are
+# bit-identical either way, only speed differs (README, "The accelerator core").
+option(STAR_NATIVE "Compile for this machine's CPU (-march=native)" OFF)
 if(STAR_NATIVE)
   include(CheckCXXCompilerFlag)
   check_cxx_compiler_flag("-march=native" STAR_HAS_MARCH_NATIVE)
@@ -67,7 +68,29 @@ if(STAR_BUILD_PYTHON)
   pybind11_add_module(_core MODULE cpp/bindings/star_core.cpp)
   target_link_libraries(_core PRIVATE star_core)
   install(TARGETS _core DESTINATION star)
-  install(DIRECTORY ${PROJECT_SOURCE_DIR}/models/ DESTINATION star/models)
+  # star/models holds only what models/MANIFEST names (release artefacts), never a
+  # whole folder: logs, checkpoints and a maintainer's local pools stay out.
+  set(_models ${PROJECT_SOURCE_DIR}/models)
+  file(STRINGS ${_models}/MANIFEST _manifest REGEX "^[^#]")
+  foreach(_line IN LISTS _manifest)
+    if(_line MATCHES "^pool (.+)$")
+      set(_d pools/${CMAKE_MATCH_1})
+      if(NOT EXISTS ${_models}/${_d}/pool.json AND NOT EXISTS ${_models}/${_d}/search.json)
+        message(FATAL_ERROR "models/MANIFEST names ${_d}, which holds no pool")
+      endif()
+      set(_globs ${_d}/pool.json ${_d}/search.json ${_d}/MODEL.md
+                 ${_d}/partition_[0-9][0-9][0-9][0-9].npz)
+    else()
+      set(_globs ${_line})
+    endif()
+    foreach(_g IN LISTS _globs)
+      file(GLOB _files RELATIVE ${_models} ${_models}/${_g})
+      foreach(_f IN LISTS _files)
+        get_filename_component(_sub ${_f} DIRECTORY)
+        install(FILES ${_models}/${_f} DESTINATION star/models/${_sub})
+      endforeach()
+    endforeach()
+  endforeach()
 endif()
 
 if(STAR_BUILD_TESTS)
@@ -90,6 +113,16 @@ if(STAR_BUILD_TESTS)
   target_link_libraries(star_core_tests_block16 PRIVATE star_core)
   target_compile_definitions(star_core_tests_block16 PRIVATE STAR_BLOCK_HALVES=2)
   add_test(NAME star_core_tests_block16 COMMAND star_core_tests_block16)
+  # The kernels of this machine's instruction set (AVX2 / AVX-512 VNNI where it has
+  # them), whatever STAR_NATIVE says, so a portable build still tests them.
+  include(CheckCXXCompilerFlag)
+  check_cxx_compiler_flag("-march=native" STAR_TESTS_MARCH_NATIVE)
+  if(STAR_TESTS_MARCH_NATIVE AND NOT STAR_NATIVE)
+    add_executable(star_core_tests_native cpp/tests/test_core.cpp)
+    target_link_libraries(star_core_tests_native PRIVATE star_core)
+    target_compile_options(star_core_tests_native PRIVATE -march=native)
+    add_test(NAME star_core_tests_native COMMAND star_core_tests_native)
+  endif()
 
   # A plain C++ program on the public headers: runs a network on the emulated
   # accelerator and prints its report.

@@ -12,24 +12,26 @@ sensitive one. This is what PPOConfig.std_joint_ratio shapes the exploration std
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from star.envs import ReachConfig, TorchReachEnv
-from star.paths import models_dir
 from star.pool import WeightPool
 from star.ppo import joint_sensitivity
 from star.robots import load_robot
 from star.task_space import sample_targets
 
+# experiment pools live in the repo, outside the installed package
+EXPERIMENT_POOLS = Path(__file__).resolve().parents[1] / "experiments" / "pools"
 DEFAULT = ["panda-32KiB-fp32-ppo-v3", "drv90l-8KiB-fp32-ppo-v3"]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("pools", nargs="*", help="pool folders (default: the two v3 PPO pools)")
-    pools = ap.parse_args().pools or [str(models_dir() / "pools" / p) for p in DEFAULT]
+    pools = ap.parse_args().pools or [str(EXPERIMENT_POOLS / p) for p in DEFAULT]
     print("| pool | per-joint sensitivity (m per normalised unit) | ratio to the largest |")
     print("|---|---|---|")
     for path in pools:

@@ -49,11 +49,11 @@ def test_heuristic_loads_on_every_partition_entry(robot):
     K = 4
     layers = _layers(robot.dof, K, 0, scale=0.0)
     layers[-1][1][0] = 1.0  # bias of the output for joint 1
-    meta = {"max_step": 0.1, "K": K}
     P = 64
+    meta = {"max_step": 0.1, "K": K, "partitions": 16}  # trained at 16: serves 64
     acc = make_accelerator("star-paper", sram_bytes=1 << 20)
     ctrl = heuristic_controller(
-        robot, layers, meta, P, 4096, accelerator=acc, max_inferences=12, settle_seconds=1.0
+        robot, layers, meta, P, accelerator=acc, max_inferences=12, settle_seconds=1.0
     )
     xyz, q = sample_targets(robot, P, 5, 1, np.random.default_rng(0))
     q0 = q[0].copy()
@@ -152,3 +152,58 @@ def test_ppo_kind_refuses_a_run_folder_of_another_shape(robot, tmp_path, capsys)
     assert not (tmp_path / "drv90l-rel-p0of32-ppo.npz").exists()
     assert main(["--robot", "ur5", "--kind", "memrich-ppo", "--out", str(tmp_path)]) == 2
     assert "unknown robot 'ur5'" in capsys.readouterr().err
+
+
+def test_heuristic_partition_networks_are_the_turned_partition_0_network(robot):
+    """Partition i's network on a state equals partition 0's on that state turned back
+    into sector 0 (joint 1 shifted, positions rotated): the same joint change."""
+    from star.baselines import partition_network
+    from star.envs import observation
+    from star.pool import layers_forward
+    from star.transfer import joint_shifts, sector_angle
+
+    layers = _layers(robot.dof, 8, 3, scale=0.5)
+    P, i = 32, 11
+    rng = np.random.default_rng(0)
+    _, q = sample_targets(robot, P, i, 200, rng)
+    tar, _ = sample_targets(robot, 1, 0, 200, rng)
+    turned = partition_network(robot, layers, i, P)
+    beta = joint_shifts(robot, 0, i, P)[0]
+    q_back = q.copy()
+    q_back[:, 0] -= beta
+    a = sector_angle(0, i, P)
+    c, s_ = np.cos(a), np.sin(a)
+    R = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])
+    want = layers_forward(layers, observation(q_back, robot.fk(q) @ R.T, tar @ R.T))
+    got = layers_forward(turned, observation(q, robot.fk(q), tar))
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    assert partition_network(robot, layers, 0, P) is layers
+
+
+def test_heuristic_network_is_picked_by_width_and_divisor(robot):
+    from star.baselines import heuristic_controller, heuristic_width, pick_heuristic_network
+
+    nets = {P: (None, {"K": heuristic_width(robot, P), "partitions": P}) for P in (8, 16, 128)}
+    assert pick_heuristic_network(robot, nets, 8) == 8
+    assert pick_heuristic_network(robot, nets, 512) == 128  # 8 KiB from P = 128 on
+    assert pick_heuristic_network(robot, nets, 32) is None  # 32 KiB: none trained
+    with pytest.raises(ValueError, match="cannot serve"):
+        heuristic_controller(robot, _layers(robot.dof, 4, 0), {"partitions": 3}, 64)
+
+
+def test_heuristic_kind_trains_partition_0_and_widens_from_a_narrower_one(robot, tmp_path):
+    from star.baselines import heuristic_check, main
+
+    base = ["--robot", "drv90l", "--kind", "heuristic-ppo", "--steps", "1", "--out", str(tmp_path)]
+    assert main(base + ["--partitions", "128", "--hidden", "6"]) == 0
+    narrow, meta = load_network(tmp_path / "drv90l-heuristic-P128")
+    assert meta["partitions"] == 128 and 0 <= meta["heuristic_success"] <= 1
+    src = str(tmp_path / "drv90l-heuristic-P128.npz")
+    assert main(base + ["--partitions", "64", "--hidden", "9", "--init-from", src]) == 0
+    wide, meta = load_network(tmp_path / "drv90l-heuristic-P64")
+    assert [W.shape[0] for W, _ in wide[:4]] == [9] * 4
+    assert meta["init_from"]["K"] == 6 and meta["init_from"]["file"] == "drv90l-heuristic-P128.npz"
+    # the recorded start check is the narrow network's own
+    assert meta["init_from"]["start_check"] == heuristic_check(robot, narrow, 0.25, 128)
+    with pytest.raises(SystemExit):
+        main(base)  # heuristic-ppo without --partitions

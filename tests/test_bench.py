@@ -73,6 +73,15 @@ def setup(tmp_path_factory):
                 "model_sha256": robot.model_sha256,
             },
         )
+    from star.baselines import heuristic_width
+
+    for P in (8, 128):  # the heuristic's partition-0 networks (P = 512 turns P = 128's)
+        K = heuristic_width(robot, P)
+        save_network(
+            bl / f"drv90l-heuristic-P{P}",
+            _layers(robot.dof, K, P, 0.01),
+            {"mapping": "relative", "K": K, "max_step": 0.1, "partitions": P, "command": "f"},
+        )
     out = tmp / "out"
     rc = bench.main(
         [
@@ -128,6 +137,9 @@ def test_quick_bench_accounting_is_consistent(setup):
     assert int(h8["loads"]) == int(h8["inferences"])
     # P=512: 8 KiB networks fit: loaded on entering a partition, kept while inside.
     assert 1 <= int(h512["loads"]) <= int(h512["inferences"])
+    # each P runs its own networks: the P = 8 one, and P = 128's turned for P = 512
+    assert (h8["trained_at_P"], h512["trained_at_P"]) == ("8", "128")
+    assert int(h8["net_bytes"]) > 100_000 and int(h512["net_bytes"]) <= 8192
     assert float(mem["time_vs_STAR"]) > 1
 
 

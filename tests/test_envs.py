@@ -171,3 +171,57 @@ def test_start_bank_puts_every_start_in_its_partition():
     assert (
         len(set(partition_of(robot.fk(free.sample_starts(200, np.random.default_rng(0))), 32))) > 8
     )
+
+
+def test_import_star_registers_and_rgb_array_renders_frames():
+    import subprocess
+    import sys
+
+    # a fresh interpreter: `import star` alone makes the ids known to gymnasium
+    code = "import star, gymnasium as g; print(sorted(i for i in g.registry if 'star/' in i))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "star/DRV90LReach-v0" in out.stdout and "star/PandaReach-v0" in out.stdout
+    env = gym.make("star/PandaReach-v0", render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    first = env.render()
+    assert first.shape == (120, 160, 3) and first.dtype == np.uint8 and first.std() > 5
+    env.step(env.action_space.sample())
+    assert np.abs(env.render().astype(int) - first).mean() > 0.1  # the arm moved
+    env.close()
+    with pytest.raises(ValueError, match="render_mode"):
+        gym.make("star/PandaReach-v0", render_mode="video")
+
+
+def test_reset_options_and_is_success():
+    env = gym.make("star/DRV90LReach-v0").unwrapped
+    robot = env.robot
+    q = robot.sample_q(1, np.random.default_rng(2))[0]
+    p = robot.fk(q[None])[0]
+    obs, info = env.reset(seed=1, options={"target": p, "q": q})
+    assert info["is_success"] and info["distance"] < 1e-6
+    np.testing.assert_allclose(obs[robot.dof + 3 : robot.dof + 6], p, atol=1e-6)
+    far = robot.sample_q(1, np.random.default_rng(3))[0]
+    _, _, term, _, info = env.step(far.astype(np.float32))
+    assert term == info["is_success"] and not term
+    _, _, term, _, info = env.step(q.astype(np.float32))
+    assert term and info["is_success"]
+    for bad in ({"target": [1.0, 2.0]}, {"target": [np.nan, 0, 0]}, {"start": q}):
+        with pytest.raises(ValueError, match="reset option"):
+            env.reset(options=bad)
+
+
+def test_goal_conditioned_observations_for_her():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("star/PandaReach-v0", goal_conditioned=True).unwrapped
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=4)
+    assert set(obs) == {"observation", "achieved_goal", "desired_goal"}
+    obs, r, term, _, info = env.step(env.action_space.sample())
+    # the goals are float32 observations, the step's reward used the float64 distance
+    assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == pytest.approx(
+        r, rel=1e-5
+    )
+    batch = np.stack([obs["achieved_goal"]] * 5)
+    # relabelled with the goal it reached, every transition earns c (Eq. 4)
+    np.testing.assert_allclose(env.compute_reward(batch, batch, None), env.cfg.c)

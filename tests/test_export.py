@@ -217,24 +217,25 @@ def test_export_from_a_shipped_pool_partition_matches_the_runtime(tmp_path):
     from star.pool import WeightPool
     from star.robots import load_robot
 
-    pool_dir = models_dir() / "pools" / "panda-32KiB-fp32-fk-20k"
-    header = tmp_path / "p0.h"
+    pool_dir = models_dir() / "pools" / "panda-32KiB-fp32-ppo-P128"
+    header = tmp_path / "p5.h"
     assert (
-        main(["export", "--pool", str(pool_dir), "--partition", "0", "--header", str(header)]) == 0
+        main(["export", "--pool", str(pool_dir), "--partition", "5", "--header", str(header)]) == 0
     )
     text = header.read_text()
-    assert "weight pool panda-32KiB-fp32-fk-20k" in text
+    assert "weight pool panda-32KiB-fp32-ppo-P128" in text
     robot = load_robot("panda")
     pool = WeightPool.load(pool_dir, robot)
     # The runtime quantises the same actor on the same calibration observations.
-    core = quantize(pool.actor(0), calibration_observations(robot)).to_core()
+    core = quantize(pool.actor(5), calibration_observations(robot)).to_core()
     exe = build(tmp_path, text, "c")
     obs = calibration_observations(robot, n=2000, seed=7)
     raw = np.frombuffer(run(tmp_path, exe, "f", obs, len(obs)), np.uint8).reshape(len(obs), -1)
     y = raw[:, : 4 * robot.dof].copy().view(np.float32)
     assert np.array_equal(y, core.forward(obs))
     # A partial pool cannot make a pool header (its selector would point at nothing).
-    assert main(["export", "--pool", str(pool_dir), "--header", str(tmp_path / "all.h")]) == 2
+    partial = models_dir() / "pools" / "panda-32KiB-fp32-fk-search"  # 1 of 8 trained
+    assert main(["export", "--pool", str(partial), "--header", str(tmp_path / "all.h")]) == 2
     assert (
         main(
             [
@@ -271,3 +272,70 @@ def test_export_bad_prefix_or_header_is_one_line(tmp_path, capsys, extra, messag
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not (tmp_path / "x.h").exists()
+
+
+@needs_cc
+def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
+    """cpp/examples/pool_example.c on an exported pool prints the partition and the
+    clipped int16 joints star.PoolPolicy(..., "int16") predicts for the same input."""
+    from pathlib import Path
+
+    from star.cli import main
+    from star.policy import PoolPolicy
+    from star.pool import WeightPool
+    from star.robots import load_robot
+    from star.sizing import layer_sizes
+
+    robot = load_robot("drv90l")
+    pool = WeightPool.create(
+        tmp_path / "pool",
+        robot=robot,
+        P=4,
+        K=8,
+        precision="fp32",
+        budget_bytes=8192,
+        trainer="test",
+        train_config={},
+        seed=0,
+        command="t",
+        task_space={},
+    )
+    rng = np.random.default_rng(5)
+    for i in range(4):
+        layers = [
+            (
+                rng.normal(0, 1.5 / np.sqrt(a), (b, a)).astype(np.float32),
+                rng.normal(0, 1, b).astype(np.float32),
+            )
+            for a, b in layer_sizes(robot.dof, 8)
+        ]
+        pool.write_partition(i, layers, success_rate=0.0)
+    assert (
+        main(["export", "--pool", str(pool.path), "--header", str(tmp_path / "star_pool.h")]) == 0
+    )
+    src = Path(__file__).resolve().parents[1] / "cpp" / "examples" / "pool_example.c"
+    exe = tmp_path / "pool_example"
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", f"-I{tmp_path}"]
+    res = subprocess.run(cmd + [str(src), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    pol = PoolPolicy(pool, "int16")
+    hits = 0
+    for _ in range(12):
+        tar = robot.fk(robot.sample_q(1, rng))[0]
+        q_cur = robot.sample_q(1, rng)[0]
+        args = [f"{v:.9g}" for v in (*tar, *q_cur)]
+        out = subprocess.run([str(exe), *args], capture_output=True, text=True, check=True)
+        k, *q = out.stdout.split()
+        t32 = np.array(args[:3], dtype=np.float32).astype(np.float64)  # what C parsed
+        # the example feeds p_cur = p_tar and d = 0 (actors reading p_tar alone)
+        from star.envs import observation
+
+        obs = observation(
+            np.array(args[3:], dtype=np.float32)[None].astype(np.float64), t32[None], t32[None]
+        )
+        want = robot.clip_q(pol._net(int(k))(obs.astype(np.float32).astype(np.float64)))[0]
+        assert int(k) == int(_core.partition_of(t32[None], 4)[0])
+        lo, hi = robot.joint_limits
+        np.testing.assert_allclose(np.array(q, dtype=np.float64), want, rtol=0, atol=1e-6)
+        hits += bool(np.any(want == lo) or np.any(want == hi))
+    assert hits > 0  # some outputs were clipped, so the clipping is exercised

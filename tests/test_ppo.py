@@ -459,3 +459,32 @@ def test_a_hostile_or_foreign_checkpoint_is_refused_without_running_it(tmp_path,
     finally:
         os.chdir(cwd)
     assert not (tmp_path / "pwned").exists()
+
+
+def test_critic_warmup_leaves_a_warm_started_actor_as_it_was():
+    """During critic_warmup only the critic learns; after it the actor moves."""
+    from star.transfer import widen_layers
+
+    base = PPOConfig(max_iterations=1, **TINY)
+    start = train_ppo(_relative_env(base, 6), 8, base, seed=1, progress=False).layers
+
+    def run(iterations, warmup):
+        cfg = PPOConfig(max_iterations=iterations, critic_warmup=warmup, **TINY)
+        res = train_ppo(
+            _relative_env(cfg, 6),
+            16,
+            cfg,
+            seed=0,
+            progress=False,
+            init_actor=lambda a: a.import_layers(widen_layers(start, a.export_layers())),
+        )
+        return res.actor.export_layers()
+
+    wide = widen_layers(start, run(0, 0))  # the warm start itself, widened
+    during = run(2, 2)
+    after = run(3, 2)
+    for (W, b), (Wd, bd) in zip(wide, during, strict=True):
+        np.testing.assert_allclose(Wd, W, atol=1e-6)
+        np.testing.assert_allclose(bd, b, atol=1e-6)
+    moved = [not np.allclose(Wa, W, atol=1e-6) for (W, _), (Wa, _) in zip(wide, after, strict=True)]
+    assert any(moved)

@@ -17,6 +17,7 @@ from star.transfer import (
     turn_actor,
     turned_scores,
     wave_parents,
+    widen_layers,
 )
 
 
@@ -98,6 +99,22 @@ def test_turned_int16_actor_is_bit_exact_with_the_core():
     core = qnet.to_core()
     xq = rng.integers(-32768, 32768, (5000, robot.dof + 7)).astype(np.int16)
     assert np.array_equal(core.forward_q(xq), forward_q_reference(qnet, xq))
+
+
+def test_widened_network_computes_the_narrow_one():
+    rng = np.random.default_rng(3)
+    narrow, wide = random_layers(rng, 7, K=8), random_layers(rng, 7, K=20)
+    out = widen_layers(narrow, wide)
+    assert [W.shape for W, _ in out] == [W.shape for W, _ in wide]
+    x = rng.normal(0, 1, (500, 14))
+    np.testing.assert_allclose(layers_forward(out, x), layers_forward(narrow, x), atol=1e-5)
+    # the new units are live (they keep the wide network's weights) yet unread
+    assert np.any(out[1][0][8:, :] != 0.0)
+    assert np.all(out[1][0][:8, 8:] == 0.0) and np.all(out[-1][0][:, 8:] == 0.0)
+    with pytest.raises(ValueError, match="does not widen"):
+        widen_layers(wide, narrow)
+    with pytest.raises(ValueError, match="depth"):
+        widen_layers(narrow[:3], wide)
 
 
 def test_wave_parents_are_one_step_nearer_a_seed():

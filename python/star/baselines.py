@@ -26,13 +26,16 @@ What is trained here, and what is charged (say it wherever a number is shown):
   descent through the differentiable FK, unrolled over ``unroll`` small steps
   (``train_relative``). Kept for comparison; star-bench falls back to it only
   when there is no ``memrich-ppo``.
-* The heuristic's P networks are not trained one by one (512 of them per
-  robot would not fit the time); its motion is produced by the same
-  whole-space relative network as the memory-rich one, and the accelerator is
-  charged for the network of the current partition, sized as
-  ``heuristic_bytes(P)``, each time the end effector enters a new partition.
-  The load count, the thing Fig. 7 measures, follows from the path the arm
-  takes.
+* The heuristic's networks (``heuristic-ppo``): for each P, partition 0's relative
+  network, of the heuristic's size at P (``heuristic_width``), trained by PPO as
+  above with starts in partition 0 of P and targets anywhere (where the task may
+  take the arm); partition i's network is that one turned into sector i by
+  star.transfer (a joint change needs no output shift), so all P are the
+  heuristic's own networks and one file per width is stored. Where several P share
+  a width (P >= 32 Panda, P >= 128 DRV90L) the network trained at the smallest of
+  them serves all (its turned start region covers their partitions); the wider
+  ones start from the next narrower network, widened (``--init-from``). The
+  heuristic's motion and its loads both come from these networks.
 * For Fig. 8, a relative network is trained with starts and targets both in
   partition 0 of 32 (the conventional set-up): ``rel-p0of32-ppo`` by PPO as
   above (star-bench's choice), ``rel-p0of32`` through the FK. Beside it, an
@@ -68,7 +71,14 @@ from star.runtime import RELATIVE, Controller, Network
 Layers = list[tuple[np.ndarray, np.ndarray]]
 
 MEMORY_RICH_BYTES = 1024 * 1024  # the paper's "up to 1 MB" network (read as 1 MiB)
-KINDS = ("memrich", "memrich-ppo", "rel-p0of32", "rel-p0of32-ppo", "abs-p0of32")
+KINDS = (
+    "memrich",
+    "memrich-ppo",
+    "rel-p0of32",
+    "rel-p0of32-ppo",
+    "abs-p0of32",
+    "heuristic-ppo",
+)
 RELATIVE_MAX_STEP = 0.25  # rad, the largest joint change per inference of every relative net
 RELATIVE_STEPS = 50  # inferences per task of every relative net, in training and at run time
 
@@ -282,25 +292,68 @@ def kinematic_rollout(
     tar: np.ndarray,
     steps: int,
     tau: float = 0.005,
+    partitions: int = 1,
 ) -> np.ndarray:
-    """Final distances (m) of a relative network run kinematically for up to `steps`."""
+    """Final distances (m) of a relative network run kinematically for up to `steps`.
+
+    partitions > 1: the heuristic's switching; `layers` is the network of partition 0
+    and each step runs the network of the partition the end effector is in
+    (`partition_network`)."""
     from star import _core
     from star.envs import observation
+    from star.task_space import partition_of
 
     lo, hi = robot.joint_limits
-    net = _core.Fp32Network(layers)  # the float32 arithmetic the runtime deploys
+    nets: dict[int, Any] = {}
+
+    def net(i: int) -> Any:  # the float32 arithmetic the runtime deploys
+        if i not in nets:
+            nets[i] = _core.Fp32Network(partition_network(robot, layers, i, partitions))
+        return nets[i]
+
     q = np.array(q0, dtype=np.float64)
     p = robot.fk(q)
     d = np.linalg.norm(p - tar, axis=1)
     for _ in range(steps):
-        act = d > tau
-        if not act.any():
+        act = np.flatnonzero(d > tau)
+        if act.size == 0:
             break
-        dq = net.forward(observation(q[act], p[act], tar[act]).astype(np.float32))
-        q[act] = np.clip(q[act] + np.clip(dq, -max_step, max_step), lo, hi)
+        part = np.zeros(act.size, np.int64) if partitions == 1 else partition_of(p[act], partitions)
+        for i in np.unique(part):
+            rows = act[part == i]
+            obs = observation(q[rows], p[rows], tar[rows]).astype(np.float32)
+            dq = net(int(i)).forward(obs)
+            q[rows] = np.clip(q[rows] + np.clip(dq, -max_step, max_step), lo, hi)
         p[act] = robot.fk(q[act])
         d[act] = np.linalg.norm(p[act] - tar[act], axis=1)
     return d
+
+
+def partition_network(robot: Any, layers: Layers, i: int, P: int) -> Layers:
+    """The heuristic's relative network of partition i of P: the partition-0 network
+    turned into sector i (star.transfer; a joint change needs no output shift). Valid
+    where `layers` was trained with starts in partition 0 of P' <= P, P' dividing P
+    (the turned start region then covers partition i)."""
+    if P == 1 or i == 0:
+        return layers
+    from star.transfer import turn_actor
+
+    return turn_actor(robot, layers, 0, i, P, relative=True)
+
+
+def heuristic_check(
+    robot: Any, layers: Layers, max_step: float, P: int, n: int = 2048, seed: int = 777
+) -> dict[str, float]:
+    """whole_space_check's tasks run by the heuristic at P partitions (each step the
+    current partition's turned network)."""
+    rng = np.random.default_rng(seed)
+    q0 = robot.sample_q(n, rng)
+    tar = robot.fk(robot.sample_q(n, rng))
+    d = kinematic_rollout(robot, layers, max_step, q0, tar, RELATIVE_STEPS, partitions=P)
+    return {
+        "heuristic_success": float(np.mean(d <= 0.005)),
+        "heuristic_median_distance_m": float(np.median(d)),
+    }
 
 
 # --------------------------------------------------------------------------- storage
@@ -373,7 +426,11 @@ def memory_rich_controller(
         mapping=RELATIVE,
         accounting_sizes=shape,
         max_step=float(meta["max_step"]),
-        note=f"accuracy from a K={meta['K']} stand-in; accounting for K={shape[1][0]}",
+        note=(
+            "accuracy and accounting from the same network"
+            if int(meta["K"]) == shape[1][0]
+            else f"accuracy from a K={meta['K']} stand-in; accounting for K={shape[1][0]}"
+        ),
     )
 
     def chooser(target: np.ndarray, current: np.ndarray) -> tuple[Network, int]:
@@ -395,22 +452,25 @@ def heuristic_controller(
     layers: Layers,
     meta: dict[str, Any],
     P: int,
-    per_network_bytes: int,
     precision: str = "fp32",
     accelerator: Any = None,
     max_inferences: int = RELATIVE_STEPS,
     **kw: Any,
 ) -> Controller:
-    """P relative networks; the current partition's network drives each step (Fig. 2b).
+    """P relative networks, its own: the current partition's drives each step (Fig. 2b).
 
-    Numerics: the whole-space relative stand-in (see the module docstring).
-    Accounting: one network of `per_network_bytes` per partition, loaded on entry.
+    `layers` is the stored partition-0 network (``--kind heuristic-ppo``, trained at
+    meta["partitions"], which must divide P); partition i's is it turned into sector i
+    (``partition_network``), loaded over SPI each time the end effector enters i.
     """
-    from star.sizing import layer_sizes, max_hidden_width
     from star.task_space import partition_of
 
-    K = max_hidden_width(per_network_bytes, robot.dof, precision)
-    shape = layer_sizes(robot.dof, K)
+    trained_at = int(meta.get("partitions", 0))
+    if trained_at < 1 or P % trained_at:
+        raise ValueError(
+            f"a heuristic network trained at P = {trained_at} cannot serve P = {P} "
+            "(its turned start region covers a partition only where its P divides P)"
+        )
     nets: dict[int, Network] = {}
 
     def chooser(target: np.ndarray, current: np.ndarray) -> tuple[Network, int]:
@@ -419,12 +479,10 @@ def heuristic_controller(
         if net is None:
             net = nets[i] = Network(
                 key=f"heuristic-P{P}/p{i}/{precision}",
-                layers=layers,
+                layers=partition_network(robot, layers, i, P),
                 precision=precision,
                 mapping=RELATIVE,
-                accounting_sizes=shape,
                 max_step=float(meta["max_step"]),
-                note=f"motion from the whole-space stand-in; accounting for K={K}",
             )
         return net, i
 
@@ -437,6 +495,31 @@ def heuristic_controller(
         name=f"heuristic-P{P}",
         **kw,
     )
+
+
+def find_heuristic_networks(robot: str, folder: str | Path | None = None) -> dict[int, Path]:
+    """Stored heuristic networks (``<robot>-heuristic-P<P>.npz``) by the P they were
+    trained at."""
+    import re
+
+    p = Path(folder) if folder is not None else baselines_dir()
+    out = {}
+    for f in sorted(p.glob(f"{robot}-heuristic-P*.npz")):
+        m = re.fullmatch(rf"{re.escape(robot)}-heuristic-P(\d+)\.npz", f.name)
+        if m:
+            out[int(m.group(1))] = f
+    return out
+
+
+def pick_heuristic_network(
+    robot: Any, nets: dict[int, tuple[Layers, dict[str, Any]]], P: int
+) -> int | None:
+    """Which stored network (by its trained P) serves the heuristic at P: one of the
+    heuristic's width at P whose P divides P, the largest such (the narrowest start
+    region that still covers a partition); None when there is none."""
+    K = heuristic_width(robot, P)
+    fits = [Pt for Pt, (_, m) in nets.items() if P % Pt == 0 and int(m["K"]) == K]
+    return max(fits) if fits else None
 
 
 def relative_controller(
@@ -521,19 +604,28 @@ def _train_kind(
             **info,
             **(whole_space_check(robot, layers, cfg.max_step) if kind == "memrich" else {}),
         }
-    if kind in ("memrich-ppo", "rel-p0of32-ppo"):
+    if kind in ("memrich-ppo", "rel-p0of32-ppo", "heuristic-ppo"):
         from star.envs import ReachConfig, TargetBank, TorchReachEnv
         from star.ppo import train_ppo
 
         cfg = relative_ppo_config(args.steps, args.max_seconds)
+        if args.init_log_std is not None:
+            cfg.init_log_std = args.init_log_std
+        if args.learning_rate is not None:
+            cfg.learning_rate = args.learning_rate
+        cfg.critic_warmup = args.critic_warmup
+        target_P = 1  # targets anywhere
         if kind == "memrich-ppo":  # the whole task space, starts anywhere
-            K, P, starts = args.hidden or 128, 1, None
+            K, starts = args.hidden or 128, None
+        elif kind == "heuristic-ppo":  # starts in partition 0 of P, targets anywhere
+            K = args.hidden or heuristic_width(robot, args.partitions)
+            starts = TargetBank(robot, args.partitions, 0, 200_000, seed=args.seed + 1)
         else:  # Fig. 8: starts and targets in partition 0 of 32 (the conventional set-up)
-            K, P = args.hidden or 64, 32
-            starts = TargetBank(robot, P, 0, 200_000, seed=args.seed + 1)
+            K, target_P = args.hidden or 64, 32
+            starts = TargetBank(robot, target_P, 0, 200_000, seed=args.seed + 1)
         env = TorchReachEnv(
             robot,
-            P,
+            target_P,
             0,
             cfg.num_envs,
             ReachConfig(episode_steps=RELATIVE_STEPS),
@@ -542,11 +634,23 @@ def _train_kind(
             max_step=RELATIVE_MAX_STEP,
             starts=starts,
         )
-        _claim_run_dir(args.run_dir, {"robot": robot.name, "kind": kind, "K": K, "seed": args.seed})
-        res = train_ppo(env, K, cfg, seed=args.seed, run_dir=args.run_dir, progress=True)
-        check = (
-            {} if starts is not None else whole_space_check(robot, res.layers, RELATIVE_MAX_STEP)
+        init, init_meta = _warm_start(robot, args.init_from)
+        ident = {"robot": robot.name, "kind": kind, "K": K, "seed": args.seed}
+        if kind == "heuristic-ppo":
+            ident["partitions"] = args.partitions
+        if init_meta:
+            ident["init_from"] = init_meta["sha256"]
+        _claim_run_dir(args.run_dir, ident)
+        res = train_ppo(
+            env, K, cfg, seed=args.seed, run_dir=args.run_dir, progress=True, init_actor=init
         )
+        if kind == "memrich-ppo":
+            check = whole_space_check(robot, res.layers, RELATIVE_MAX_STEP)
+        elif kind == "heuristic-ppo":
+            check = heuristic_check(robot, res.layers, RELATIVE_MAX_STEP, args.partitions)
+        else:
+            check = {}
+        extra = {"partitions": args.partitions} if kind == "heuristic-ppo" else {}
         return res.layers, {
             "mapping": "relative",
             "K": K,
@@ -558,6 +662,8 @@ def _train_kind(
             "seconds": res.seconds,
             "held_out_success": res.success,
             "held_out_median_distance_m": res.median_distance,
+            **extra,
+            **({"init_from": init_meta} if init_meta else {}),
             **check,
         }
     if kind == "abs-p0of32":
@@ -584,6 +690,49 @@ def _train_kind(
     raise ValueError(f"unknown kind {kind!r}; known: {KINDS}")
 
 
+def heuristic_width(robot: Any, P: int, precision: str = "fp32") -> int:
+    """K of the heuristic's networks at P partitions (heuristic_bytes with STAR's
+    design-point size as the floor)."""
+    from star.bench import DESIGN_BYTES
+    from star.sizing import max_hidden_width
+
+    floor = DESIGN_BYTES.get(robot.name, {}).get(precision, 0)
+    return max_hidden_width(heuristic_bytes(P, floor), robot.dof, precision)
+
+
+def _warm_start(robot: Any, path: str | None) -> tuple[Any, dict[str, Any]]:
+    """(init_actor for train_ppo, what to record) from a stored relative network, widened
+    (star.transfer.widen_layers) when the new network is wider; (None, {}) without one."""
+    if path is None:
+        return None, {}
+    import hashlib
+
+    from star.transfer import widen_layers
+
+    layers, meta = load_network(path)
+    if meta.get("mapping") != "relative" or meta.get("robot") != robot.name:
+        raise ValueError(
+            f"--init-from {path} is a {meta.get('mapping')} network of {meta.get('robot')}, "
+            f"not a relative network of {robot.name}"
+        )
+    file = Path(path) if Path(path).suffix == ".npz" else Path(path).with_suffix(".npz")
+
+    def init(actor: Any) -> None:
+        actor.import_layers(widen_layers(layers, actor.export_layers()))
+
+    return init, {
+        "file": file.name,
+        "sha256": hashlib.sha256(file.read_bytes()).hexdigest(),
+        "K": int(meta["K"]),
+        "kind": meta.get("kind"),
+        "start_check": (
+            whole_space_check(robot, layers, float(meta["max_step"]))
+            if meta.get("partitions") is None
+            else heuristic_check(robot, layers, float(meta["max_step"]), int(meta["partitions"]))
+        ),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m star.baselines",
@@ -605,7 +754,44 @@ def main(argv: list[str] | None = None) -> int:
         help="*-ppo kinds: folder for the PPO log and checkpoint; a run stopped there continues "
         "(a folder holding another run is refused)",
     )
+    ap.add_argument(
+        "--partitions",
+        type=int,
+        default=None,
+        help="heuristic-ppo: P; the network is partition 0's (starts there, targets anywhere)",
+    )
+    ap.add_argument(
+        "--init-from",
+        default=None,
+        help="*-ppo kinds: a stored relative network (.npz) to start from, widened to --hidden "
+        "when narrower (function-preserving: the start computes exactly what it did)",
+    )
+    ap.add_argument(
+        "--init-log-std",
+        type=float,
+        default=None,
+        help="*-ppo kinds: the exploration log-std to start from (normalised action units; "
+        "default -1; a warm start wants its source's final one, e.g. -2.6)",
+    )
+    ap.add_argument(
+        "--learning-rate",
+        type=float,
+        default=None,
+        help="*-ppo kinds: the initial learning rate (default 3e-4; adapted to the KL after)",
+    )
+    ap.add_argument(
+        "--critic-warmup",
+        type=int,
+        default=0,
+        help="*-ppo kinds: first iterations that train only the critic (for a warm start)",
+    )
     args = ap.parse_args(argv)
+    if (args.kind == "heuristic-ppo") != (args.partitions is not None):
+        ap.error("--partitions goes with --kind heuristic-ppo, and that kind needs it")
+    if args.partitions is not None and not 1 <= args.partitions <= 4096:
+        ap.error(f"--partitions must be in [1, 4096], got {args.partitions}")
+    if args.init_from is not None and not args.kind.endswith("-ppo"):
+        ap.error("--init-from goes with the *-ppo kinds")
     import torch
 
     from star.robots import load_robot
@@ -629,7 +815,8 @@ def main(argv: list[str] | None = None) -> int:
             "torch_threads": args.threads,
         }
     )
-    out = Path(args.out) / f"{robot.name}-{args.kind}"
+    name = args.kind if args.partitions is None else f"heuristic-P{args.partitions}"
+    out = Path(args.out) / f"{robot.name}-{name}"
     save_network(out, layers, meta)
     print(json.dumps({k: v for k, v in meta.items() if k != "history"}, indent=1))
     return 0

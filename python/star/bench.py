@@ -63,10 +63,11 @@ FIG7_LEGEND = (
     "loads = network loads over SPI (a network bigger than the SRAM is streamed, one load "
     "per inference); motion_s = simulated seconds the PD servo took to settle, summed; "
     "fit_* = the same accelerator calls re-costed on an SRAM that holds the row's network "
-    "(nothing streamed); *_vs_STAR = row / STAR. Memory-rich and Heuristic rows compute "
-    "with the relative stand-in (see the notes above) and share its motion. 'STAR P=N "
-    "(accounting)' rows re-charge the STAR run's own inferences to networks of the "
-    "heuristic's size at P = N (one per target partition); no pool at that P was trained."
+    "(nothing streamed); *_vs_STAR = row / STAR. Memory-rich rows move the arm with the "
+    "memory-rich network, Heuristic P=N rows with the heuristic's own N networks (see the "
+    "notes above). 'STAR P=N (accounting)' rows re-charge the STAR run's own inferences to "
+    "networks of the heuristic's size at P = N (one per target partition); no pool at that "
+    "P was trained."
 )
 
 
@@ -127,15 +128,20 @@ def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def find_pools(robot: str, folder: Path | None = None) -> list[Any]:
-    """Weight pools for `robot` under models/pools (or `folder`), most complete first."""
-    from star.paths import models_dir
+    """Weight pools for `robot`: the shipped ones (star.catalog, the list `star pools`
+    shows) or those in `folder`, most complete first; pools with nothing trained are
+    left out."""
+    from star.catalog import list_pools, shipped_pools_dir
     from star.pool import PoolError, WeightPool
 
-    root = folder if folder is not None else models_dir() / "pools"
+    if folder is None:
+        paths = [e.path for e in list_pools(robot=robot) if e.path.parent == shipped_pools_dir()]
+    else:
+        paths = sorted(m.parent for m in folder.glob("*/pool.json")) if folder.is_dir() else []
     found = []
-    for meta in sorted(root.glob("*/pool.json")) if root.is_dir() else []:
+    for path in paths:
         try:
-            pool = WeightPool.load(meta.parent, robot)
+            pool = WeightPool.load(path, robot)
         except PoolError:
             continue
         if pool.finished():
@@ -178,6 +184,8 @@ class Inputs:
     robot: Any
     pools: list[Any]
     baselines: dict[str, tuple[Any, dict]] = field(default_factory=dict)
+    #: the heuristic's stored partition-0 networks, by the P they were trained at
+    heuristic: dict[int, tuple[Any, dict]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
 
@@ -188,7 +196,8 @@ def load_inputs(
     network's slot (the memory-rich one, Fig. 8's relative one) takes the PPO-trained
     network (as the paper's DRL baselines are trained) where there is one, else the
     FK-trained one; "fk": the FK-trained ones only."""
-    from star.baselines import find_baseline, load_network
+    from star.baselines import find_baseline, find_heuristic_networks, load_network
+    from star.catalog import resolve_pool
     from star.pool import WeightPool
     from star.robots import load_robot
 
@@ -197,7 +206,7 @@ def load_inputs(
         pools = []
         for p in pool_paths:
             try:
-                pools.append(WeightPool.load(p, robot))
+                pools.append(WeightPool.load(resolve_pool(p), robot))
             except ValueError as exc:
                 if f"'{robot_name}'" in str(exc) or "made for robot" in str(exc):
                     continue  # a pool for the other robot
@@ -224,6 +233,9 @@ def load_inputs(
                 "file; used anyway, its accuracy may not hold"
             )
         inp.baselines[slot] = (layers, meta | {"path": str(path), "kind": kind})
+    for P, path in find_heuristic_networks(robot_name, baselines_dir).items():
+        layers, meta = load_network(path)
+        inp.heuristic[P] = (layers, meta | {"path": str(path), "kind": "heuristic-ppo"})
     return inp
 
 
@@ -306,15 +318,50 @@ def _report_cols(rep: Any) -> dict[str, Any]:
     }
 
 
+def run_heuristic(
+    inp: Inputs,
+    precision: str,
+    spec: Any,
+    heuristic_P: tuple[int, ...],
+    tar: np.ndarray,
+    starts: np.ndarray,
+    rows: list[dict],
+) -> None:
+    """Heuristic rows: at each P its own networks move the arm (the stored partition-0
+    network of the heuristic's width at P, turned into each partition it enters)."""
+    from star.baselines import heuristic_controller, heuristic_width, pick_heuristic_network
+
+    robot = inp.robot
+    for P in heuristic_P:
+        trained_at = pick_heuristic_network(robot, inp.heuristic, P)
+        if trained_at is None:
+            inp.notes.append(
+                f"no heuristic network of K={heuristic_width(robot, P)} for P={P}: row "
+                f"missing (train it: python -m star.baselines --robot {robot.name} --kind "
+                f"heuristic-ppo --partitions {P})"
+            )
+            continue
+        layers, meta = inp.heuristic[trained_at]
+        hc = heuristic_controller(robot, layers, meta, P, precision, make_accelerator(spec))
+        tr = hc.run(tar, starts)
+        row = _row(
+            f"Heuristic P={P}",
+            hc,
+            tr,
+            hc.chooser(tar[0], tar[0])[0].nbytes,
+            {"P": P, "K": int(meta["K"]), "trained_at_P": trained_at},
+        )
+        _log(
+            f"{robot.name} fig7 {precision}: Heuristic P={P} (K={meta['K']}, "
+            f"{_kib(row['net_bytes'])} per network, {row['loads']} loads)"
+        )
+        rows.append(row)
+
+
 def run_fig7(
     inp: Inputs, precision: str, spec: Any, n_tasks: int, seed: int, heuristic_P: tuple[int, ...]
 ) -> tuple[list[dict], dict]:
-    from star.baselines import (
-        MEMORY_RICH_BYTES,
-        heuristic_bytes,
-        heuristic_controller,
-        memory_rich_controller,
-    )
+    from star.baselines import MEMORY_RICH_BYTES, heuristic_bytes, memory_rich_controller
 
     robot = inp.robot
     picked = pick_pool(inp.pools, precision)
@@ -358,35 +405,7 @@ def run_fig7(
         big = make_accelerator(spec, sram_bytes=max(spec.sram_bytes, mr["net_bytes"]))
         rep = replay(mr["_calls"], big)
         rows.append(mr | {"method": "Memory-rich (resident)", **_report_cols(rep)})
-        floor = DESIGN_BYTES.get(robot.name, {}).get(precision, 0)
-        # The heuristic runs the same relative stand-in as the memory-rich row with the
-        # same step limit, so its motion is the memory-rich run's; what differs with P is
-        # which network each inference needs. Its calls are re-derived from the states
-        # the memory-rich run's inferences saw (heuristic_controller's chooser on each
-        # ee position) and replayed: every partition entry is a load.
-        for P in heuristic_P:
-            nb = heuristic_bytes(P, floor, MEMORY_RICH_BYTES)
-            hc = heuristic_controller(robot, layers, meta, P, nb, precision, make_accelerator(spec))
-            calls = [
-                (op, hc.chooser(t, p)[0])
-                for t, p in ctrl.inference_states
-                for op in ("load", "infer")
-            ]
-            rep = replay(calls, hc.acc)
-            _log(
-                f"{robot.name} fig7 {precision}: Heuristic P={P} ({_kib(nb)} per network, "
-                f"{rep.loads} loads)"
-            )
-            rows.append(
-                mr
-                | {
-                    "method": f"Heuristic P={P}",
-                    "P": P,
-                    "net_bytes": hc.chooser(tar[0], tar[0])[0].nbytes,
-                    **_report_cols(rep),
-                    "_calls": calls,
-                }
-            )
+    run_heuristic(inp, precision, spec, heuristic_P, tar, starts, rows)
     # STAR at the heuristic's P and network sizes, accounting only: the design-point
     # run's inferences, each charged to the network of its target's partition at P.
     star_row = next((r for r in rows if r["method"] == "STAR"), None)
@@ -686,6 +705,7 @@ def run_sweep(rows7: list[dict], spec: Any) -> list[dict]:
 
 def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> str:
     from star import plots
+    from star.baselines import memory_rich_shape
 
     inp = load_inputs(name, args.pool, args.baselines, args.relative_trainer)
     md = [f"## {name}", ""]
@@ -703,11 +723,23 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
         )
     if "memrich" in inp.baselines:
         mr = inp.baselines["memrich"][1]
+        shape = memory_rich_shape(inp.robot.dof, "fp32")
+        same = int(mr["K"]) == shape[1][0]
         md.append(
-            f"- Memory-rich and Heuristic move the arm with the K={mr['K']} relative network "
-            f"`{mr['kind']}` (trainer `{mr.get('trainer', 'star.baselines.train_relative')}`) "
-            "and are charged for their full shapes (1 MiB / the per-partition size); see "
-            "star.baselines."
+            f"- Memory-rich moves the arm with the K={mr['K']} relative network `{mr['kind']}` "
+            f"(trainer `{mr.get('trainer', 'star.baselines.train_relative')}`) and is charged "
+            + (
+                "for that same network (1 MiB)."
+                if same
+                else f"for the 1 MiB K={shape[1][0]} shape "
+                "(the trained network is its accuracy stand-in)."
+            )
+        )
+    for P, (_, meta) in sorted(inp.heuristic.items()):
+        md.append(
+            f"- heuristic network trained at P={P}: {meta['path']} (K={meta['K']}, "
+            f"{meta.get('seconds', 0):.0f} s training, {meta.get('heuristic_success', 0):.3f} "
+            f"kinematic success when switching at P={P}; made by: `{meta['command']}`)"
         )
     md += [f"- note: {n}" for n in inp.notes]
     md.append("")
@@ -883,7 +915,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--pool",
         action="append",
         default=[],
-        help="weight pool folder (repeatable; default: every pool in models/pools)",
+        help="weight pool, by name (star pools) or folder (repeatable; default: every "
+        "shipped pool)",
     )
     ap.add_argument(
         "--baselines", default=None, help="folder of baseline networks (default: models/baselines)"

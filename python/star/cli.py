@@ -13,8 +13,21 @@ import sys
 from collections.abc import Callable
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """--help shows each option's default, except where there is none to show."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default in (None, False, argparse.SUPPRESS) or action.required:
+            return action.help or ""
+        return super()._get_help_string(action) or ""
+
+
 def _add_info(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("info", help="robot DoF, joint limits and fitted task-space bounds")
+    p = sub.add_parser(
+        "info",
+        help="robot DoF, joint limits and fitted task-space bounds",
+        formatter_class=HelpFormatter,
+    )
     p.add_argument("--robot", required=True, help="robot name (panda, drv90l)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=_cmd_info)
@@ -64,7 +77,9 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 def _add_plot_task_space(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "plot-task-space", help="draw reachable samples coloured by partition (paper Fig. 5)"
+        "plot-task-space",
+        help="draw reachable samples coloured by partition (paper Fig. 5)",
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--robot", required=True)
     p.add_argument("--partitions", type=int, default=32, help="number of azimuth sectors P")
@@ -89,19 +104,118 @@ def _add_plot_pool(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "plot-pool",
         help="draw a pool's per-partition success, and where transfer started each one",
+        formatter_class=HelpFormatter,
     )
-    p.add_argument("--pool", required=True, help="weight pool folder")
+    p.add_argument("--pool", required=True, help="weight pool: a name (star pools) or a folder")
     p.add_argument("-o", "--output", required=True, help="PNG file to write")
     p.set_defaults(func=_cmd_plot_pool)
 
 
 def _cmd_plot_pool(args: argparse.Namespace) -> int:
+    from star.catalog import resolve_pool
     from star.plots import plot_pool_training
     from star.pool import WeightPool
 
-    pool = WeightPool.load(args.pool)
+    pool = WeightPool.load(resolve_pool(args.pool))
     title = f"{pool.robot_name} pool {pool.path.name}: P={pool.P}, K={pool.K}, {pool.precision}"
     print(f"wrote {plot_pool_training(pool.meta, args.output, title)}")
+    return 0
+
+
+def _add_pools(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "pools",
+        help="list the shipped weight pools (and a user's) by name",
+        description="Weight pools by name. Any --pool option takes a name from this list "
+        "or a folder. A user's pools: the pool folders inside each --dir and inside the "
+        "folders STAR_POOL_PATH names (separated by ':').",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--dir", action="append", default=[], help="a folder holding pool folders")
+    p.add_argument("--robot", default=None, help="only this robot's pools")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=_cmd_pools)
+
+
+def _cmd_pools(args: argparse.Namespace) -> int:
+    from star.catalog import list_pools
+
+    entries = list_pools(args.dir, args.robot)
+    rows = [e.row() | {"path": str(e.path), "shipped": e.shipped} for e in entries]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    if not rows:
+        print("no weight pools found")
+        return 0
+    cols = [c for c in rows[0] if c not in ("path", "shipped")]
+    width = {c: max(len(c), *(len(str(r[c])) for r in rows)) for c in cols}
+    print("  ".join(c.ljust(width[c]) for c in cols))
+    for r in rows:
+        print("  ".join(str(r[c]).ljust(width[c]) for c in cols))
+    print(
+        "\nsuccess / int16: whole task space, MuJoCo physics, as recorded by\n"
+        "  star eval --pool NAME --targets 5000 [--precision int16] --record\n"
+        "part. mean: the mean of the partitions' own checks at training.\n"
+        "Any --pool option takes a name from this list."
+    )
+    return 0
+
+
+def _add_render(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "render",
+        help="film a pool's actors reaching a few targets (GIF, or the last frame as PNG)",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--pool", required=True, help="weight pool: a name (star pools) or a folder")
+    p.add_argument("--targets", type=int, default=4, help="targets reached one after another")
+    p.add_argument("--seed", type=int, default=0, help="seed of the target draw")
+    p.add_argument("--fps", type=int, default=20)
+    p.add_argument("--seconds", type=float, default=1.5, help="simulated seconds per target")
+    p.add_argument("--width", type=int, default=480)
+    p.add_argument("--height", type=int, default=360)
+    p.add_argument("-o", "--output", required=True, help=".gif (animation) or .png file")
+    p.set_defaults(func=_cmd_render)
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
+    from star.catalog import resolve_pool
+    from star.pool import WeightPool
+    from star.render import GLUnavailableError, reach_frames, write_animation
+    from star.robots import load_robot
+
+    if not (1 <= args.targets <= 50 and 1 <= args.fps <= 60 and 0 < args.seconds <= 10):
+        raise ValueError("--targets must be 1-50, --fps 1-60 and --seconds in (0, 10]")
+    if Path(args.output).suffix.lower() not in (".gif", ".png"):
+        raise ValueError(f"{args.output}: write a .gif (animation) or a .png (last frame)")
+    pool = WeightPool.load(resolve_pool(args.pool))
+    robot = load_robot(pool.robot_name)
+    rng = np.random.default_rng(args.seed)
+    done = pool.finished()  # targets in trained partitions only (a partial pool too)
+    from star.task_space import sample_targets
+
+    parts = rng.choice(done, size=args.targets)
+    tar = np.vstack([sample_targets(robot, pool.P, int(i), 1, rng)[0] for i in parts])
+    try:
+        frames, dist = reach_frames(
+            robot,
+            pool,
+            tar,
+            fps=args.fps,
+            seconds_per_target=args.seconds,
+            width=args.width,
+            height=args.height,
+        )
+    except GLUnavailableError as exc:
+        raise ValueError(str(exc)) from exc
+    path = write_animation(frames, args.output, args.fps)
+    mm = ", ".join(f"{1000 * d:.1f}" for d in dist)
+    print(f"wrote {path} ({len(frames)} frames); final distances (mm): {mm}")
     return 0
 
 
@@ -128,6 +242,8 @@ REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_info,
     _add_plot_task_space,
     _add_plot_pool,
+    _add_pools,
+    _add_render,
     _add_train,
     _add_eval,
     _add_export,
@@ -135,10 +251,13 @@ REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from star import __version__
+
     parser = argparse.ArgumentParser(
         prog="star", description="STAR: memory-aware neural joint controllers"
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--version", action="version", version=f"star {__version__}")
+    sub = parser.add_subparsers(dest="command")
     for register in REGISTRARS:
         register(sub)
     return parser
@@ -146,7 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `star` console script; returns the exit code."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:  # bare `star`: what it can do
+        parser.print_help()
+        return 0
+    args.argv = list(argv if argv is not None else sys.argv[1:])  # for provenance records
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, KeyError) as exc:

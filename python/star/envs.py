@@ -20,7 +20,7 @@ Two implementations share `observation` and `reward`:
   the next state is FK of it; thousands of environments step at once.
 * ReachEnv (Gymnasium, ids star/PandaReach-v0 and star/DRV90LReach-v0): full
   MuJoCo physics, the PD position servo settles on the commanded target.
-  Registered when this module is imported.
+  Registered by ``import star`` (string entry points, nothing heavy imported).
 """
 
 from __future__ import annotations
@@ -273,7 +273,7 @@ class TorchReachEnv:
 
 # ---- Gymnasium + MuJoCo physics ---------------------------------------------------------
 
-GYM_IDS = {"panda": "star/PandaReach-v0", "drv90l": "star/DRV90LReach-v0"}
+from star import GYM_IDS  # noqa: E402, F401  (re-exported; registered by `import star`)
 
 if gym is not None:
 
@@ -282,14 +282,21 @@ if gym is not None:
 
         reset() places the arm at a joint configuration drawn uniformly inside
         the limits (qvel = 0) and draws a target from partition `partition` of
-        P; step(q_tar) clips q_tar to the limits, lets the servo settle on it
+        P; ``reset(options={"target": xyz, "q": q0})`` sets either instead (m,
+        rad). step(q_tar) clips q_tar to the limits, lets the servo settle on it
         (Robot.settle, at most `settle_seconds` simulated), and scores the
-        resulting flange position with Eq. (4). Observations are float32
-        Eq. (2) vectors; actions are absolute joint angles (rad) in a Box
-        spanning the joint limits.
+        resulting flange position with Eq. (4); ``info["is_success"]`` says
+        whether it is within tau. Observations are float32 Eq. (2) vectors, or
+        with ``goal_conditioned=True`` a Dict of "observation" (q_cur, p_cur),
+        "achieved_goal" (p_cur) and "desired_goal" (p_tar) with
+        ``compute_reward`` for HER-style relabelling. Actions are absolute joint
+        angles (rad) in a Box spanning the joint limits. ``render_mode``
+        "rgb_array" returns frames from MuJoCo's offscreen renderer (headless
+        through EGL, see star.render); "human" opens MuJoCo's viewer (needs a
+        display).
         """
 
-        metadata = {"render_modes": []}
+        metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
         def __init__(
             self,
@@ -301,59 +308,127 @@ if gym is not None:
             alpha: float = 10.0,
             episode_steps: int = 15,
             settle_seconds: float = 3.0,
+            render_mode: str | None = None,
+            goal_conditioned: bool = False,
+            width: int = 480,
+            height: int = 360,
         ) -> None:
             from star.robots import load_robot
 
+            if render_mode not in (None, *self.metadata["render_modes"]):
+                raise ValueError(
+                    f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                    f"got {render_mode!r}"
+                )
             self.robot = load_robot(robot)
             self.P, self.partition = int(P), int(partition)
             self.cfg = ReachConfig(tau=tau, c=c, alpha=alpha, episode_steps=episode_steps)
             self.settle_seconds = float(settle_seconds)
+            self.render_mode, self.goal_conditioned = render_mode, bool(goal_conditioned)
+            self._size = (int(width), int(height))
+            self._scene: Any = None
+            self._viewer: Any = None
             lo, hi = self.robot.joint_limits
             self.action_space = gym.spaces.Box(
                 lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32
             )
-            self.observation_space = gym.spaces.Box(
-                -np.inf, np.inf, shape=(obs_dim(self.robot.dof),), dtype=np.float32
-            )
+            n = self.robot.dof
+            box = lambda k: gym.spaces.Box(-np.inf, np.inf, shape=(k,), dtype=np.float32)  # noqa: E731
+            if self.goal_conditioned:
+                self.observation_space = gym.spaces.Dict(
+                    {"observation": box(n + 3), "achieved_goal": box(3), "desired_goal": box(3)}
+                )
+            else:
+                self.observation_space = box(obs_dim(n))
             self.data = self.robot.new_data()
             self._tar = np.zeros(3)
             self._t = 0
 
-        def _obs(self) -> np.ndarray:
+        def _obs(self) -> Any:
             q = np.asarray(self.data.qpos[: self.robot.dof], dtype=np.float64)
             p = np.asarray(self.robot.ee_pos(self.data), dtype=np.float64)
+            if self.goal_conditioned:
+                return {
+                    "observation": np.concatenate([q, p]).astype(np.float32),
+                    "achieved_goal": p.astype(np.float32),
+                    "desired_goal": self._tar.astype(np.float32),
+                }
             return observation(q[None], p[None], self._tar[None])[0].astype(np.float32)
+
+        def _distance(self) -> float:
+            return float(np.linalg.norm(self.robot.ee_pos(self.data) - self._tar))
+
+        def compute_reward(
+            self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any
+        ) -> np.ndarray:
+            """Eq. (4) for any batch of (achieved, desired) goals (m), as HER needs."""
+            d = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
+            return np.asarray(reward(np.asarray(d, dtype=np.float64), self.cfg))
 
         def reset(
             self, *, seed: int | None = None, options: dict[str, Any] | None = None
-        ) -> tuple[np.ndarray, dict[str, Any]]:
+        ) -> tuple[Any, dict[str, Any]]:
             from star.task_space import sample_targets
 
             super().reset(seed=seed)
+            opts = dict(options or {})
+            unknown = set(opts) - {"target", "q"}
+            if unknown:
+                raise ValueError(f"reset options are 'target' and 'q', got {sorted(unknown)}")
             q0 = self.robot.sample_q(1, self.np_random)[0]
+            if opts.get("q") is not None:
+                q0 = self._vector(opts["q"], self.robot.dof, "q (rad)")
             self.data = self.robot.new_data(q0)
-            self._tar = sample_targets(self.robot, self.P, self.partition, 1, self.np_random)[0][0]
+            if opts.get("target") is not None:
+                self._tar = self._vector(opts["target"], 3, "target (m)")
+            else:
+                self._tar = sample_targets(self.robot, self.P, self.partition, 1, self.np_random)[
+                    0
+                ][0]
             self._t = 0
-            return self._obs(), {}
+            d = self._distance()
+            return self._obs(), {"distance": d, "is_success": d <= self.cfg.tau}
 
-        def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        @staticmethod
+        def _vector(v: Any, n: int, what: str) -> np.ndarray:
+            a = np.asarray(v, dtype=np.float64)
+            if a.shape != (n,) or not np.all(np.isfinite(a)):
+                raise ValueError(f"reset option {what} must be {n} finite numbers, got {v!r}")
+            return a
+
+        def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict]:
             q_tar = self.robot.clip_q(np.asarray(action, dtype=np.float64))
             sim_s = self.robot.settle(self.data, q_tar, max_seconds=self.settle_seconds)
             self._t += 1
             obs = self._obs()
-            d = float(np.linalg.norm(self.robot.ee_pos(self.data) - self._tar))
+            d = self._distance()
             r = float(reward(np.float64(d), self.cfg))
             terminated = d <= self.cfg.tau
             truncated = (not terminated) and self._t >= self.cfg.episode_steps
-            return obs, r, terminated, truncated, {"distance": d, "settle_seconds": sim_s}
+            if self.render_mode == "human":
+                self.render()
+            info = {"distance": d, "settle_seconds": sim_s, "is_success": terminated}
+            return obs, r, terminated, truncated, info
 
-    def _register() -> None:
-        for name, env_id in GYM_IDS.items():
-            if env_id not in gym.registry:
-                gym.register(
-                    id=env_id,
-                    entry_point="star.envs:ReachEnv",
-                    kwargs={"robot": name},
-                )
+        def render(self) -> np.ndarray | None:
+            if self.render_mode == "rgb_array":
+                if self._scene is None:
+                    from star.render import Scene
 
-    _register()
+                    self._scene = Scene(self.robot, *self._size)
+                return self._scene.frame(self.data, self._tar)
+            if self.render_mode == "human":
+                if self._viewer is None:
+                    import mujoco.viewer
+
+                    self._viewer = mujoco.viewer.launch_passive(self.robot.model, self.data)
+                self._viewer.sync()
+            return None
+
+        def close(self) -> None:
+            if self._scene is not None:
+                self._scene.close()
+                self._scene = None
+            if self._viewer is not None:
+                self._viewer.close()
+                self._viewer = None

@@ -18,6 +18,7 @@ every symbol, so several headers can live in one program)::
     int  star_infer(const float *x, float *y);         0, or -1 if an input is NaN / inf
     int  star_infer_q_net(int k, const int16_t *x, int16_t *y);   network k; -1 if k is bad
     int  star_infer_net(int k, const float *x, float *y);
+    void star_clip_joints(float *q);   a pool's robot's joint limits (star_joint_lo / _hi)
 
 Weight pools. ``render_header`` takes a list of networks (one per partition,
 all of one input and output width); with ``partitions=P`` it also emits
@@ -106,8 +107,12 @@ def render_header(
     prefix: str = "star",
     source: str | None = None,
     partitions: int | None = None,
+    joint_limits: tuple[Sequence[float], Sequence[float]] | None = None,
 ) -> str:
-    """The C99 header text for one network or a pool (see the module docstring)."""
+    """The C99 header text for one network or a pool (see the module docstring).
+
+    joint_limits (lo, hi, rad, one per output): also emit {p}_joint_lo / _hi and
+    {p}_clip_joints(float *q), the clipping the runtime applies to an actor's output."""
     nets = [networks] if isinstance(networks, QuantizedNetwork) else list(networks)
     if not nets:
         raise ValueError("nothing to export: no networks")
@@ -164,6 +169,8 @@ def render_header(
     if partitions is not None:
         out.append(f"#define {P}_NUM_PARTITIONS {partitions}\n")
     out.append("\n")
+    if joint_limits is not None:
+        out.append(_limits_block(p, P, joint_limits, n0.output_dim))
 
     out.append(
         "/* Arithmetic right shift of negative values is implementation-defined in C99;\n"
@@ -354,6 +361,29 @@ static inline int @p@_select_partition(double x, double y, double z) {
 """
 
 
+def _limits_block(p: str, P: str, limits: tuple[Sequence[float], Sequence[float]], n: int) -> str:
+    lo, hi = (np.asarray(v, dtype=np.float64) for v in limits)
+    if lo.shape != (n,) or hi.shape != (n,) or not np.all(lo < hi):
+        raise ValueError(f"joint_limits must be (lo, hi) of {n} values with lo < hi each")
+
+    def arr(v: np.ndarray) -> str:
+        return ", ".join(f"{x:.9g}f" for x in v)
+
+    return (
+        "/* Joint limits (rad) of the robot the pool was trained for; the runtime clips\n"
+        " * every actor output to them before the servo gets it. */\n"
+        f"static const float {p}_joint_lo[{P}_OUTPUT_DIM] = {{{arr(lo)}}};\n"
+        f"static const float {p}_joint_hi[{P}_OUTPUT_DIM] = {{{arr(hi)}}};\n"
+        f"static inline void {p}_clip_joints(float *q) {{\n"
+        "    int j;\n"
+        f"    for (j = 0; j < {P}_OUTPUT_DIM; ++j) {{\n"
+        f"        if (q[j] < {p}_joint_lo[j]) q[j] = {p}_joint_lo[j];\n"
+        f"        if (q[j] > {p}_joint_hi[j]) q[j] = {p}_joint_hi[j];\n"
+        "    }\n"
+        "}\n\n"
+    )
+
+
 def export_header(
     network: Any,
     header: str | os.PathLike,
@@ -400,11 +430,14 @@ def export_header(
 
 def add_export_parser(sub: Any) -> None:
     """Register `star export` on an argparse subparsers object (used by star.cli)."""
+    from star.cli import HelpFormatter
+
     p = sub.add_parser(
         "export",
         help="write an int16 network (.npz) as a self-contained C99 header",
         description="Write one self-contained C99 header (weights, formats, inference "
         "functions; no malloc, no libm) for an int16 network file.",
+        formatter_class=HelpFormatter,
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
@@ -415,8 +448,8 @@ def add_export_parser(sub: Any) -> None:
     )
     src.add_argument(
         "--pool",
-        metavar="DIR",
-        help="a weight pool folder (star train): the whole pool with its selector, or "
+        metavar="POOL",
+        help="a weight pool, by name (star pools) or folder: the whole pool with its selector, or "
         "one partition with --partition; quantised on whole-task-space observations",
     )
     p.add_argument(
@@ -443,8 +476,9 @@ def add_export_parser(sub: Any) -> None:
 
 def _pool_networks(
     pool_dir: str, partition: int | None, calib: np.ndarray | None
-) -> tuple[list[QuantizedNetwork], int | None, str]:
-    """The int16 networks of a weight pool (all partitions, or one), its P, a source line."""
+) -> tuple[list[QuantizedNetwork], int | None, str, Any]:
+    """The int16 networks of a weight pool (all partitions, or one), its P, a source
+    line and its robot."""
     from star.envs import calibration_observations
     from star.pool import WeightPool
     from star.robots import load_robot
@@ -465,7 +499,8 @@ def _pool_networks(
         calib = calibration_observations(robot)
     nets = [quantize(pool.actor(i), calib) for i in indices]
     which = "all partitions" if partition is None else f"partition {partition}"
-    return nets, P, f"weight pool {Path(pool_dir).name} ({robot.name}, P = {pool.P}, {which})"
+    source = f"weight pool {Path(pool_dir).name} ({robot.name}, P = {pool.P}, {which})"
+    return nets, P, source, robot
 
 
 def _header_path(header: str | os.PathLike) -> Path:
@@ -482,9 +517,15 @@ def run_export_command(args: Any) -> int:
     if args.pool is not None:
         if args.partitions is not None:
             raise ValueError("--partitions comes from the pool; do not pass it with --pool")
-        nets, P, source = _pool_networks(args.pool, args.partition, calib)
+        from star.catalog import resolve_pool
+
+        nets, P, source, robot = _pool_networks(resolve_pool(args.pool), args.partition, calib)
         text = render_header(
-            nets if len(nets) > 1 else nets[0], prefix=args.prefix, source=source, partitions=P
+            nets if len(nets) > 1 else nets[0],
+            prefix=args.prefix,
+            source=source,
+            partitions=P,
+            joint_limits=robot.joint_limits,
         )
         header = _header_path(args.header)
         header.parent.mkdir(parents=True, exist_ok=True)

@@ -151,6 +151,10 @@ class PPOConfig:
     # (the averaged one when ema_decay > 0) rather than the last one: early stopping on
     # a validation set; the pool's success rates are measured afterwards on other targets.
     keep_best: bool = False
+    # A warm-started actor meets a fresh critic, whose advantages are noise until it has
+    # learnt the values: for this many first iterations only the critic is trained (the
+    # actor and the adaptive learning rate stay as they are).
+    critic_warmup: int = 0
     # Stopping: whichever comes first.
     max_iterations: int = 2000
     max_seconds: float = math.inf
@@ -168,6 +172,8 @@ class PPOConfig:
 
     def check(self) -> None:
         """ValueError naming the option (and its `star train` flag) that cannot work."""
+        if self.critic_warmup < 0:
+            raise ValueError(f"critic_warmup must be >= 0, got {self.critic_warmup}")
         if self.actor_inputs not in ("all", "target"):
             raise ValueError(
                 "actor_inputs (--actor-inputs) must be 'all' or 'target', "
@@ -819,6 +825,7 @@ def train_ppo(
         b_ret, b_val = ret.reshape(-1), val_buf.reshape(-1)
         # ---- clipped update (lines 11-18) ----
         mb = (T * N) // cfg.num_minibatches
+        warm = it < cfg.critic_warmup
         kls, clipfracs, vlosses, plosses = [], [], [], []
         for _epoch in range(cfg.update_epochs):
             perm = torch.randperm(T * N)
@@ -842,7 +849,7 @@ def train_ppo(
                     v_loss = 0.5 * (critic(b_obs[idx]) - b_ret[idx]).pow(2).mean()
                 else:
                     v_loss = torch.zeros(())
-                loss = pg_loss + cfg.vf_coef * v_loss
+                loss = (0.0 if warm else pg_loss) + cfg.vf_coef * v_loss
                 if cfg.ent_coef != 0:  # Table I's is 0: skip the term
                     entropy = (0.5 + 0.5 * math.log(2 * math.pi) + actor.log_std).sum()
                     loss = loss - cfg.ent_coef * entropy
@@ -855,7 +862,7 @@ def train_ppo(
                 opt.step()
                 vlosses.append(float(v_loss.detach()))
                 plosses.append(float(pg_loss.detach()))
-                if cfg.lr_schedule == "adaptive":
+                if cfg.lr_schedule == "adaptive" and not warm:
                     lr = opt.param_groups[0]["lr"]
                     if kl > 2.0 * cfg.desired_kl:
                         lr = max(cfg.lr_min, lr / 1.5)

@@ -383,6 +383,13 @@ class Robot:
         mujoco.mj_kinematics(self.model, data)
         return data.site_xpos[self._site_id].copy()
 
+    def command(self, data: mujoco.MjData, q_target: np.ndarray) -> None:
+        """Set the PD position servo's targets to q_target (rad, clipped to the limits);
+        the arm moves there as mj_step advances `data`."""
+        qt = self._as_float64(q_target, "q_target")
+        self._check_q(qt, "q_target")
+        data.ctrl[self._ctrl_idx] = self.clip_q(qt)
+
     def settle(
         self,
         data: mujoco.MjData,

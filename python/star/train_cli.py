@@ -19,23 +19,33 @@ MAX_PARTITIONS = 1 << 16
 
 
 def add_train_parser(sub: argparse._SubParsersAction) -> None:
+    from star.cli import HelpFormatter
+
     p = sub.add_parser(
         "train",
         help="size the actor to a memory budget, search P, train a weight pool (Algorithm 1)",
         description="Algorithm 1 + 2. The actor (the only deployed network) is sized to the "
         "budget; the critic is not counted. Budgets: KiB/MiB = 1024-based, KB/MB = 1000-based.",
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--robot", required=True, help="panda or drv90l")
     p.add_argument("--budget", required=True, help="actor memory budget, e.g. 32KiB, 16KB, 4096")
-    p.add_argument("--precision", default="fp32", choices=["fp32", "int16"])
+    p.add_argument(
+        "--precision", default="fp32", choices=["fp32", "int16"], help="actor arithmetic"
+    )
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--partitions", type=int, help="number of azimuth partitions P (no search)")
     g.add_argument("--search", action="store_true", help="search the smallest P reaching rho")
     p.add_argument("--rho", type=float, default=0.98, help="success rate to accept P")
     p.add_argument("--tau", type=float, default=0.005, help="success distance, metres")
     p.add_argument("--workers", type=int, default=1, help="parallel partition trainers")
-    p.add_argument("--trainer", default="ppo", choices=["ppo", "fk", "fk+ppo"])
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--trainer",
+        default="ppo",
+        choices=["ppo", "fk", "fk+ppo"],
+        help="PPO (the paper's), gradient descent through the FK, or FK then PPO",
+    )
+    p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--out", required=True, help="output folder (the weight pool); resumable")
     p.add_argument(
         "--hidden",
@@ -44,7 +54,7 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         help="hidden width K (default: the largest that fits the budget)",
     )
     p.add_argument("--search-start", type=int, default=1, help="first P the search tries")
-    p.add_argument("--max-partitions", type=int, default=4096)
+    p.add_argument("--max-partitions", type=int, default=4096, help="largest P the search tries")
     p.add_argument(
         "--bounds",
         action="append",
@@ -104,7 +114,7 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         help="at most this long fine-tuning a transferred partition (0 = none)",
     )
     t = p.add_argument_group("training length (per partition; first limit reached stops)")
-    t.add_argument("--max-seconds", type=float, default=600.0)
+    t.add_argument("--max-seconds", type=float, default=600.0, help="wall seconds")
     t.add_argument("--max-iterations", type=int, default=100_000, help="PPO iterations")
     t.add_argument("--fk-steps", type=int, default=20_000, help="FK-trainer steps")
     t.add_argument(
@@ -189,8 +199,14 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def add_eval_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("eval", help="success rate of a weight pool in MuJoCo physics")
-    p.add_argument("--pool", required=True, help="weight pool folder")
+    from star.cli import HelpFormatter
+
+    p = sub.add_parser(
+        "eval",
+        help="success rate of a weight pool in MuJoCo physics",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--pool", required=True, help="weight pool: a name (star pools) or a folder")
     p.add_argument("--robot", default=None, help="check the pool is for this robot")
     p.add_argument(
         "--partition",
@@ -198,10 +214,10 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="evaluate one partition (default: the whole task space)",
     )
-    p.add_argument("--targets", type=int, default=2000)
-    p.add_argument("--max-inferences", type=int, default=15)
+    p.add_argument("--targets", type=int, default=2000, help="tasks, one target each")
+    p.add_argument("--max-inferences", type=int, default=15, help="inferences per task, at most")
     p.add_argument("--tau", type=float, default=0.005, help="metres")
-    p.add_argument("--seed", type=int, default=2024)
+    p.add_argument("--seed", type=int, default=2024, help="seed of the targets and starts")
     p.add_argument(
         "--precision",
         choices=["fp32", "int16"],
@@ -209,7 +225,13 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
         help="deploy the actors as float, or quantised to int16 and run by the fixed-point "
         "core (calibrated as the runtime calibrates them)",
     )
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.add_argument(
+        "--record",
+        action="store_true",
+        help="append the result (and this command) to the pool's pool.json, where "
+        "`star pools` shows it",
+    )
     p.set_defaults(func=cmd_eval)
 
 
@@ -404,7 +426,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
         {"targets": (1, None, True), "max_inferences": (1, 1000, True), "tau": (0, None, False)},
     )
 
-    pool = WeightPool.load(args.pool, args.robot)
+    from star.catalog import record_evaluation, resolve_pool
+
+    pool = WeightPool.load(resolve_pool(args.pool), args.robot)
     robot = load_robot(pool.robot_name)
     res = evaluate_pool(
         pool,
@@ -416,6 +440,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         args.seed,
         precision=args.precision,
     )
+    if args.record:
+        record_evaluation(pool.path, res, ["star", *getattr(args, "argv", ["eval", "..."])])
     if args.json:
         print(json.dumps(res, indent=2))
     else:

@@ -16,6 +16,11 @@ inside its limits; beta and beta -+ 2 pi reach the same azimuth, and
 
 A relative (joint-change) actor turns the same way without the output shift
 (`shift_output=False`): a change of joint 1 is the same change in any sector.
+
+`widen_layers` carries a trained network over to a wider one of the same depth
+(new hidden units read the old ones, nothing old reads them), so the wider
+network starts computing exactly what the narrow one did (Net2Net's
+function-preserving widening, Chen, Goodfellow and Shlens, ICLR 2016).
 """
 
 from __future__ import annotations
@@ -99,19 +104,53 @@ def turn_layers(
 
 
 def turn_actor(
-    robot: Any, layers: Layers, src: int, dst: int, P: int, beta: float | None = None
+    robot: Any,
+    layers: Layers,
+    src: int,
+    dst: int,
+    P: int,
+    beta: float | None = None,
+    relative: bool = False,
 ) -> Layers:
-    """Sector src's absolute actor turned into an actor for sector dst (same shape).
+    """Sector src's actor turned into an actor for sector dst (same shape).
 
     beta: the joint-1 shift, one of joint_shifts(robot, src, dst, P) (default the
-    nearest).
+    nearest). relative: a joint-change actor (its output is not shifted).
     """
     shifts = joint_shifts(robot, src, dst, P)
     if beta is None:
         beta = shifts[0]
     elif not any(abs(beta - b) < 1e-9 for b in shifts):
         raise ValueError(f"beta {beta} does not turn sector {src} onto {dst}; use one of {shifts}")
-    return turn_layers(layers, robot.dof, sector_angle(src, dst, P), beta)
+    return turn_layers(
+        layers, robot.dof, sector_angle(src, dst, P), beta, shift_output=not relative
+    )
+
+
+def widen_layers(layers: Layers, wide: Layers) -> Layers:
+    """`wide` (a freshly initialised network, same depth and in / out sizes, hidden
+    layers at least as wide) with `layers` written into its leading block: old
+    units keep their weights, no old unit or output reads a new unit (those weights
+    are zero), new units keep `wide`'s weights. The result computes `layers`'
+    function exactly; training then moves the new units' outgoing weights off zero.
+    Returns new float32 arrays."""
+    if len(layers) != len(wide):
+        raise ValueError(f"depth differs: {len(layers)} layers against {len(wide)}")
+    out: Layers = []
+    for li, ((W, b), (Ww, bw)) in enumerate(zip(layers, wide, strict=True)):
+        W, b = np.asarray(W, np.float32), np.asarray(b, np.float32)
+        Wn, bn = np.array(Ww, np.float32), np.array(bw, np.float32)
+        o, i = W.shape
+        last = li == len(layers) - 1
+        if Wn.shape[0] < o or Wn.shape[1] < i or (li == 0 and Wn.shape[1] != i):
+            raise ValueError(f"layer {li}: {W.shape} does not widen into {Wn.shape}")
+        if last and Wn.shape[0] != o:
+            raise ValueError(f"the output layer has {o} outputs, the wide one {Wn.shape[0]}")
+        Wn[:o, :i] = W
+        Wn[:o, i:] = 0.0  # old units and outputs ignore the new units
+        bn[:o] = b
+        out.append((Wn, bn))
+    return out
 
 
 def ring_distance(i: int, seeds: list[int], P: int) -> int:
@@ -168,4 +207,5 @@ __all__ = [
     "turn_layers",
     "turned_scores",
     "wave_parents",
+    "widen_layers",
 ]

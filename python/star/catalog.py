@@ -1,0 +1,205 @@
+"""Weight pools by name: the shipped ones and a user's (issue 14).
+
+A pool is named by its folder. The shipped pools live in star/models/pools; a
+user's pools are the pool folders inside the folders that ``STAR_POOL_PATH``
+names (separated by os.pathsep) or that a caller passes. ``resolve_pool`` turns
+a name or a folder into a folder (``star eval --pool NAME`` and the rest);
+``list_pools`` describes each pool found (``star pools``, star-bench), so there
+is one notion of "the shipped pools".
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+POOL_PATH_ENV = "STAR_POOL_PATH"
+META_FILE = "pool.json"
+
+
+def shipped_pools_dir() -> Path:
+    from star.paths import models_dir
+
+    return models_dir() / "pools"
+
+
+def pool_roots(extra: Iterable[str | os.PathLike] = ()) -> list[Path]:
+    """Folders searched for pools by name: the shipped ones first, then `extra`, then
+    STAR_POOL_PATH's."""
+    env = [p for p in os.environ.get(POOL_PATH_ENV, "").split(os.pathsep) if p]
+    return [shipped_pools_dir(), *(Path(p) for p in extra), *(Path(p) for p in env)]
+
+
+def resolve_pool(name_or_dir: str | os.PathLike, extra: Iterable[str | os.PathLike] = ()) -> Path:
+    """The folder of a pool given by folder or by name; FileNotFoundError saying what
+    was wrong (no pool.json there, or no pool of that name, with the known names)."""
+    p = Path(name_or_dir)
+    if (p / META_FILE).is_file():
+        return p
+    if p.exists():
+        raise FileNotFoundError(f"{p} is not a weight pool: {META_FILE} not found")
+    name = str(name_or_dir)
+    if "/" in name or os.sep in name or name in ("", ".", ".."):
+        raise FileNotFoundError(f"no weight pool at {p}")
+    roots = pool_roots(extra)
+    for root in roots:
+        if (root / name / META_FILE).is_file():
+            return root / name
+    known = sorted({d.name for root in roots for d in _pool_folders(root)})
+    raise FileNotFoundError(
+        f"no weight pool named {name!r} (and no folder of that name); known pools: "
+        f"{', '.join(known) or 'none'} (`star pools` describes them)"
+    )
+
+
+@dataclass
+class PoolEntry:
+    """What `star pools` shows of one pool (success is as recorded in pool.json)."""
+
+    name: str
+    path: Path
+    shipped: bool
+    robot: str
+    budget_bytes: int
+    P: int
+    K: int
+    precision: str
+    trainer: str
+    trained: int
+    partition_success: float | None  # mean of the partitions' recorded physics checks
+    whole_space: dict[str, Any] | None  # the latest `star eval --record` of the whole space
+
+    @property
+    def complete(self) -> bool:
+        return self.P > 0 and self.trained == self.P
+
+    def row(self) -> dict[str, Any]:
+        ws = self.whole_space or {}
+        return {
+            "name": self.name if self.shipped else f"{self.name} (user)",
+            "robot": self.robot,
+            "budget": f"{self.budget_bytes // 1024} KiB",
+            "P": self.P,
+            "K": self.K,
+            "prec.": self.precision,
+            "trainer": self.trainer,
+            "trained": f"{self.trained}/{self.P}",
+            "success": _fmt(ws.get("success")),
+            "int16": _fmt(ws.get("success_int16")),
+            "part. mean": _fmt(self.partition_success),
+        }
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.4f}"
+
+
+def _pool_folders(root: Path) -> list[Path]:
+    if not root.is_dir():
+        return []
+    return sorted(d for d in root.iterdir() if (d / META_FILE).is_file())
+
+
+def describe(path: Path, shipped: bool) -> PoolEntry:
+    """A PoolEntry from a pool folder's pool.json (the robot model is not checked)."""
+    from star.pool import WeightPool
+
+    pool = WeightPool.load(path, check_model=False)
+    m = pool.meta
+    rates = [pool.info(i).get("success_rate") for i in pool.finished()]
+    rates = [float(r) for r in rates if r is not None]
+    trainer = str(m.get("trainer"))
+    if m.get("transfer"):
+        trainer += " + transfer"
+    return PoolEntry(
+        name=path.name,
+        path=path,
+        shipped=shipped,
+        robot=pool.robot_name,
+        budget_bytes=int(m.get("budget_bytes", 0)),
+        P=pool.P,
+        K=pool.K,
+        precision=pool.precision,
+        trainer=trainer,
+        trained=len(pool.finished()),
+        partition_success=sum(rates) / len(rates) if rates else None,
+        whole_space=whole_space_record(m),
+    )
+
+
+def whole_space_record(meta: dict[str, Any]) -> dict[str, Any] | None:
+    """The latest whole-space evaluations in pool.json, fp32 and int16 side by side."""
+    out: dict[str, Any] = {}
+    for e in meta.get("evaluations", []):
+        if e.get("partition") is None:
+            key = "success" if e.get("precision") == "fp32" else f"success_{e.get('precision')}"
+            out[key] = e.get("success")
+            out[f"targets_{e.get('precision')}"] = e.get("targets")
+    return out or None
+
+
+def list_pools(
+    extra: Iterable[str | os.PathLike] = (), robot: str | None = None
+) -> list[PoolEntry]:
+    """Every pool in pool_roots(extra), shipped first; a folder whose pool.json cannot
+    be read is skipped (it is not a pool this version can use)."""
+    from star.pool import PoolError
+
+    out, seen = [], set()
+    for k, root in enumerate(pool_roots(extra)):
+        for d in _pool_folders(root):
+            if d.resolve() in seen:
+                continue
+            seen.add(d.resolve())
+            try:
+                e = describe(d, shipped=k == 0)
+            except (PoolError, ValueError, OSError):
+                continue
+            if robot is None or e.robot == robot:
+                out.append(e)
+    return out
+
+
+def record_evaluation(path: Path, result: dict[str, Any], command: Sequence[str]) -> None:
+    """Append an evaluation (star eval's result) to pool.json, under the folder lock and
+    atomically, so the pool carries the success it was measured at and how."""
+    import time
+
+    from star.files import folder_lock
+    from star.pool import WeightPool
+
+    keep = (
+        "partition",
+        "precision",
+        "targets",
+        "seed",
+        "tau_m",
+        "max_inferences",
+        "success_one_shot",
+        "success",
+        "median_distance_m",
+        "p95_distance_m",
+        "physics",
+    )
+    with folder_lock(path, "weight pool"):
+        pool = WeightPool.load(path, check_model=False)
+        entry = {k: result.get(k) for k in keep}
+        entry["command"] = " ".join(command)
+        entry["created_unix"] = time.time()
+        pool.meta.setdefault("evaluations", []).append(entry)
+        pool.save_meta()
+
+
+__all__ = [
+    "POOL_PATH_ENV",
+    "PoolEntry",
+    "describe",
+    "list_pools",
+    "pool_roots",
+    "record_evaluation",
+    "resolve_pool",
+    "shipped_pools_dir",
+]

@@ -1,0 +1,113 @@
+"""A weight pool deployed from Python: target position (m) -> joint angles (rad).
+
+    import star
+    pol = star.PoolPolicy.load("panda-32KiB-fp32-ppo-P128")      # a name or a folder
+    q = pol.predict([0.4, 0.2, 0.5])                             # (7,) rad, one inference
+    q, d, n = pol.reach([0.4, 0.2, 0.5])                         # closed loop, kinematic
+
+The input of every actor is the paper's Eq. (2) state [q_cur, p_cur, p_tar, d]
+(star.envs.observation); `predict` builds it from the current joints (default:
+the robot's home pose), picks the target's partition (star.task_space.
+partition_of), runs that partition's actor at fp32 (float64 reference
+arithmetic) or int16 (quantised, star._core's fixed-point core, as deployed) and
+clips the result to the joint limits. No physics: star.runtime.Controller runs
+the same actors with the PD servo in MuJoCo and the accelerator's accounting.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from star.pool import WeightPool
+
+
+def load_pool(name_or_dir: str | os.PathLike) -> WeightPool:
+    """A weight pool by shipped name (`star pools`) or folder, checked against its robot."""
+    from star.catalog import resolve_pool
+
+    return WeightPool.load(resolve_pool(name_or_dir))
+
+
+class PoolPolicy:
+    """STAR's inference for one pool: one actor per target, chosen by the selector."""
+
+    def __init__(self, pool: WeightPool, precision: str = "fp32") -> None:
+        from star.robots import load_robot
+
+        if precision not in ("fp32", "int16"):
+            raise ValueError(f"precision must be 'fp32' or 'int16', got {precision!r}")
+        self.pool, self.precision = pool, precision
+        self.robot = load_robot(pool.robot_name)
+        self._nets: dict[int, Callable[[np.ndarray], np.ndarray]] = {}
+
+    @classmethod
+    def load(cls, name_or_dir: str | os.PathLike, precision: str = "fp32") -> PoolPolicy:
+        return cls(load_pool(name_or_dir), precision)
+
+    def _net(self, i: int) -> Callable[[np.ndarray], np.ndarray]:
+        from star.evaluate import policy
+        from star.runtime import MissingPartitionError
+
+        if i not in self._nets:
+            if str(i) not in self.pool.meta["partitions"]:
+                raise MissingPartitionError(
+                    f"partition {i} of {self.pool.P} is not trained in pool {self.pool.path}"
+                )
+            self._nets[i] = policy(self.robot, self.pool.actor(i), self.precision)
+        return self._nets[i]
+
+    def _targets(self, xyz: Any) -> tuple[np.ndarray, bool]:
+        a = np.asarray(xyz, dtype=np.float64)
+        single = a.ndim == 1
+        a = np.atleast_2d(a)
+        if a.ndim != 2 or a.shape[1] != 3 or not np.all(np.isfinite(a)):
+            raise ValueError(f"targets must be (3,) or (N, 3) finite metres, got shape {a.shape}")
+        return a, single
+
+    def predict(self, xyz: Any, q_cur: Any = None) -> np.ndarray:
+        """Joint angles (rad, within the limits) for target(s) xyz (m): (3,) -> (dof,),
+        (N, 3) -> (N, dof). q_cur: the current joints ((dof,) or (N, dof); default the
+        home pose); actors trained on p_tar alone ignore it."""
+        from star.envs import observation
+        from star.task_space import partition_of
+
+        tar, single = self._targets(xyz)
+        n, dof = len(tar), self.robot.dof
+        q0 = self.robot.q_home if q_cur is None else np.asarray(q_cur, dtype=np.float64)
+        q0 = np.broadcast_to(q0, (n, dof)).astype(np.float64)
+        obs = observation(q0, self.robot.fk(q0), tar)
+        part = np.atleast_1d(partition_of(tar, self.pool.P))
+        out = np.empty((n, dof))
+        for i in np.unique(part):
+            rows = part == i
+            out[rows] = self._net(int(i))(obs[rows])
+        out = self.robot.clip_q(out)
+        return out[0] if single else out
+
+    def reach(
+        self, xyz: Any, q_cur: Any = None, max_inferences: int = 15, tau: float = 0.005
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The runtime's closed loop, kinematically: infer, move (FK), infer again from
+        there while farther than tau (m), at most max_inferences times. Returns the final
+        joints (rad), distances (m) and inferences used (one row per target)."""
+        tar, single = self._targets(xyz)
+        if max_inferences < 1:
+            raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
+        q = self.predict(tar, q_cur)
+        d = np.linalg.norm(self.robot.fk(q) - tar, axis=1)
+        used = np.ones(len(tar), dtype=np.int64)
+        for _ in range(max_inferences - 1):
+            again = d > tau
+            if not again.any():
+                break
+            q[again] = self.predict(tar[again], q[again])
+            d[again] = np.linalg.norm(self.robot.fk(q[again]) - tar[again], axis=1)
+            used[again] += 1
+        return (q[0], d[0], used[0]) if single else (q, d, used)
+
+
+__all__ = ["PoolPolicy", "load_pool"]

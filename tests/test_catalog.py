@@ -1,0 +1,122 @@
+"""Pools by name (star.catalog, `star pools`, `--pool NAME`) and the CLI's basics."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from star.catalog import POOL_PATH_ENV, list_pools, record_evaluation, resolve_pool
+from star.cli import main
+from star.pool import WeightPool
+from star.robots import load_robot
+from star.sizing import layer_sizes
+
+SHIPPED = ("panda-32KiB-fp32-ppo-P128", "drv90l-8KiB-fp32-ppo-P512")
+
+
+def _user_pool(root, name="mine"):
+    robot = load_robot("drv90l")
+    pool = WeightPool.create(
+        root / name,
+        robot=robot,
+        P=4,
+        K=4,
+        precision="fp32",
+        budget_bytes=4096,
+        trainer="test",
+        train_config={},
+        seed=0,
+        command="fixture",
+        task_space={},
+    )
+    rng = np.random.default_rng(0)
+    layers = [
+        (0.1 * rng.standard_normal((o, i)).astype(np.float32), np.zeros(o, np.float32))
+        for i, o in layer_sizes(robot.dof, 4)
+    ]
+    pool.write_partition(1, layers, success_rate=0.5)
+    return pool
+
+
+def test_shipped_pools_are_found_by_name_and_listed_with_their_measured_success():
+    entries = {e.name: e for e in list_pools()}
+    for name in SHIPPED:
+        e = entries[name]
+        assert e.shipped and e.complete and e.trainer == "ppo + transfer"
+        assert resolve_pool(name) == e.path
+        # the whole-space checks recorded in pool.json (star eval --record)
+        assert e.whole_space["targets_fp32"] == 5000 and e.whole_space["success"] >= 0.98
+        assert e.whole_space["success_int16"] >= 0.98
+    # experiment pools are not shipped
+    assert not [n for n in entries if "-v5" in n or n.endswith("-fk-P8")]
+
+
+def test_user_pools_by_dir_and_environment(tmp_path, monkeypatch, capsys):
+    _user_pool(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no weight pool named 'mine'.*star pools"):
+        resolve_pool("mine")
+    assert resolve_pool("mine", [tmp_path]) == tmp_path / "mine"
+    assert resolve_pool(tmp_path / "mine") == tmp_path / "mine"
+    monkeypatch.setenv(POOL_PATH_ENV, str(tmp_path))
+    e = {x.name: x for x in list_pools()}["mine"]
+    assert (e.shipped, e.trained, e.P, e.partition_success) == (False, 1, 4, 0.5)
+    assert main(["pools", "--robot", "drv90l"]) == 0
+    out = capsys.readouterr().out
+    assert "mine (user)" in out and "1/4" in out and "panda-" not in out
+    assert max(len(line) for line in out.splitlines()) <= 120
+    assert main(["pools", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {r["name"] for r in rows} >= {"mine (user)", *SHIPPED}
+
+
+def test_a_folder_without_pool_json_is_a_clear_error(tmp_path, capsys):
+    assert main(["eval", "--pool", str(tmp_path), "--targets", "1"]) == 2
+    assert "is not a weight pool: pool.json not found" in capsys.readouterr().err
+    assert main(["eval", "--pool", str(tmp_path / "absent"), "--targets", "1"]) == 2
+    assert "no weight pool at" in capsys.readouterr().err
+
+
+def test_eval_record_appends_to_pool_json(tmp_path, monkeypatch):
+    pool = _user_pool(tmp_path)
+    monkeypatch.setenv(POOL_PATH_ENV, str(tmp_path))
+    before = json.loads((pool.path / "pool.json").read_text())
+    args = ["eval", "--pool", "mine", "--partition", "1", "--targets", "3", "--record"]
+    assert main(args) == 0
+    after = json.loads((pool.path / "pool.json").read_text())
+    (ev,) = after["evaluations"]
+    assert ev["targets"] == 3 and ev["partition"] == 1 and 0 <= ev["success"] <= 1
+    assert ev["command"] == "star " + " ".join(args)
+    assert {k: v for k, v in after.items() if k != "evaluations"} == before
+    record_evaluation(pool.path, {"partition": None, "precision": "fp32", "success": 0.25}, [])
+    e = {x.name: x for x in list_pools()}["mine"]
+    assert e.whole_space["success"] == 0.25  # only whole-space records count there
+
+
+def test_bare_star_prints_help_and_version(capsys):
+    assert main([]) == 0
+    assert "pools" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    from star import __version__
+
+    assert capsys.readouterr().out.strip() == f"star {__version__}"
+    from importlib.metadata import version
+
+    assert version("star-robotics") == __version__  # pyproject.toml's
+    run = subprocess.run(
+        [sys.executable, "-m", "star", "--version"], capture_output=True, text=True, check=True
+    )
+    assert run.stdout.strip() == f"star {__version__}"
+
+
+@pytest.mark.parametrize(
+    "cmd, shown", [("eval", "(default: 2000)"), ("train", "(default: 0.98)"), ("pools", "")]
+)
+def test_help_shows_defaults(cmd, shown, capsys):
+    with pytest.raises(SystemExit):
+        main([cmd, "--help"])
+    out = capsys.readouterr().out
+    assert shown in out and "(default: None)" not in out and "(default: False)" not in out

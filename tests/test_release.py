@@ -1,0 +1,65 @@
+"""What the wheel ships (issue 14): models/MANIFEST, and the installed star/models against it."""
+
+from pathlib import Path
+
+import pytest
+
+from star.paths import models_dir
+
+SOURCE_MODELS = Path(__file__).resolve().parents[1] / "models"
+#: The installed star/models must stay well under 16 MB (measured 14.1 MB with the
+#: 1 MiB memory-rich networks; the two complete pools are 10.6 MB of it).
+MAX_INSTALLED_BYTES = 15_000_000
+POOL_FILES = ("pool.json", "search.json", "MODEL.md", "partition_[0-9][0-9][0-9][0-9].npz")
+
+
+def manifest_files(models: Path) -> set[str]:
+    """The files (relative to models/) that models/MANIFEST names: CMakeLists.txt's
+    install rule, read the same way."""
+    out: set[str] = set()
+    for line in (models / "MANIFEST").read_text().splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        if line.startswith("pool "):
+            globs = [f"pools/{line[5:]}/{g}" for g in POOL_FILES]
+        else:
+            globs = [line]
+        found = {str(p.relative_to(models)) for g in globs for p in models.glob(g) if p.is_file()}
+        assert found, f"models/MANIFEST line {line!r} names no file"
+        out |= found
+    return out
+
+
+def needs_source():
+    if not (SOURCE_MODELS / "MANIFEST").is_file():
+        pytest.skip("needs the source tree's models/")
+
+
+def test_manifest_names_release_artefacts_only():
+    needs_source()
+    files = manifest_files(SOURCE_MODELS)
+    assert not [f for f in files if "/train/" in f or f.endswith((".csv", ".pt"))]
+    from star.pool import WeightPool
+    from star.robots import load_robot
+
+    for name, robot, P in (
+        ("panda-32KiB-fp32-ppo-P128", "panda", 128),
+        ("drv90l-8KiB-fp32-ppo-P512", "drv90l", 512),
+    ):  # the complete design-point pools ship whole
+        pool = WeightPool.load(SOURCE_MODELS / "pools" / name, load_robot(robot))
+        assert pool.P == P and len(pool.finished()) == P
+        assert {f"pools/{name}/{pool.info(i)['file']}" for i in range(P)} <= files
+    for f in ("panda.xml", "drv90l.xml", "baselines/panda-memrich-ppo.npz"):
+        assert f in files
+    assert sum((SOURCE_MODELS / f).stat().st_size for f in files) < MAX_INSTALLED_BYTES
+
+
+def test_installed_models_hold_the_manifest_and_nothing_else():
+    needs_source()
+    installed = models_dir()
+    if installed.resolve() == SOURCE_MODELS.resolve():
+        pytest.skip("an editable install reads the source tree's models/")
+    have = {str(p.relative_to(installed)) for p in installed.rglob("*") if p.is_file()}
+    assert have == manifest_files(SOURCE_MODELS)
+    assert sum((installed / f).stat().st_size for f in have) < MAX_INSTALLED_BYTES
