@@ -83,19 +83,25 @@ def setup(tmp_path_factory):
             {"mapping": "relative", "K": K, "max_step": 0.1, "partitions": P, "command": "f"},
         )
     out = tmp / "out"
-    rc = bench.main(
-        [
-            "--quick",
-            "--robot",
-            "drv90l",
-            "--pool",
-            str(tmp / "pool"),
-            "--baselines",
-            str(bl),
-            "--out",
-            str(out),
-        ]
-    )
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = bench.main(
+            [
+                "--quick",
+                "--robot",
+                "drv90l",
+                "--pool",
+                str(tmp / "pool"),
+                "--baselines",
+                str(bl),
+                "--out",
+                str(out),
+            ]
+        )
+    (out / "stdout.txt").write_text(buf.getvalue())
     return rc, out
 
 
@@ -220,3 +226,17 @@ def test_bench_bad_input_is_one_line(tmp_path, capsys, args, message):
     assert bench_main([*args, "--quick", "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_stdout_is_a_compact_report_that_fits_120_columns(setup):
+    _, out = setup
+    text = (out / "stdout.txt").read_text()
+    lines = text.splitlines()
+    assert lines[1].startswith("SMOKE RUN (--quick)")
+    assert max(len(line) for line in lines) <= 120
+    # the headline comes before any table, provenance after all of them
+    assert text.index("Headline, Memory-rich / STAR") < text.index("Fig. 7 (fp32)")
+    assert text.index("Fig. 9") < text.index("Provenance") < text.index("baseline `memrich`")
+    fig7 = text.split("Fig. 7 (fp32)", 1)[1].splitlines()[1]
+    assert len(fig7.split()) <= 10  # the compact columns; results.md has all of them
+    assert "compute_uj" in (out / "results.md").read_text()

@@ -113,6 +113,58 @@ def md_table(rows: list[dict[str, Any]], cols: list[str]) -> str:
     return "\n".join(out)
 
 
+#: Fig. 7's columns on stdout (the CSV and results.md have all of them)
+FIG7_SHORT = [
+    "method",
+    "P",
+    "net_bytes",
+    "accel_ms",
+    "energy_uj",
+    "loads",
+    "inferences",
+    "success",
+    "time_vs_STAR",
+    "energy_vs_STAR",
+]
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        if v == 0:
+            return "0"
+        if math.isnan(v):
+            return "n/a"
+        a = abs(v)
+        return f"{v:.3g}" if (a < 0.01 or a >= 1e5) else f"{v:.3f}".rstrip("0").rstrip(".")
+    return "-" if v is None else str(v)
+
+
+def text_table(rows: list[dict[str, Any]], cols: list[str], width: int = 120) -> str:
+    """Rows as aligned plain-text columns for a terminal; a cell too wide for `width`
+    columns in all is cut with '~'."""
+    cells = [[_cell(r.get(c)) for c in cols] for r in rows]
+    w = [max(len(c), *(len(row[k]) for row in cells)) for k, c in enumerate(cols)]
+    room = width - 2 * (len(cols) - 1) - sum(w[1:])
+    if w[0] > max(room, 12):  # the first column (names) gives way first
+        w[0] = max(room, 12)
+    lines = []
+    for row in [list(cols), *cells]:
+        out = []
+        for k, c in enumerate(row):
+            c = c if len(c) <= w[k] else c[: w[k] - 1] + "~"
+            out.append(c.ljust(w[k]) if k == 0 or not _numeric(c) else c.rjust(w[k]))
+        lines.append("  ".join(out).rstrip()[:width])
+    return "\n".join(lines)
+
+
+def _numeric(c: str) -> bool:
+    try:
+        float(c)
+    except ValueError:
+        return False
+    return True
+
+
 def write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     keys: list[str] = []
@@ -703,21 +755,34 @@ def run_sweep(rows7: list[dict], spec: Any) -> list[dict]:
 # --------------------------------------------------------------------------- main
 
 
-def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> str:
+@dataclass
+class RobotReport:
+    """One robot's bench: the full Markdown (results.md), the compact stdout tables and
+    the provenance lines (which pools, networks, commands)."""
+
+    robot: str
+    full: str
+    short: list[str]
+    provenance: list[str]
+
+
+def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> RobotReport:
     from star import plots
     from star.baselines import memory_rich_shape
 
     inp = load_inputs(name, args.pool, args.baselines, args.relative_trainer)
     md = [f"## {name}", ""]
+    short: list[str] = []  # stdout: compact tables (the full ones are in md and the CSVs)
+    prov: list[str] = []  # where every input came from: the end of the report
     tag = f" [spec `{spec.name}`, backend `{BACKEND}`]"
-    md.append(
+    prov.append(
         f"- hardware spec: `{spec.name}` ({getattr(args, 'spec_source', '?')}); accelerator "
         f"backend: `{BACKEND}`; {spec_summary(spec)}"
     )
     for p in inp.pools:
-        md.append(f"- pool: {pool_label(p)}")
+        prov.append(f"- pool: {pool_label(p)}")
     for _, meta in inp.baselines.values():
-        md.append(
+        prov.append(
             f"- baseline `{meta['kind']}`: {meta['path']} (K={meta['K']}, {meta['mapping']}, "
             f"{meta.get('seconds', 0):.0f} s training; made by: `{meta['command']}`)"
         )
@@ -725,7 +790,7 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
         mr = inp.baselines["memrich"][1]
         shape = memory_rich_shape(inp.robot.dof, "fp32")
         same = int(mr["K"]) == shape[1][0]
-        md.append(
+        prov.append(
             f"- Memory-rich moves the arm with the K={mr['K']} relative network `{mr['kind']}` "
             f"(trainer `{mr.get('trainer', 'star.baselines.train_relative')}`) and is charged "
             + (
@@ -736,13 +801,11 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
             )
         )
     for P, (_, meta) in sorted(inp.heuristic.items()):
-        md.append(
+        prov.append(
             f"- heuristic network trained at P={P}: {meta['path']} (K={meta['K']}, "
             f"{meta.get('seconds', 0):.0f} s training, {meta.get('heuristic_success', 0):.3f} "
             f"kinematic success when switching at P={P}; made by: `{meta['command']}`)"
         )
-    md += [f"- note: {n}" for n in inp.notes]
-    md.append("")
     headline = {}
     for prec in args.precision:
         rows7, ctx = run_fig7(inp, prec, spec, args.tasks, args.seed, tuple(args.heuristic_p))
@@ -784,6 +847,11 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
             if not ctx["pool"].is_complete():
                 md.append("Targets drawn only from the trained partitions.")
         md += ["", md_table(rows7, cols), "", FIG7_LEGEND, ""]
+        short += [
+            f"Fig. 7 ({prec}), {args.tasks} tasks in sequence:",
+            text_table(rows7, FIG7_SHORT),
+            "",
+        ]
         clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows7]
         write_csv(out / f"{name}_fig7_{prec}.csv", clean)
         plots.plot_fig7(
@@ -816,6 +884,14 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
                 md_table(ik_rows, list(ik_rows[0])),
                 "",
             ]
+            ik_cols = [
+                "method",
+                "success_5mm",
+                "success_after_servo",
+                "ms_per_task",
+                "memory_bytes",
+            ]
+            short += ["Numerical IK vs STAR, same targets:", text_table(ik_rows, ik_cols), ""]
             write_csv(out / f"{name}_ik.csv", ik_rows)
             sweep = run_sweep(rows7, spec)
             if sweep:
@@ -826,6 +902,13 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
                     "",
                 ]
                 write_csv(out / f"{name}_sweep.csv", sweep)
+                sw = ["spi_ns", "mac_ns", "time_ratio", "energy_ratio"]
+                sw += ["time_ratio_fit", "energy_ratio_fit"]
+                short += [
+                    f"Memory-rich / STAR as SPI and MAC latency vary ({prec}, replayed):",
+                    text_table(sweep, sw),
+                    "",
+                ]
                 plots.plot_sweep(sweep, out / f"{name}_sweep.png", f"{name} {prec}")
     if headline:
         md += [
@@ -889,6 +972,11 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
             "",
         ]
         write_csv(out / f"{name}_fig8_summary.csv", summ)
+        short += [
+            f"Fig. 8, success by distance of the start partition from partition 0 (P = {FIG8_P}):",
+            text_table(summ, list(summ[0])),
+            "",
+        ]
         series = {
             k.replace("success ", ""): [r[k] for r in rows8]
             for k in rows8[0]
@@ -905,7 +993,17 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> st
     ]
     write_csv(out / f"{name}_fig9.csv", rows9)
     plots.plot_fig9(rows9, out / f"{name}_fig9.png", f"{name}: storage trade-off")
-    return "\n".join(md)
+    brief = [
+        r | {"source": str(r.get("source", "")).split(" (")[0]}
+        for r in rows9
+        if r.get("P") is not None
+    ]
+    if brief:
+        f9 = ["size_bytes", "precision", "P", "total_bytes", "success", "source"]
+        short += ["Fig. 9, storage trade-off (trained sizes only):", text_table(brief, f9), ""]
+    prov += [f"- note: {n}" for n in inp.notes]
+    md += [f"### Provenance ({name})", "", *prov, ""]
+    return RobotReport(name, "\n".join(md), short, prov)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -942,6 +1040,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--tasks", type=int, default=20, help="Fig. 7 tasks per method")
     ap.add_argument("--precision", nargs="+", default=["fp32", "int16"], choices=["fp32", "int16"])
     ap.add_argument("--heuristic-p", type=int, nargs="+", default=list(HEURISTIC_P))
+    ap.add_argument(
+        "--verbose", action="store_true", help="print the full tables, not the compact ones"
+    )
     ap.add_argument("--fig8-tasks", type=int, default=10, help="tasks per initial partition")
     ap.add_argument("--fig9-tasks", type=int, default=100, help="runtime tasks per pool")
     ap.add_argument("--seed", type=int, default=0)
@@ -1002,33 +1103,66 @@ def _main(argv: list[str] | None) -> int:
     t0 = time.monotonic()
     cmd = "star-bench " + " ".join(argv if argv is not None else sys.argv[1:])
     parts = [f"# star-bench results\n\ncommand: `{cmd.strip()}`\n"]
+    reports = []
     for name in args.robot:
-        parts.append(bench_robot(name, args, spec, out))
-        print(parts[-1] + "\n", flush=True)
+        reports.append(bench_robot(name, args, spec, out))
+        parts.append(reports[-1].full)
     summary = []
     for name in args.robot:
         f = out / f"{name}_headline.csv"
         if f.is_file():
             with open(f) as fh:
                 summary += [{"robot": name, **r} for r in csv.DictReader(fh)]
+    for r in summary:
+        for k in ("time", "energy", "memory", "success_star", "success_mr"):
+            r[k] = float(r[k]) if r.get(k) not in (None, "") else None
+    head_cols = ["robot", "run", "time", "energy", "memory", "success_star", "success_mr"]
     if summary:
-        for r in summary:
-            for k in ("time", "energy", "memory", "success_star", "success_mr"):
-                r[k] = float(r[k]) if r.get(k) not in (None, "") else None
-        tab = md_table(
-            summary,
-            ["robot", "run", "time", "energy", "memory", "success_star", "success_mr"],
-        )
         head = (
             f"## Headline, all robots (Memory-rich / STAR; paper: 8.09x time, 10.93x energy, "
-            f"128x memory) [spec `{spec.name}`]\n\n{tab}\n"
+            f"128x memory) [spec `{spec.name}`]\n\n{md_table(summary, head_cols)}\n"
         )
-        print(head, flush=True)
         parts.append(head)
     parts.append(f"\n(total wall time {time.monotonic() - t0:.0f} s)\n")
     (out / "results.md").write_text("\n".join(parts))
+    print(render_stdout(args, spec, reports, summary, head_cols, out), flush=True)
     _log(f"wrote {out}/results.md, CSV and PNG files in {time.monotonic() - t0:.0f} s")
     return 0
+
+
+def render_stdout(
+    args: argparse.Namespace,
+    spec: Any,
+    reports: list[RobotReport],
+    summary: list[dict],
+    head_cols: list[str],
+    out: Path,
+) -> str:
+    """What a terminal shows: the headline, compact tables per robot, then provenance
+    (wrapped to 120 columns); --verbose prints the full results.md tables instead."""
+    import textwrap
+
+    lines = ["star-bench: STAR against the paper's Memory-rich and Heuristic baselines"]
+    if args.quick:
+        lines.append(
+            "SMOKE RUN (--quick): a handful of tasks per table, to check the pipeline; "
+            "the numbers are not results"
+        )
+    lines += [f"hardware spec {spec.name}; full tables: {out}/results.md and CSV / PNG files", ""]
+    if summary:
+        lines += [
+            "Headline, Memory-rich / STAR (paper: 8.09x time, 10.93x energy, 128x memory):",
+            text_table(summary, head_cols),
+            "",
+        ]
+    for rep in reports:
+        lines += [f"== {rep.robot} ==", ""]
+        lines += [rep.full] if args.verbose else rep.short
+    lines += ["Provenance (pools, networks, the commands that made them):"]
+    for rep in reports:
+        for item in rep.provenance:
+            lines += textwrap.wrap(item, 120, subsequent_indent="    ", break_on_hyphens=False)
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
