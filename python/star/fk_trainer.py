@@ -36,7 +36,8 @@ import numpy as np
 import torch
 
 from star.envs import TorchReachEnv, observation
-from star.ppo import Actor, ProgressBar, measure_normaliser, one_shot_check
+from star.ppo import Actor, measure_normaliser, one_shot_check
+from star.progress import ProgressBar
 
 
 @dataclass
@@ -75,7 +76,7 @@ def train_fk(
     cfg: FKConfig,
     seed: int = 0,
     run_dir: str | os.PathLike | None = None,
-    progress: bool = True,
+    progress: bool | str = True,
 ) -> FKResult:
     """Train one actor of width K for env's partition by gradient descent through FK.
 
@@ -101,7 +102,8 @@ def train_fk(
         log_path.parent.mkdir(parents=True, exist_ok=True)
         with open(log_path, "w", newline="") as f:
             csv.writer(f).writerow(["step", "seconds", "loss", "success", "median_distance"])
-    bar = ProgressBar(cfg.max_steps, max_seconds=cfg.max_seconds) if progress else None
+    label = progress if isinstance(progress, str) else ""
+    bar = ProgressBar(cfg.max_steps, max_seconds=cfg.max_seconds, label=label) if progress else None
     t0 = time.monotonic()
     success = med = float("nan")
     step = checked = 0

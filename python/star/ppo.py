@@ -48,7 +48,6 @@ import copy
 import csv
 import math
 import os
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -60,6 +59,7 @@ import torch
 from torch import nn
 
 from star.envs import TorchReachEnv
+from star.progress import ProgressBar
 
 
 @dataclass
@@ -511,34 +511,6 @@ def explained_variance(y_pred: torch.Tensor, y: torch.Tensor) -> float:
     return float("nan") if var_y == 0 else float(1 - torch.var(y - y_pred) / var_y)
 
 
-class ProgressBar:
-    """Plain-text progress line on stderr (rewritten in place on a terminal)."""
-
-    def __init__(
-        self, total: int, stream: Any = None, every_s: float = 1.0, max_seconds: float = math.inf
-    ) -> None:
-        self.total, self.stream, self.every_s = total, stream or sys.stderr, every_s
-        self.max_seconds, self.t0 = max_seconds, time.monotonic()
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.last = 0.0
-
-    def update(self, it: int, text: str, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self.last < (self.every_s if self.tty else 30.0):
-            return
-        self.last = now
-        frac = min(1.0, max(it / max(1, self.total), (now - self.t0) / self.max_seconds))
-        bar = "#" * int(20 * frac) + "-" * (20 - int(20 * frac))
-        line = f"[{bar}] {it} {text}"
-        self.stream.write(("\r" + line + "\033[K") if self.tty else line + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 @dataclass
 class PPOResult:
     actor: Actor
@@ -604,7 +576,7 @@ def train_ppo(
     cfg: PPOConfig,
     seed: int = 0,
     run_dir: str | os.PathLike | None = None,
-    progress: bool = True,
+    progress: bool | str = True,
     init_actor: Callable[[Actor], None] | None = None,
 ) -> PPOResult:
     """Train one actor of width K on `env` (whose num_envs must equal cfg.num_envs).
@@ -612,6 +584,7 @@ def train_ppo(
     run_dir (optional) receives log.csv and checkpoint.pt; if a checkpoint is
     there the run continues from it. init_actor, if given, may modify the
     fresh actor before training (a warm start); it is not applied on resume.
+    progress: a progress line on stderr; a string labels it (say, "partition 12").
     """
     if env.num_envs != cfg.num_envs:
         raise ValueError(f"env has {env.num_envs} environments, config needs {cfg.num_envs}")
@@ -724,7 +697,12 @@ def train_ppo(
     rew_buf = torch.zeros(T, N)
     done_buf = torch.zeros(T, N)
     val_buf = torch.zeros(T, N)
-    bar = ProgressBar(cfg.max_iterations, max_seconds=cfg.max_seconds) if progress else None
+    label = progress if isinstance(progress, str) else ""
+    bar = (
+        ProgressBar(cfg.max_iterations, max_seconds=cfg.max_seconds, label=label)
+        if progress
+        else None
+    )
     t0 = time.monotonic()
     it = start_it
     success = med = float("nan")

@@ -156,6 +156,7 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
             spec.fk,
             seed=spec.seed,
             run_dir=_sub(run_dir, "fk"),
+            progress=f"partition {i}, FK:",
         )
         layers = fk_res.layers
         extra["fk_seconds"] = fk_res.seconds
@@ -182,7 +183,13 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
                 actor.net.load_state_dict(fk_actor.net.state_dict())
 
         res = train_ppo(
-            env, spec.K, ppo_cfg, seed=spec.seed, run_dir=_sub(run_dir, "ppo"), init_actor=warm
+            env,
+            spec.K,
+            ppo_cfg,
+            seed=spec.seed,
+            run_dir=_sub(run_dir, "ppo"),
+            init_actor=warm,
+            progress=f"partition {i}, PPO:",
         )
         layers = res.layers
         extra["ppo_iterations"] = res.iterations
@@ -595,12 +602,21 @@ def _train_pool_locked(
     wanted = range(P) if only is None else sorted(set(only))
     if any(not 0 <= i < P for i in wanted):
         raise ValueError(f"--only partitions must be in [0, {P}), got {only}")
+    from star.progress import clock
+
     t0 = time.monotonic()
+    todo = [i for i in wanted if i not in pool.finished()]
+    _announce(spec, len(todo), workers, transfer)
+    stored: list[int] = []
 
     def store(res: dict[str, Any]) -> None:
         i = res.pop("partition")
         pool.write_partition(i, res.pop("layers"), **res)
+        stored.append(i)
         done = len(pool.finished())
+        spent = time.monotonic() - t0
+        left = len(todo) - len(stored)
+        pace = f"; {clock(spent)} so far, about {clock(spent / len(stored) * left)} to go"
         how = ""
         if "start_from" in res:
             how = (
@@ -610,7 +626,8 @@ def _train_pool_locked(
             )
         print(
             f"star train: partition {i} stored ({done}/{P}), success "
-            f"{res['success_rate']:.3f}, {res['train_seconds']:.0f}s{how}",
+            f"{res['success_rate']:.3f}, {res['train_seconds']:.0f}s{how}"
+            + (pace if left > 0 else ""),
             file=sys.stderr,
         )
 
@@ -651,6 +668,31 @@ def _train_pool_locked(
     )
     pool.save_meta()
     return pool
+
+
+def _announce(spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | None) -> None:
+    """Before a long run: how long it can take at most (every partition to its limit)."""
+    if n == 0:
+        return
+    each = spec.ppo.max_seconds if spec.trainer == "ppo" else spec.fk.max_seconds
+    if spec.trainer == "fk+ppo":
+        each = spec.fk.max_seconds + spec.ppo.max_seconds
+    if not math.isfinite(each):
+        return
+    worst = n * each / max(1, min(workers, n))
+    how = (
+        "by transfer: the seeds train in full, the rest are turned and fine-tuned only "
+        "where needed, usually far less"
+        if transfer is not None
+        else "each partition trains until it reaches rho or its limit"
+    )
+    if worst >= 3600:
+        print(
+            f"star train: {n} partitions to train; at most about {worst / 3600:.1f} hours with "
+            f"{workers} worker(s) if each runs to its {each:.0f} s limit ({how}). Stop any time: "
+            "the same command continues.",
+            file=sys.stderr,
+        )
 
 
 @dataclass
