@@ -51,28 +51,38 @@ def plot_task_space(
     part = partition_of(xyz, P)
     bounds = fit_task_space(robot)
     plt = _pyplot()
-    fig = plt.figure(figsize=(12, 5.5))
-    # A qualitative map cycled over the sectors, so neighbours always contrast.
-    colours = plt.get_cmap("tab20")(part % 20)
+    fig = plt.figure(figsize=(13, 5.8))
+    # One hue per sector round the circle (no colour repeats), every other sector darker
+    # so that neighbours still contrast.
+    colours = plt.get_cmap("hsv")(part / P)
+    colours[:, :3] *= np.where(part % 2 == 0, 1.0, 0.6)[:, None]
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax3.scatter(xyz[:, 0], xyz[:, 1], xyz[:, 2], c=colours, s=1, alpha=0.5)
-    ax3.set_xlabel("x (m)")
-    ax3.set_ylabel("y (m)")
-    ax3.set_zlabel("z (m)")
+    for set_label, name in ((ax3.set_xlabel, "x"), (ax3.set_ylabel, "y"), (ax3.set_zlabel, "z")):
+        set_label(f"{name} (m)", labelpad=10)
+    ax3.tick_params(labelsize=7)
+    ax3.set_box_aspect((1, 1, 0.9), zoom=0.85)
     ax3.set_title(f"{robot.name}: {n} reachable samples, P = {P}")
     ax = fig.add_subplot(1, 2, 2)
     ax.scatter(xyz[:, 0], xyz[:, 1], c=colours, s=1, alpha=0.5)
-    r = bounds.r_max
+    # The sphere's r_max is a 3-D radius; seen from above the points end at the arm's
+    # horizontal reach, so the circle and sector lines are drawn there.
+    h = float(np.max(np.hypot(xyz[:, 0], xyz[:, 1])))
     # At most 64 boundary lines: beyond that they merge into a grey disc.
     for k in range(0, P, max(1, P // 64)):
         phi = k * TWO_PI / P  # phi = atan2(x, y): x = r sin(phi), y = r cos(phi)
-        ax.plot([0, r * np.sin(phi)], [0, r * np.cos(phi)], color="k", lw=0.4, alpha=0.6)
+        ax.plot([0, h * np.sin(phi)], [0, h * np.cos(phi)], color="k", lw=0.4, alpha=0.6)
     circle = np.linspace(0, TWO_PI, 256)
-    ax.plot(r * np.sin(circle), r * np.cos(circle), "k--", lw=0.6)
+    ax.plot(h * np.sin(circle), h * np.cos(circle), "k--", lw=0.6)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"top view, sector 0 starts at +y, r_max = {r:.3f} m")
+    ax.set_title(
+        f"top view: sector 0 starts at +y; horizontal reach {h:.2f} m (sphere r_max "
+        f"{bounds.r_max:.2f} m)",
+        fontsize=10,
+    )
+    fig.subplots_adjust(wspace=0.25)
     return _save(fig, path)
 
 
@@ -80,29 +90,46 @@ def plot_task_space(
 
 
 def plot_fig7(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
-    """Bars of accelerator time (ms) and energy (uJ) per method for a run of tasks (Fig. 7).
+    """Bars of accelerator time (ms) and energy (uJ) per method for a run of tasks (Fig. 7),
+    each bar labelled with its method's success rate.
 
-    rows: dicts with "method", "accel_ms", "energy_uj" (log-scaled axes).
+    rows: dicts with "method", "accel_ms", "energy_uj" and "success" (log-scaled axes).
     """
+    from matplotlib.patches import Patch
+
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5))
     names = [r["method"] for r in rows]
     x = np.arange(len(rows))
-    colours = [
-        "tab:green" if n.startswith("STAR") else "tab:red" if n.startswith("Memory") else "tab:blue"
-        for n in names
-    ]
+    kinds = {"STAR": "tab:green", "Memory-rich": "tab:red", "Heuristic": "tab:blue"}
+    colours = [next((c for k, c in kinds.items() if n.startswith(k)), "tab:gray") for n in names]
     for ax, key, label in (
-        (axes[0], "accel_ms", "accelerator time (ms)"),
-        (axes[1], "energy_uj", "accelerator energy (uJ)"),
+        (axes[0], "accel_ms", "accelerator time (ms, log)"),
+        (axes[1], "energy_uj", "accelerator energy (uJ, log)"),
     ):
-        ax.bar(x, [max(r[key], 1e-9) for r in rows], color=colours)
+        vals = [max(float(r[key]), 1e-9) for r in rows]
+        ax.bar(x, vals, color=colours)
         ax.set_yscale("log")
+        for xi, v, r in zip(x, vals, rows, strict=True):
+            if r.get("success") not in (None, ""):
+                ax.text(xi, v * 1.15, f"{float(r['success']):.2f}", ha="center", fontsize=7)
+        ax.set_ylim(top=max(vals) * 4)
         ax.set_xticks(x)
         ax.set_xticklabels(names, rotation=45, ha="right", fontsize=8)
         ax.set_ylabel(label)
         ax.grid(axis="y", alpha=0.3)
+    handles = [Patch(color=c, label=k) for k, c in kinds.items()]
+    fig.legend(
+        handles=handles,
+        loc="upper center",
+        ncol=3,
+        bbox_to_anchor=(0.5, 0.93),
+        frameon=False,
+        title="numbers on the bars: success rate (within 5 mm)",
+        title_fontsize=8,
+    )
     fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(top=0.8, bottom=0.3)
     return _save(fig, path)
 
 
@@ -147,9 +174,13 @@ def plot_fig9(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
     (then the higher success): the trade-off curve, not every pool made on the way.
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(9, 4.8))
     ax2 = ax.twinx()
-    sizes = sorted({r["size_bytes"] for r in rows}, reverse=True)
+    drawn = fig9_curve(rows, "fp32") + fig9_curve(rows, "int16")
+    # only the sizes something was trained at: no empty groups
+    sizes = sorted({r["size_bytes"] for r in drawn}, reverse=True) or sorted(
+        {r["size_bytes"] for r in rows}, reverse=True
+    )
     x = {s: i for i, s in enumerate(sizes)}
     for k, prec in enumerate(("fp32", "int16")):
         sel = fig9_curve(rows, prec)
@@ -173,7 +204,9 @@ def plot_fig9(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
         if ps:
             ax2.plot(*zip(*ps, strict=True), "o", label=f"success {prec}")
     ax.set_xticks(range(len(sizes)))
-    ax.set_xticklabels([f"{s // 1024} KiB" for s in sizes], rotation=45, fontsize=8)
+    ax.set_xticklabels(
+        [f"{s // 1048576} MiB" if s >= 1048576 else f"{s // 1024} KiB" for s in sizes], fontsize=9
+    )
     ax.set_xlabel("per-network size")
     ax.set_ylabel("total storage (KiB)")
     if not any(r["total_bytes"] for r in rows):
@@ -188,21 +221,30 @@ def plot_fig9(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
 
 
 def plot_sweep(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
-    """Memory-rich / STAR time ratio against SPI ns per transfer, one line per MAC latency."""
+    """Memory-rich / STAR time and energy ratios against SPI ns per transfer: one colour
+    per MAC latency, one line style per variant; the legend below the plots."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for mac in sorted({r["mac_ns"] for r in rows}):
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    macs = sorted({r["mac_ns"] for r in rows})
+    palette = plt.get_cmap("viridis")(np.linspace(0.0, 0.85, len(macs)))
+    variants = (
+        ("", "-", "as run"),
+        ("_fit", "--", "all fit SRAM"),
+        ("_fit_cold", ":", "fit, STAR cold"),
+    )
+    for colour, mac in zip(palette, macs, strict=True):
         sel = sorted((r for r in rows if r["mac_ns"] == mac), key=lambda r: r["spi_ns"])
         for ax, key in ((axes[0], "time_ratio"), (axes[1], "energy_ratio")):
-            names = {"": "", "_fit": " (all fit SRAM)", "_fit_cold": " (fit, STAR cold)"}
-            for suffix, style in (("", "-"), ("_fit", "--"), ("_fit_cold", ":")):
+            for suffix, style, name in variants:
                 if key + suffix in sel[0]:
                     ax.plot(
                         [r["spi_ns"] for r in sel],
                         [r[key + suffix] for r in sel],
                         style,
+                        color=colour,
                         marker="o",
-                        label=f"MAC {mac} ns" + names[suffix],
+                        ms=3,
+                        label=f"MAC {mac:g} ns, {name}",
                     )
     for ax, lab in (
         (axes[0], "time ratio (memory-rich / STAR)"),
@@ -213,8 +255,10 @@ def plot_sweep(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
         ax.set_xlabel("SPI ns per transfer")
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(macs), fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(bottom=0.3, wspace=0.3)
     return _save(fig, path)
 
 
