@@ -1,7 +1,7 @@
 """star.robots: FK against MuJoCo and against independent DH code, gradients, errors, servo.
 
 The published numbers used below (DH tables, joint limits, check poses) are typed here
-from shared/reference/robots.md independently of the MJCF files:
+from docs/sources.md independently of the MJCF files:
 - Panda: Franka's modified (Craig) DH table and joint limits.
 - DRV90L: the joint-origin chain of Delta's ROS-Industrial drv90l description, and the
   equivalent standard DH table given there (mm, deg).
