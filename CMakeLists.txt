@@ -93,23 +93,35 @@ if(STAR_BUILD_PYTHON)
   endforeach()
 endif()
 
+# Warnings on this project's own C++ (tests, example; the headers they include), as
+# errors with STAR_WERROR=ON (CI). Eigen and pybind11 are not ours: not covered.
+option(STAR_WERROR "Treat warnings in STAR's C++ tests and example as errors" OFF)
+set(STAR_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion)
+if(STAR_WERROR)
+  list(APPEND STAR_WARNINGS -Werror)
+endif()
+
 if(STAR_BUILD_TESTS)
   enable_testing()
   add_executable(star_selector_tests cpp/tests/test_selector.cpp)
+  target_compile_options(star_selector_tests PRIVATE ${STAR_WARNINGS})
   target_link_libraries(star_selector_tests PRIVATE star_core)
   add_test(NAME star_selector_tests COMMAND star_selector_tests)
 
   # The accelerator core, with this build's SIMD kernels and with the scalar
   # fallback (STAR_NO_SIMD); both must give the same, reference results.
   add_executable(star_core_tests cpp/tests/test_core.cpp)
+  target_compile_options(star_core_tests PRIVATE ${STAR_WARNINGS})
   target_link_libraries(star_core_tests PRIVATE star_core)
   add_test(NAME star_core_tests COMMAND star_core_tests)
   add_executable(star_core_tests_scalar cpp/tests/test_core.cpp)
+  target_compile_options(star_core_tests_scalar PRIVATE ${STAR_WARNINGS})
   target_link_libraries(star_core_tests_scalar PRIVATE star_core)
   target_compile_definitions(star_core_tests_scalar PRIVATE STAR_NO_SIMD)
   add_test(NAME star_core_tests_scalar COMMAND star_core_tests_scalar)
   # The 16-sample layout of the batched int16 kernel (not the default).
   add_executable(star_core_tests_block16 cpp/tests/test_core.cpp)
+  target_compile_options(star_core_tests_block16 PRIVATE ${STAR_WARNINGS})
   target_link_libraries(star_core_tests_block16 PRIVATE star_core)
   target_compile_definitions(star_core_tests_block16 PRIVATE STAR_BLOCK_HALVES=2)
   add_test(NAME star_core_tests_block16 COMMAND star_core_tests_block16)
@@ -119,14 +131,18 @@ if(STAR_BUILD_TESTS)
   check_cxx_compiler_flag("-march=native" STAR_TESTS_MARCH_NATIVE)
   if(STAR_TESTS_MARCH_NATIVE AND NOT STAR_NATIVE)
     add_executable(star_core_tests_native cpp/tests/test_core.cpp)
+    target_compile_options(star_core_tests_native PRIVATE ${STAR_WARNINGS})
     target_link_libraries(star_core_tests_native PRIVATE star_core)
-    target_compile_options(star_core_tests_native PRIVATE -march=native)
+    # GCC 12 reports maybe-uninitialized inside its own avx512fintrin.h (a false positive
+    # in the compiler's header, not in STAR's code)
+    target_compile_options(star_core_tests_native PRIVATE -march=native -Wno-maybe-uninitialized)
     add_test(NAME star_core_tests_native COMMAND star_core_tests_native)
   endif()
 
   # A plain C++ program on the public headers: runs a network on the emulated
   # accelerator and prints its report.
   add_executable(star_accelerator_example cpp/examples/accelerator_example.cpp)
+  target_compile_options(star_accelerator_example PRIVATE ${STAR_WARNINGS})
   target_link_libraries(star_accelerator_example PRIVATE star_core)
   add_test(NAME star_accelerator_example COMMAND star_accelerator_example 16)
 endif()
