@@ -215,9 +215,7 @@ def plot_fig9(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
     ax2.set_ylim(-0.02, 1.02)
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(
-        h1 + h2, l1 + l2, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=4
-    )
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=4)
     ax.set_title(title, fontsize=10)
     fig.subplots_adjust(bottom=0.25)
     return _save(fig, path)

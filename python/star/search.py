@@ -679,18 +679,22 @@ def _announce(spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | No
         each = spec.fk.max_seconds + spec.ppo.max_seconds
     if not math.isfinite(each):
         return
-    worst = n * each / max(1, min(workers, n))
-    how = (
-        "by transfer: the seeds train in full, the rest are turned and fine-tuned only "
-        "where needed, usually far less"
-        if transfer is not None
-        else "each partition trains until it reaches rho or its limit"
-    )
+    if transfer is not None:  # up to two seeds in full, the rest fine-tuned at most
+        seeds = min(n, 2)
+        total = seeds * each + (n - seeds) * transfer.fine_tune_seconds
+        how = (
+            "by transfer: up to two seeds train in full, the rest are turned and fine-tuned "
+            f"for at most {transfer.fine_tune_seconds:.0f} s only where needed"
+        )
+    else:
+        total = n * each
+        how = "each partition trains until it reaches rho or its limit"
+    worst = total / max(1, min(workers, n))
     if worst >= 3600:
         print(
             f"star train: {n} partitions to train; at most about {worst / 3600:.1f} hours with "
-            f"{workers} worker(s) if each runs to its {each:.0f} s limit ({how}). Stop any time: "
-            "the same command continues.",
+            f"{workers} worker(s) if each runs to its limit ({how}). Stop any time: the same "
+            "command continues.",
             file=sys.stderr,
         )
 
