@@ -19,3 +19,19 @@ def test_progress_line_has_label_elapsed_and_time_left():
     assert "(0:30, at most 1:30 left)" in line
     bar.update(100, "done", force=True)
     assert buf.getvalue().splitlines()[-1].endswith("(0:30)")  # nothing left to estimate
+
+
+def test_star_train_says_up_front_when_a_run_can_take_hours(capsys):
+    from types import SimpleNamespace
+
+    from star.search import TransferSpec, _announce
+
+    spec = SimpleNamespace(
+        trainer="ppo", ppo=SimpleNamespace(max_seconds=600.0), fk=SimpleNamespace(max_seconds=0)
+    )
+    _announce(spec, 128, 1, None)  # 128 x 600 s from scratch: 21.3 hours at most
+    assert "at most about 21.3 hours" in capsys.readouterr().err
+    _announce(spec, 128, 2, TransferSpec(fine_tune_seconds=60.0))  # (2 x 600 + 126 x 60) / 2
+    assert "at most about 1.2 hours" in capsys.readouterr().err
+    _announce(spec, 3, 1, None)  # half an hour: nothing to say
+    assert capsys.readouterr().err == ""
