@@ -4,40 +4,19 @@ import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from star.catalog import POOL_PATH_ENV, list_pools, record_evaluation, resolve_pool
 from star.cli import main
-from star.pool import WeightPool
 from star.robots import load_robot
-from star.sizing import layer_sizes
 
 SHIPPED = ("panda-32KiB-fp32-ppo-P128", "drv90l-8KiB-fp32-ppo-P512")
 
 
 def _user_pool(root, name="mine"):
-    robot = load_robot("drv90l")
-    pool = WeightPool.create(
-        root / name,
-        robot=robot,
-        P=4,
-        K=4,
-        precision="fp32",
-        budget_bytes=4096,
-        trainer="test",
-        train_config={},
-        seed=0,
-        command="fixture",
-        task_space={},
-    )
-    rng = np.random.default_rng(0)
-    layers = [
-        (0.1 * rng.standard_normal((o, i)).astype(np.float32), np.zeros(o, np.float32))
-        for i, o in layer_sizes(robot.dof, 4)
-    ]
-    pool.write_partition(1, layers, success_rate=0.5)
-    return pool
+    from conftest import new_pool
+
+    return new_pool(root / name, load_robot("drv90l"), P=4, K=4, partitions=(1,))
 
 
 def test_shipped_pools_are_found_by_name_and_listed_with_their_measured_success():
@@ -61,7 +40,7 @@ def test_user_pools_by_dir_and_environment(tmp_path, monkeypatch, capsys):
     assert resolve_pool(tmp_path / "mine") == tmp_path / "mine"
     monkeypatch.setenv(POOL_PATH_ENV, str(tmp_path))
     e = {x.name: x for x in list_pools()}["mine"]
-    assert (e.shipped, e.trained, e.P, e.partition_success) == (False, 1, 4, 0.5)
+    assert (e.shipped, e.trained, e.P, e.partition_success) == (False, 1, 4, 0.0)
     assert main(["pools", "--robot", "drv90l"]) == 0
     out = capsys.readouterr().out
     assert "mine (user)" in out and "1/4" in out and "panda-" not in out

@@ -55,21 +55,9 @@ def test_bad_targets_and_missing_partitions_are_clear_errors(pol, tmp_path):
             pol.predict(bad)
     with pytest.raises(ValueError, match="precision"):
         star.PoolPolicy(pol.pool, "int8")
-    from star.pool import WeightPool
+    from conftest import new_pool
 
-    part = WeightPool.create(
-        tmp_path / "p",
-        robot=pol.robot,
-        P=4,
-        K=4,
-        precision="fp32",
-        budget_bytes=4096,
-        trainer="test",
-        train_config={},
-        seed=0,
-        command="t",
-        task_space={},
-    )
+    part = new_pool(tmp_path / "p", pol.robot, P=4, K=4)
     with pytest.raises(MissingPartitionError, match="not trained"):
         star.PoolPolicy(part).predict([0.3, 0.3, 0.4])
 

@@ -99,14 +99,7 @@ def spec_summary(spec: Any) -> str:
 
 def md_table(rows: list[dict[str, Any]], cols: list[str]) -> str:
     def fmt(v: Any) -> str:
-        if isinstance(v, float):
-            if v == 0:
-                return "0"
-            if math.isnan(v):
-                return "n/a"
-            a = abs(v)
-            return f"{v:.3g}" if (a < 0.01 or a >= 1e5) else f"{v:.3f}".rstrip("0").rstrip(".")
-        return "n/a" if v is None else str(v)
+        return "n/a" if v is None else _cell(v)
 
     out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     out += ["| " + " | ".join(fmt(r.get(c)) for c in cols) + " |" for r in rows]
