@@ -150,9 +150,9 @@ def _cmd_pools(args: argparse.Namespace) -> int:
         return 0
     cols = [c for c in rows[0] if c not in ("path", "shipped")]
     width = {c: max(len(c), *(len(str(r[c])) for r in rows)) for c in cols}
-    print("  ".join(c.ljust(width[c]) for c in cols))
+    print("  ".join(c.ljust(width[c]) for c in cols).rstrip())
     for r in rows:
-        print("  ".join(str(r[c]).ljust(width[c]) for c in cols))
+        print("  ".join(str(r[c]).ljust(width[c]) for c in cols).rstrip())
     print(
         "\nsuccess / int16: whole task space, MuJoCo physics, as recorded by\n"
         "  star eval --pool NAME --targets 5000 [--precision int16] --record\n"
