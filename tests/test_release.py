@@ -7,8 +7,8 @@ import pytest
 from star.paths import models_dir
 
 SOURCE_MODELS = Path(__file__).resolve().parents[1] / "models"
-#: The installed star/models must stay well under 16 MB (measured 14.1 MB with the
-#: 1 MiB memory-rich networks; the two complete pools are 10.6 MB of it).
+#: The installed star/models must stay well under 16 MB (measured 14.6 MB with the
+#: 1 MiB memory-rich networks and the P = 16 Panda pool; the complete pools are 11 MB).
 MAX_INSTALLED_BYTES = 15_000_000
 POOL_FILES = ("pool.json", "search.json", "MODEL.md", "partition_[0-9][0-9][0-9][0-9].npz")
 
