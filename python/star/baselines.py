@@ -18,10 +18,11 @@ What is trained here, and what is charged (say it wherever a number is shown):
   ``TorchReachEnv`` with the relative mapping): episodes of up to
   RELATIVE_STEPS joint changes of at most RELATIVE_MAX_STEP rad per joint, from
   a start anywhere to a target anywhere, reward Eq. (4) per step, a critic
-  and GAE (``relative_ppo_config``). Its width is the --hidden given; where it
-  is below the 1 MiB shape, the accelerator is still charged for the full
-  1 MiB network (``memory_rich_shape``) and the trained one is its *accuracy
-  stand-in*.
+  and GAE (``relative_ppo_config``). The shipped ones have the full 1 MiB
+  shape (``memory_rich_shape``, K = 291), started from a K = 128 network
+  widened without changing its function (``--init-from``); a network given a
+  smaller --hidden is still charged for the 1 MiB shape and is then an
+  *accuracy stand-in*.
 * ``memrich``: an older relative network of width 128 trained by gradient
   descent through the differentiable FK, unrolled over ``unroll`` small steps
   (``train_relative``). Kept for comparison; star-bench falls back to it only
