@@ -607,16 +607,19 @@ def _train_pool_locked(
     t0 = time.monotonic()
     todo = [i for i in wanted if i not in pool.finished()]
     _announce(spec, len(todo), workers, transfer)
-    stored: list[int] = []
+    stored: list[float] = []  # when each partition of this run was stored
 
     def store(res: dict[str, Any]) -> None:
         i = res.pop("partition")
         pool.write_partition(i, res.pop("layers"), **res)
-        stored.append(i)
+        stored.append(time.monotonic())
         done = len(pool.finished())
-        spent = time.monotonic() - t0
+        spent = stored[-1] - t0
         left = len(todo) - len(stored)
-        pace = f"; {clock(spent)} so far, about {clock(spent / len(stored) * left)} to go"
+        pace = f"; {clock(spent)} so far"
+        if len(stored) >= 3:  # the pace since the first one (seeds take far longer)
+            rate = (stored[-1] - stored[0]) / (len(stored) - 1)
+            pace += f", about {clock(rate * left)} to go at the recent pace"
         how = ""
         if "start_from" in res:
             how = (
