@@ -280,26 +280,14 @@ def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
     clipped int16 joints star.PoolPolicy(..., "int16") predicts for the same input."""
     from pathlib import Path
 
+    from conftest import new_pool
     from star.cli import main
     from star.policy import PoolPolicy
-    from star.pool import WeightPool
     from star.robots import load_robot
     from star.sizing import layer_sizes
 
     robot = load_robot("drv90l")
-    pool = WeightPool.create(
-        tmp_path / "pool",
-        robot=robot,
-        P=4,
-        K=8,
-        precision="fp32",
-        budget_bytes=8192,
-        trainer="test",
-        train_config={},
-        seed=0,
-        command="t",
-        task_space={},
-    )
+    pool = new_pool(tmp_path / "pool", robot, P=4, K=8, budget_bytes=8192)
     rng = np.random.default_rng(5)
     for i in range(4):
         layers = [

@@ -694,8 +694,7 @@ def _train_kind(
 def heuristic_width(robot: Any, P: int, precision: str = "fp32") -> int:
     """K of the heuristic's networks at P partitions (heuristic_bytes with STAR's
     design-point size as the floor)."""
-    from star.bench import DESIGN_BYTES
-    from star.sizing import max_hidden_width
+    from star.sizing import DESIGN_BYTES, max_hidden_width
 
     floor = DESIGN_BYTES.get(robot.name, {}).get(precision, 0)
     return max_hidden_width(heuristic_bytes(P, floor), robot.dof, precision)

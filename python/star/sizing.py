@@ -125,3 +125,12 @@ def max_hidden_width(budget: int | str, dof: int, precision: str = "fp32") -> in
         else:
             hi = mid
     return lo
+
+
+#: Per-robot STAR design points (issue: Panda 32 KiB fp32 / 16 KiB int16 at P = 128,
+#: DRV90L 8 KiB fp32 / 4 KiB int16 at P = 512); the heuristic's per-network size
+#: never falls below STAR's (paper IV-B: 128 KB -> 8 KB for DRV90L).
+DESIGN_BYTES = {
+    "panda": {"fp32": 32 * 1024, "int16": 16 * 1024},
+    "drv90l": {"fp32": 8 * 1024, "int16": 4 * 1024},
+}
