@@ -1,5 +1,7 @@
 cmake_minimum_required(VERSION 3.18)
-project(star LANGUAGES C CXX)
+# VERSION matches pyproject.toml (tests/test_release.py pins the two together).
+project(star VERSION 0.1.0 LANGUAGES C CXX)
+include(GNUInstallDirs)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -60,8 +62,28 @@ endif()
 # Header-only core: everything the Python module, the tests and an embedded
 # host program need lives in cpp/include/star/.
 add_library(star_core INTERFACE)
-target_include_directories(star_core INTERFACE ${PROJECT_SOURCE_DIR}/cpp/include)
+add_library(star::core ALIAS star_core)
+target_include_directories(star_core INTERFACE
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/cpp/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(star_core INTERFACE Eigen3::Eigen)
+
+# A plain CMake build installs the headers as a package: another C++ project then
+# uses find_package(star) and links star::core (cpp/examples/find_package/).
+if(NOT SKBUILD)
+  include(CMakePackageConfigHelpers)
+  set_target_properties(star_core PROPERTIES EXPORT_NAME core)
+  install(TARGETS star_core EXPORT starTargets)
+  install(DIRECTORY cpp/include/star DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  set(_star_cmake_dir ${CMAKE_INSTALL_LIBDIR}/cmake/star)
+  install(EXPORT starTargets NAMESPACE star:: DESTINATION ${_star_cmake_dir})
+  configure_package_config_file(cmake/starConfig.cmake.in
+    ${PROJECT_BINARY_DIR}/starConfig.cmake INSTALL_DESTINATION ${_star_cmake_dir})
+  write_basic_package_version_file(${PROJECT_BINARY_DIR}/starConfigVersion.cmake
+    VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion ARCH_INDEPENDENT)
+  install(FILES ${PROJECT_BINARY_DIR}/starConfig.cmake
+    ${PROJECT_BINARY_DIR}/starConfigVersion.cmake DESTINATION ${_star_cmake_dir})
+endif()
 
 if(STAR_BUILD_PYTHON)
   find_package(pybind11 CONFIG REQUIRED)
@@ -133,9 +155,10 @@ if(STAR_BUILD_TESTS)
     add_executable(star_core_tests_native cpp/tests/test_core.cpp)
     target_compile_options(star_core_tests_native PRIVATE ${STAR_WARNINGS})
     target_link_libraries(star_core_tests_native PRIVATE star_core)
-    # GCC 12 reports maybe-uninitialized inside its own avx512fintrin.h (a false positive
-    # in the compiler's header, not in STAR's code)
-    target_compile_options(star_core_tests_native PRIVATE -march=native -Wno-maybe-uninitialized)
+    # GCC 12 reports (maybe-)uninitialized inside its own avx512fintrin.h, the latter
+    # under the sanitizers (false positives in the compiler's header, not STAR's code)
+    target_compile_options(star_core_tests_native PRIVATE -march=native
+      -Wno-maybe-uninitialized -Wno-uninitialized)
     add_test(NAME star_core_tests_native COMMAND star_core_tests_native)
   endif()
 

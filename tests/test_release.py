@@ -63,3 +63,12 @@ def test_installed_models_hold_the_manifest_and_nothing_else():
     have = {str(p.relative_to(installed)) for p in installed.rglob("*") if p.is_file()}
     assert have == manifest_files(SOURCE_MODELS)
     assert sum((installed / f).stat().st_size for f in have) < MAX_INSTALLED_BYTES
+
+
+def test_cmake_package_version_is_the_python_version():
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    py = re.search(r'(?m)^version = "([^"]+)"', (root / "pyproject.toml").read_text())
+    cm = re.search(r"project\(star VERSION (\S+)", (root / "CMakeLists.txt").read_text())
+    assert py is not None and cm is not None and cm.group(1) == py.group(1)

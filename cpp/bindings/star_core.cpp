@@ -72,8 +72,8 @@ std::string shape_str(const py::array& a) {
 std::size_t rows_of(const py::array& x, int width, const char* what) {
   if (x.ndim() == 1 && x.shape(0) == width) return 1;
   if (x.ndim() == 2 && x.shape(1) == width) return static_cast<std::size_t>(x.shape(0));
-  throw py::value_error(std::string(what) + " must have shape (" + std::to_string(width) + ",) or (N, " +
-                        std::to_string(width) + "), got " + shape_str(x));
+  throw py::value_error(std::string(what) + " must have shape (" + std::to_string(width) +
+                        ",) or (N, " + std::to_string(width) + "), got " + shape_str(x));
 }
 
 template <class T>
@@ -119,14 +119,18 @@ py::list layer_sizes(const star::MlpShape& s) {
 // Float32 (out, in) and (out,) arrays -> Fp32Layer.
 star::Fp32Layer to_fp32_layer(const py::handle& pair, std::size_t l) {
   auto t = py::reinterpret_borrow<py::sequence>(pair);
-  if (py::len(t) != 2) throw py::value_error("layer " + std::to_string(l) + " must be a pair (W, b)");
+  if (py::len(t) != 2)
+    throw py::value_error("layer " + std::to_string(l) + " must be a pair (W, b)");
   FloatArray W = FloatArray::ensure(t[0]);
   FloatArray b = FloatArray::ensure(t[1]);
-  if (!W || !b) throw py::value_error("layer " + std::to_string(l) + ": W and b must be float arrays");
-  if (W.ndim() != 2) throw py::value_error("layer " + std::to_string(l) + ": W must be 2-D (out, in), got " + shape_str(W));
+  if (!W || !b)
+    throw py::value_error("layer " + std::to_string(l) + ": W and b must be float arrays");
+  if (W.ndim() != 2)
+    throw py::value_error("layer " + std::to_string(l) + ": W must be 2-D (out, in), got " +
+                          shape_str(W));
   if (b.ndim() != 1 || b.shape(0) != W.shape(0)) {
-    throw py::value_error("layer " + std::to_string(l) + ": b must have shape (" + std::to_string(W.shape(0)) +
-                          ",), got " + shape_str(b));
+    throw py::value_error("layer " + std::to_string(l) + ": b must have shape (" +
+                          std::to_string(W.shape(0)) + ",), got " + shape_str(b));
   }
   star::Fp32Layer L;
   L.out = static_cast<int>(W.shape(0));
@@ -137,16 +141,20 @@ star::Fp32Layer to_fp32_layer(const py::handle& pair, std::size_t l) {
 }
 
 // Integer array with values in int16 range -> vector<int16_t>.
-std::vector<std::int16_t> to_int16_vector(const py::handle& obj, const std::string& what, py::array* shape_of) {
+std::vector<std::int16_t> to_int16_vector(const py::handle& obj, const std::string& what,
+                                          py::array* shape_of) {
   py::array a = py::array::ensure(obj);
   if (!a) throw py::value_error(what + " must be an array");
   const char kind = a.dtype().kind();
-  if (kind != 'i' && kind != 'u') throw py::value_error(what + " must have an integer dtype (int16), got " + std::string(py::str(a.dtype())));
+  if (kind != 'i' && kind != 'u')
+    throw py::value_error(what + " must have an integer dtype (int16), got " +
+                          std::string(py::str(a.dtype())));
   auto a64 = py::array_t<std::int64_t, py::array::c_style | py::array::forcecast>::ensure(a);
   std::vector<std::int16_t> v(static_cast<std::size_t>(a64.size()));
   const std::int64_t* p = a64.data();
   for (std::size_t i = 0; i < v.size(); ++i) {
-    if (p[i] < -32768 || p[i] > 32767) throw py::value_error(what + " has a value outside int16: " + std::to_string(p[i]));
+    if (p[i] < -32768 || p[i] > 32767)
+      throw py::value_error(what + " has a value outside int16: " + std::to_string(p[i]));
     v[i] = static_cast<std::int16_t>(p[i]);
   }
   if (shape_of) *shape_of = a;
@@ -191,20 +199,22 @@ star::HardwareSpec spec_from_dict(const py::dict& d, const std::string& name) {
     if (f != nullptr) {
       const bool is_bool = py::isinstance<py::bool_>(v);
       if (f->kind == star::HardwareSpec::Kind::flag) {
-        if (!is_bool) throw py::value_error(where + "must be true or false, got " + std::string(py::repr(v)));
+        if (!is_bool)
+          throw py::value_error(where + "must be true or false, got " + std::string(py::repr(v)));
       } else if (is_bool || !(py::isinstance<py::int_>(v) || py::isinstance<py::float_>(v))) {
         throw py::value_error(where + "must be a number, got " + std::string(py::repr(v)));
       }
     }
     // Unknown names go through too: from_fields names them in its error.
     double value = 0.0;
-    if (py::isinstance<py::bool_>(v) || py::isinstance<py::int_>(v) || py::isinstance<py::float_>(v)) {
+    if (py::isinstance<py::bool_>(v) || py::isinstance<py::int_>(v) ||
+        py::isinstance<py::float_>(v)) {
       // An int beyond a double's range (10**400) cannot be cast; say which field it is.
       const double as_float = PyFloat_AsDouble(v.ptr());
       if (as_float == -1.0 && PyErr_Occurred()) {
         PyErr_Clear();
-        throw py::value_error(where + "is too large for a number, got " + std::string(py::repr(v)).substr(0, 40) +
-                              "...");
+        throw py::value_error(where + "is too large for a number, got " +
+                              std::string(py::repr(v)).substr(0, 40) + "...");
       }
       value = as_float;
     }
@@ -269,16 +279,22 @@ template <class Net, class Cls>
 void common_network_api(Cls& c) {
   c.def_property_readonly("input_dim", &Net::input_dim)
       .def_property_readonly("output_dim", &Net::output_dim)
-      .def_property_readonly("layer_sizes", [](const Net& n) { return layer_sizes(n.shape()); },
-                             "[in, hidden..., out] widths")
+      .def_property_readonly(
+          "layer_sizes", [](const Net& n) { return layer_sizes(n.shape()); },
+          "[in, hidden..., out] widths")
       .def_property_readonly("num_layers", [](const Net& n) { return n.shape().num_layers(); })
-      .def_property_readonly("num_params", &Net::num_params, "weights + biases: sum of in*out + out")
-      .def_property_readonly("param_bytes", &Net::param_bytes, "num_params * bytes per parameter (fp32 4, int16 2)")
+      .def_property_readonly("num_params", &Net::num_params,
+                             "weights + biases: sum of in*out + out")
+      .def_property_readonly("param_bytes", &Net::param_bytes,
+                             "num_params * bytes per parameter (fp32 4, int16 2)")
       .def_property_readonly("nbytes", &Net::param_bytes, "same as param_bytes")
-      .def_property_readonly("macs", [](const Net& n) { return n.shape().macs(); }, "MACs of one inference")
-      .def_property_readonly("activations", [](const Net& n) { return n.shape().activations(); },
-                             "tanh evaluations of one inference")
-      .def_property_readonly("precision", [](const Net& n) { return star::precision_name(n.precision()); })
+      .def_property_readonly(
+          "macs", [](const Net& n) { return n.shape().macs(); }, "MACs of one inference")
+      .def_property_readonly(
+          "activations", [](const Net& n) { return n.shape().activations(); },
+          "tanh evaluations of one inference")
+      .def_property_readonly("precision",
+                             [](const Net& n) { return star::precision_name(n.precision()); })
       .def_property_readonly("id", &Net::id, "identity the accelerator uses for residency")
       .def_property_readonly("tag", &Net::tag)
       .def("forward", &forward_float<Net>, py::arg("x"),
@@ -292,7 +308,8 @@ void common_network_api(Cls& c) {
 double mac_rate_probe(double seconds) {
   // the loop below cannot be interrupted: keep it short
   if (!(seconds > 0.0 && seconds <= 10.0)) {
-    throw py::value_error("mac_rate_probe: seconds must be in (0, 10], got " + std::to_string(seconds));
+    throw py::value_error("mac_rate_probe: seconds must be in (0, 10], got " +
+                          std::to_string(seconds));
   }
   py::gil_scoped_release release;
   std::uint64_t macs = 0;
@@ -328,7 +345,9 @@ double mac_rate_probe(double seconds) {
   constexpr long kInner = 1 << 18;
   do {
     for (long i = 0; i < kInner; ++i) {
-      for (int k = 0; k < C; ++k) acc[k] = static_cast<std::int32_t>(static_cast<std::uint32_t>(acc[k]) + std::uint32_t(w * (k + 1)));
+      for (int k = 0; k < C; ++k)
+        acc[k] = static_cast<std::int32_t>(static_cast<std::uint32_t>(acc[k]) +
+                                           std::uint32_t(w * (k + 1)));
       __asm__ volatile("" : "+r"(w));
     }
     macs += std::uint64_t(kInner) * C;
@@ -357,84 +376,114 @@ PYBIND11_MODULE(_core, m) {
   m.attr("MAX_FRAC") = star::kMaxFrac;
   m.attr("MAX_BIAS_SHIFT") = star::kMaxBiasShift;
   m.attr("TANH_MAX_ABS_ERROR") = star::kTanhMaxAbsError;
-  m.def("tanh_table", [] {
-    py::array_t<std::int16_t> t(star::kTanhTableSize);
-    std::copy(star::kTanhTable, star::kTanhTable + star::kTanhTableSize, t.mutable_data());
-    return t;
-  }, "The 513-entry Q0.15 table of the hardware tanh (a copy).");
-  m.def("tanh_q15", [](py::array_t<std::int16_t, py::array::c_style | py::array::forcecast> z) {
-    py::array_t<std::int16_t> y(z.request().shape);
-    const std::int16_t* zp = z.data();
-    std::int16_t* yp = y.mutable_data();
-    for (py::ssize_t i = 0; i < z.size(); ++i) yp[i] = star::tanh_q15(zp[i]);
-    return y;
-  }, py::arg("z"), "The hardware tanh: int16 Q3.12 in, int16 Q0.15 out, elementwise.");
-  m.def("requantize", [](py::array_t<std::int64_t, py::array::c_style | py::array::forcecast> acc, int shift) {
-    if (shift < -62 || shift > 62) throw py::value_error("shift must lie in [-62, 62]");
-    py::array_t<std::int16_t> y(acc.request().shape);
-    for (py::ssize_t i = 0; i < acc.size(); ++i) y.mutable_data()[i] = star::requantize(acc.data()[i], shift);
-    return y;
-  }, py::arg("acc"), py::arg("shift"), "sat16(round_shift(acc, shift)), elementwise (fixed_point.hpp).");
-  m.def("quantize_input", [](FloatArray x, int frac) {
-    if (frac < star::kMinFrac || frac > star::kMaxFrac) throw py::value_error("frac must lie in [0, 30]");
-    py::array_t<std::int16_t> q(x.request().shape);
-    for (py::ssize_t i = 0; i < x.size(); ++i) {
-      if (star::quantize_input(x.data()[i], frac, q.mutable_data() + i) != star::QuantizeResult::ok) {
-        throw py::value_error("input element " + std::to_string(i) + " is not finite (NaN or inf)");
-      }
-    }
-    return q;
-  }, py::arg("x"), py::arg("frac"), "sat16(floor(x * 2^frac + 0.5)) of float32 x, elementwise.");
-  m.def("simd_kernel", &star::simd_kernel_name, "Which int16 kernel this build uses (avx2, sse2, scalar, ...).");
-  m.def("mac_rate_probe", &mac_rate_probe, py::arg("seconds") = 0.2,
-        "Peak int16 multiply-adds per second of this CPU with the instruction the int16 kernels use "
-        "(int32 wrapping accumulation in registers, no memory traffic): an upper bound for any exact kernel.");
+  m.def(
+      "tanh_table",
+      [] {
+        py::array_t<std::int16_t> t(star::kTanhTableSize);
+        std::copy(star::kTanhTable, star::kTanhTable + star::kTanhTableSize, t.mutable_data());
+        return t;
+      },
+      "The 513-entry Q0.15 table of the hardware tanh (a copy).");
+  m.def(
+      "tanh_q15",
+      [](py::array_t<std::int16_t, py::array::c_style | py::array::forcecast> z) {
+        py::array_t<std::int16_t> y(z.request().shape);
+        const std::int16_t* zp = z.data();
+        std::int16_t* yp = y.mutable_data();
+        for (py::ssize_t i = 0; i < z.size(); ++i) yp[i] = star::tanh_q15(zp[i]);
+        return y;
+      },
+      py::arg("z"), "The hardware tanh: int16 Q3.12 in, int16 Q0.15 out, elementwise.");
+  m.def(
+      "requantize",
+      [](py::array_t<std::int64_t, py::array::c_style | py::array::forcecast> acc, int shift) {
+        if (shift < -62 || shift > 62) throw py::value_error("shift must lie in [-62, 62]");
+        py::array_t<std::int16_t> y(acc.request().shape);
+        for (py::ssize_t i = 0; i < acc.size(); ++i)
+          y.mutable_data()[i] = star::requantize(acc.data()[i], shift);
+        return y;
+      },
+      py::arg("acc"), py::arg("shift"),
+      "sat16(round_shift(acc, shift)), elementwise (fixed_point.hpp).");
+  m.def(
+      "quantize_input",
+      [](FloatArray x, int frac) {
+        if (frac < star::kMinFrac || frac > star::kMaxFrac)
+          throw py::value_error("frac must lie in [0, 30]");
+        py::array_t<std::int16_t> q(x.request().shape);
+        for (py::ssize_t i = 0; i < x.size(); ++i) {
+          if (star::quantize_input(x.data()[i], frac, q.mutable_data() + i) !=
+              star::QuantizeResult::ok) {
+            throw py::value_error("input element " + std::to_string(i) +
+                                  " is not finite (NaN or inf)");
+          }
+        }
+        return q;
+      },
+      py::arg("x"), py::arg("frac"), "sat16(floor(x * 2^frac + 0.5)) of float32 x, elementwise.");
+  m.def("simd_kernel", &star::simd_kernel_name,
+        "Which int16 kernel this build uses (avx2, sse2, scalar, ...).");
+  m.def(
+      "mac_rate_probe", &mac_rate_probe, py::arg("seconds") = 0.2,
+      "Peak int16 multiply-adds per second of this CPU with the instruction the int16 kernels use "
+      "(int32 wrapping accumulation in registers, no memory traffic): an upper bound for any exact "
+      "kernel.");
 
   // ---- networks -------------------------------------------------------------
-  auto fp32 = py::class_<star::Fp32Mlp>(m, "Fp32Network",
-                                        "Float32 MLP: tanh after every layer but the last (linear).");
+  auto fp32 = py::class_<star::Fp32Mlp>(
+      m, "Fp32Network", "Float32 MLP: tanh after every layer but the last (linear).");
   fp32.def(py::init([](const py::sequence& layers, const std::string& tag) {
              std::vector<star::Fp32Layer> ls;
-             for (std::size_t l = 0; l < py::len(layers); ++l) ls.push_back(to_fp32_layer(layers[l], l));
+             for (std::size_t l = 0; l < py::len(layers); ++l)
+               ls.push_back(to_fp32_layer(layers[l], l));
              return star::Fp32Mlp(std::move(ls), tag);
            }),
            py::arg("layers"), py::arg("tag") = "",
            "layers: sequence of (W (out, in), b (out,)) float arrays.");
   common_network_api<star::Fp32Mlp>(fp32);
-  fp32.def("layers", [](const star::Fp32Mlp& n) {
-    py::list out;
-    for (int l = 0; l < n.shape().num_layers(); ++l) {
-      const star::Fp32Layer L = n.layer(l);
-      out.append(py::make_tuple(vector_to_array(L.weight, {L.out, L.in}), vector_to_array(L.bias, {L.out})));
-    }
-    return out;
-  }, "Copies of the (W, b) pairs.");
+  fp32.def(
+      "layers",
+      [](const star::Fp32Mlp& n) {
+        py::list out;
+        for (int l = 0; l < n.shape().num_layers(); ++l) {
+          const star::Fp32Layer L = n.layer(l);
+          out.append(py::make_tuple(vector_to_array(L.weight, {L.out, L.in}),
+                                    vector_to_array(L.bias, {L.out})));
+        }
+        return out;
+      },
+      "Copies of the (W, b) pairs.");
   fp32.def("__repr__", [](const star::Fp32Mlp& n) {
     return "<star._core.Fp32Network " + std::string(py::str(layer_sizes(n.shape()))) + ", " +
            std::to_string(n.param_bytes()) + " bytes, id " + std::to_string(n.id()) + ">";
   });
 
-  auto i16 = py::class_<star::Int16Mlp>(
-      m, "Int16Network",
-      "int16 fixed-point MLP (docs/fixed_point.md): hidden layers requantised to Q3.12, table tanh to Q0.15; "
-      "last layer linear to output_frac.");
+  auto i16 = py::class_<star::Int16Mlp>(m, "Int16Network",
+                                        "int16 fixed-point MLP (docs/fixed_point.md): hidden "
+                                        "layers requantised to Q3.12, table tanh to Q0.15; "
+                                        "last layer linear to output_frac.");
   i16.def(py::init([](const py::sequence& layers, const std::vector<int>& weight_frac,
-                      const std::vector<int>& bias_frac, int input_frac, int output_frac, const std::string& tag) {
+                      const std::vector<int>& bias_frac, int input_frac, int output_frac,
+                      const std::string& tag) {
             const std::size_t L = py::len(layers);
             if (weight_frac.size() != L || bias_frac.size() != L) {
-              throw py::value_error("weight_frac and bias_frac need one entry per layer (" + std::to_string(L) +
-                                    "), got " + std::to_string(weight_frac.size()) + " and " +
+              throw py::value_error("weight_frac and bias_frac need one entry per layer (" +
+                                    std::to_string(L) + "), got " +
+                                    std::to_string(weight_frac.size()) + " and " +
                                     std::to_string(bias_frac.size()));
             }
             std::vector<star::Int16Layer> ls;
             for (std::size_t l = 0; l < L; ++l) {
               auto t = py::reinterpret_borrow<py::sequence>(layers[l]);
-              if (py::len(t) != 2) throw py::value_error("layer " + std::to_string(l) + " must be a pair (W, b)");
+              if (py::len(t) != 2)
+                throw py::value_error("layer " + std::to_string(l) + " must be a pair (W, b)");
               py::array W, b;
               star::Int16Layer Ly;
               Ly.weight = to_int16_vector(t[0], "layer " + std::to_string(l) + " W", &W);
               Ly.bias = to_int16_vector(t[1], "layer " + std::to_string(l) + " b", &b);
-              if (W.ndim() != 2) throw py::value_error("layer " + std::to_string(l) + ": W must be 2-D (out, in), got " + shape_str(W));
+              if (W.ndim() != 2)
+                throw py::value_error("layer " + std::to_string(l) +
+                                      ": W must be 2-D (out, in), got " + shape_str(W));
               if (b.ndim() != 1 || b.shape(0) != W.shape(0)) {
                 throw py::value_error("layer " + std::to_string(l) + ": b must have shape (" +
                                       std::to_string(W.shape(0)) + ",), got " + shape_str(b));
@@ -449,130 +498,168 @@ PYBIND11_MODULE(_core, m) {
           }),
           py::arg("layers"), py::arg("weight_frac"), py::arg("bias_frac"), py::arg("input_frac"),
           py::arg("output_frac"), py::arg("tag") = "",
-          "layers: sequence of (W (out, in), b (out,)) int16 arrays; fractional bits per layer and of the "
+          "layers: sequence of (W (out, in), b (out,)) int16 arrays; fractional bits per layer and "
+          "of the "
           "input / output (each in [0, 30]).");
   common_network_api<star::Int16Mlp>(i16);
   i16.def_property_readonly("input_frac", &star::Int16Mlp::input_frac)
       .def_property_readonly("output_frac", &star::Int16Mlp::output_frac)
-      .def_property_readonly("weight_frac", [](const star::Int16Mlp& n) {
-        std::vector<int> v;
-        for (int l = 0; l < n.shape().num_layers(); ++l) v.push_back(n.format(l).weight_frac);
-        return v;
-      })
-      .def_property_readonly("bias_frac", [](const star::Int16Mlp& n) {
-        std::vector<int> v;
-        for (int l = 0; l < n.shape().num_layers(); ++l) v.push_back(n.format(l).bias_frac);
-        return v;
-      })
-      .def("formats", [](const star::Int16Mlp& n) {
-        py::list out;
-        for (int l = 0; l < n.shape().num_layers(); ++l) {
-          const auto f = n.format(l);
-          py::dict d;
-          d["in_frac"] = f.in_frac;
-          d["weight_frac"] = f.weight_frac;
-          d["bias_frac"] = f.bias_frac;
-          d["out_frac"] = f.out_frac;
-          d["shift"] = f.shift;
-          d["bias_shift"] = f.bias_shift;
-          out.append(d);
-        }
-        return out;
-      }, "Per layer: fractional bits of input, weights, bias and output, the accumulator's right shift and "
-         "the bias's left shift.")
-      .def("layers", [](const star::Int16Mlp& n) {
-        py::list out;
-        for (int l = 0; l < n.shape().num_layers(); ++l) {
-          const star::Int16Layer L = n.layer(l);
-          out.append(py::make_tuple(vector_to_array(L.weight, {L.out, L.in}), vector_to_array(L.bias, {L.out})));
-        }
-        return out;
-      }, "Copies of the (W, b) int16 pairs.")
-      .def("quantize_input", [](const star::Int16Mlp& n, const py::object& x_in) {
-        FloatArray x = FloatArray::ensure(x_in);
-        if (!x) throw py::value_error("input must be convertible to a float32 array");
-        const std::size_t rows = rows_of(x, n.input_dim(), "input");
-        py::array_t<std::int16_t> q = make_output<std::int16_t>(x, rows, n.input_dim());
-        std::size_t bad = 0;
-        if (n.quantize_inputs(x.data(), rows, q.mutable_data(), &bad) != star::Status::ok) {
-          throw_status(star::Status::non_finite_input, bad);
-        }
-        return q;
-      }, py::arg("x"), "float input -> int16 with input_frac fractional bits (round half up, saturate).")
-      .def("forward_q", [](const star::Int16Mlp& n, const py::object& x_in) {
-        const py::array raw = py::array::ensure(x_in);
-        if (!raw || raw.dtype().kind() == 'f' || raw.dtype().kind() == 'c') {
-          throw py::value_error("forward_q takes int16 input (use forward for float input)");
-        }
-        auto x = py::array_t<std::int16_t, py::array::c_style | py::array::forcecast>::ensure(raw);
-        if (!x) {
-          throw py::value_error("forward_q takes int16 input (use forward for float input)");
-        }
-        const std::size_t rows = rows_of(x, n.input_dim(), "input");
-        py::array_t<std::int16_t> y = make_output<std::int16_t>(x, rows, n.output_dim());
-        const std::int16_t* xp = x.data();
-        std::int16_t* yp = y.mutable_data();
-        if (rows * n.shape().macs() > kReleaseGilAboveMacs) {
-          py::gil_scoped_release release;
-          n.forward_q(xp, rows, yp, thread_workspace());
-        } else {
-          n.forward_q(xp, rows, yp, thread_workspace());
-        }
-        return y;
-      }, py::arg("xq"), "int16 input (input_frac) -> int16 output (output_frac): the integer network.")
-      .def("forward_q_reference", [](const star::Int16Mlp& n, const py::object& x_in) {
-        const py::array raw = py::array::ensure(x_in);
-        if (!raw || raw.dtype().kind() == 'f' || raw.dtype().kind() == 'c' || raw.dtype().kind() == 'O') {
-          throw py::value_error("forward_q_reference takes int16 input");
-        }
-        auto x = py::array_t<std::int16_t, py::array::c_style | py::array::forcecast>::ensure(raw);
-        if (!x) throw py::value_error("forward_q_reference takes int16 input");
-        const std::size_t rows = rows_of(x, n.input_dim(), "input");
-        py::array_t<std::int16_t> y = make_output<std::int16_t>(x, rows, n.output_dim());
-        n.forward_q_reference(x.data(), rows, y.mutable_data());
-        return y;
-      }, py::arg("xq"), "forward_q computed by plain scalar loops (the definition the SIMD kernels are tested against).")
+      .def_property_readonly("weight_frac",
+                             [](const star::Int16Mlp& n) {
+                               std::vector<int> v;
+                               for (int l = 0; l < n.shape().num_layers(); ++l)
+                                 v.push_back(n.format(l).weight_frac);
+                               return v;
+                             })
+      .def_property_readonly("bias_frac",
+                             [](const star::Int16Mlp& n) {
+                               std::vector<int> v;
+                               for (int l = 0; l < n.shape().num_layers(); ++l)
+                                 v.push_back(n.format(l).bias_frac);
+                               return v;
+                             })
+      .def(
+          "formats",
+          [](const star::Int16Mlp& n) {
+            py::list out;
+            for (int l = 0; l < n.shape().num_layers(); ++l) {
+              const auto f = n.format(l);
+              py::dict d;
+              d["in_frac"] = f.in_frac;
+              d["weight_frac"] = f.weight_frac;
+              d["bias_frac"] = f.bias_frac;
+              d["out_frac"] = f.out_frac;
+              d["shift"] = f.shift;
+              d["bias_shift"] = f.bias_shift;
+              out.append(d);
+            }
+            return out;
+          },
+          "Per layer: fractional bits of input, weights, bias and output, the accumulator's right "
+          "shift and "
+          "the bias's left shift.")
+      .def(
+          "layers",
+          [](const star::Int16Mlp& n) {
+            py::list out;
+            for (int l = 0; l < n.shape().num_layers(); ++l) {
+              const star::Int16Layer L = n.layer(l);
+              out.append(py::make_tuple(vector_to_array(L.weight, {L.out, L.in}),
+                                        vector_to_array(L.bias, {L.out})));
+            }
+            return out;
+          },
+          "Copies of the (W, b) int16 pairs.")
+      .def(
+          "quantize_input",
+          [](const star::Int16Mlp& n, const py::object& x_in) {
+            FloatArray x = FloatArray::ensure(x_in);
+            if (!x) throw py::value_error("input must be convertible to a float32 array");
+            const std::size_t rows = rows_of(x, n.input_dim(), "input");
+            py::array_t<std::int16_t> q = make_output<std::int16_t>(x, rows, n.input_dim());
+            std::size_t bad = 0;
+            if (n.quantize_inputs(x.data(), rows, q.mutable_data(), &bad) != star::Status::ok) {
+              throw_status(star::Status::non_finite_input, bad);
+            }
+            return q;
+          },
+          py::arg("x"),
+          "float input -> int16 with input_frac fractional bits (round half up, saturate).")
+      .def(
+          "forward_q",
+          [](const star::Int16Mlp& n, const py::object& x_in) {
+            const py::array raw = py::array::ensure(x_in);
+            if (!raw || raw.dtype().kind() == 'f' || raw.dtype().kind() == 'c') {
+              throw py::value_error("forward_q takes int16 input (use forward for float input)");
+            }
+            auto x =
+                py::array_t<std::int16_t, py::array::c_style | py::array::forcecast>::ensure(raw);
+            if (!x) {
+              throw py::value_error("forward_q takes int16 input (use forward for float input)");
+            }
+            const std::size_t rows = rows_of(x, n.input_dim(), "input");
+            py::array_t<std::int16_t> y = make_output<std::int16_t>(x, rows, n.output_dim());
+            const std::int16_t* xp = x.data();
+            std::int16_t* yp = y.mutable_data();
+            if (rows * n.shape().macs() > kReleaseGilAboveMacs) {
+              py::gil_scoped_release release;
+              n.forward_q(xp, rows, yp, thread_workspace());
+            } else {
+              n.forward_q(xp, rows, yp, thread_workspace());
+            }
+            return y;
+          },
+          py::arg("xq"),
+          "int16 input (input_frac) -> int16 output (output_frac): the integer network.")
+      .def(
+          "forward_q_reference",
+          [](const star::Int16Mlp& n, const py::object& x_in) {
+            const py::array raw = py::array::ensure(x_in);
+            if (!raw || raw.dtype().kind() == 'f' || raw.dtype().kind() == 'c' ||
+                raw.dtype().kind() == 'O') {
+              throw py::value_error("forward_q_reference takes int16 input");
+            }
+            auto x =
+                py::array_t<std::int16_t, py::array::c_style | py::array::forcecast>::ensure(raw);
+            if (!x) throw py::value_error("forward_q_reference takes int16 input");
+            const std::size_t rows = rows_of(x, n.input_dim(), "input");
+            py::array_t<std::int16_t> y = make_output<std::int16_t>(x, rows, n.output_dim());
+            n.forward_q_reference(x.data(), rows, y.mutable_data());
+            return y;
+          },
+          py::arg("xq"),
+          "forward_q computed by plain scalar loops (the definition the SIMD kernels are tested "
+          "against).")
       .def("__repr__", [](const star::Int16Mlp& n) {
         return "<star._core.Int16Network " + std::string(py::str(layer_sizes(n.shape()))) + ", " +
-               std::to_string(n.param_bytes()) + " bytes, input Q" + std::to_string(15 - n.input_frac()) + "." +
-               std::to_string(n.input_frac()) + ", id " + std::to_string(n.id()) + ">";
+               std::to_string(n.param_bytes()) + " bytes, input Q" +
+               std::to_string(15 - n.input_frac()) + "." + std::to_string(n.input_frac()) +
+               ", id " + std::to_string(n.id()) + ">";
       });
 
   // ---- hardware spec --------------------------------------------------------
-  py::class_<star::HardwareSpec>(m, "HardwareSpec",
-                                 "Accelerator parameters (hardware_spec.hpp). Build from a dict holding every "
-                                 "field exactly once; star.accelerator.load_spec reads the JSON files.")
+  py::class_<star::HardwareSpec>(
+      m, "HardwareSpec",
+      "Accelerator parameters (hardware_spec.hpp). Build from a dict holding every "
+      "field exactly once; star.accelerator.load_spec reads the JSON files.")
       .def(py::init(&spec_from_dict), py::arg("fields"), py::arg("name") = "custom")
-      .def_static("field_names", [] {
-        std::vector<std::string> v;
-        for (const auto& f : star::HardwareSpec::fields()) v.emplace_back(f.name);
-        return v;
-      })
-      .def_static("field_units", [] {
-        py::dict d;
-        for (const auto& f : star::HardwareSpec::fields()) d[f.name] = f.unit;
-        return d;
-      })
+      .def_static("field_names",
+                  [] {
+                    std::vector<std::string> v;
+                    for (const auto& f : star::HardwareSpec::fields()) v.emplace_back(f.name);
+                    return v;
+                  })
+      .def_static("field_units",
+                  [] {
+                    py::dict d;
+                    for (const auto& f : star::HardwareSpec::fields()) d[f.name] = f.unit;
+                    return d;
+                  })
       .def_property_readonly("name", [](const star::HardwareSpec& s) { return s.name; })
       .def("to_dict", &spec_dict)
       .def("__getitem__",
            [](const star::HardwareSpec& s, const std::string& k) -> py::object {
              // Convert inside the lambda: the accessor must not outlive the temporary dict.
-             if (star::HardwareSpec::find_field(k) == nullptr) throw py::key_error("HardwareSpec has no field '" + k + "'");
+             if (star::HardwareSpec::find_field(k) == nullptr)
+               throw py::key_error("HardwareSpec has no field '" + k + "'");
              return spec_dict(s)[py::str(k)];
            })
-      .def("__getattr__", [](const star::HardwareSpec& s, const std::string& k) -> py::object {
-        if (star::HardwareSpec::find_field(k) == nullptr) throw py::attribute_error("HardwareSpec has no field '" + k + "'");
-        return spec_dict(s)[py::str(k)];
-      })
+      .def("__getattr__",
+           [](const star::HardwareSpec& s, const std::string& k) -> py::object {
+             if (star::HardwareSpec::find_field(k) == nullptr)
+               throw py::attribute_error("HardwareSpec has no field '" + k + "'");
+             return spec_dict(s)[py::str(k)];
+           })
       .def("__repr__", [](const star::HardwareSpec& s) {
-        return "<star._core.HardwareSpec '" + s.name + "': " + std::to_string(s.sram_bytes) + " B SRAM>";
+        return "<star._core.HardwareSpec '" + s.name + "': " + std::to_string(s.sram_bytes) +
+               " B SRAM>";
       });
 
   // ---- report ---------------------------------------------------------------
-  py::class_<star::Report>(m, "Report",
-                           "Cost of one accelerator call (or the sum of several): counts, time (ns) and energy (pJ) "
-                           "split into load / compute / activation (+ static).")
+  py::class_<star::Report>(
+      m, "Report",
+      "Cost of one accelerator call (or the sum of several): counts, time (ns) and energy (pJ) "
+      "split into load / compute / activation (+ static).")
       .def(py::init<>())
       .def_readonly("inferences", &star::Report::inferences)
       .def_readonly("loads", &star::Report::loads, "SPI bursts (one per tile)")
@@ -591,52 +678,76 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("total_ns", &star::Report::total_ns)
       .def_property_readonly("total_pj", &star::Report::total_pj)
       .def("to_dict", &report_dict)
-      .def("__add__", [](const star::Report& a, const star::Report& b) {
-        star::Report r = a;
-        r += b;
-        return r;
-      })
+      .def("__add__",
+           [](const star::Report& a, const star::Report& b) {
+             star::Report r = a;
+             r += b;
+             return r;
+           })
       .def("__repr__", [](const star::Report& r) {
         char buf[320];
         std::snprintf(buf, sizeof buf,
-                      "<Report %llu inf, %llu loads, %llu B loaded, %llu MACs; %.1f ns (load %.1f, compute %.1f, "
+                      "<Report %llu inf, %llu loads, %llu B loaded, %llu MACs; %.1f ns (load %.1f, "
+                      "compute %.1f, "
                       "act %.1f); %.1f pJ>",
                       (unsigned long long)r.inferences, (unsigned long long)r.loads,
-                      (unsigned long long)r.bytes_loaded, (unsigned long long)r.macs, r.total_ns(), r.load_ns,
-                      r.compute_ns, r.activation_ns, r.total_pj());
+                      (unsigned long long)r.bytes_loaded, (unsigned long long)r.macs, r.total_ns(),
+                      r.load_ns, r.compute_ns, r.activation_ns, r.total_pj());
         return std::string(buf);
       });
 
   // ---- accelerator ----------------------------------------------------------
-  py::class_<star::Accelerator>(m, "Accelerator",
-                                "The emulated accelerator (accelerator.hpp): SRAM residency, SPI loading, MAC and "
-                                "activation timing, energy; counters accumulate until reset_counters().")
+  py::class_<star::Accelerator>(
+      m, "Accelerator",
+      "The emulated accelerator (accelerator.hpp): SRAM residency, SPI loading, MAC and "
+      "activation timing, energy; counters accumulate until reset_counters().")
       .def(py::init<star::HardwareSpec>(), py::arg("spec"))
       .def_property_readonly("spec", [](const star::Accelerator& a) { return a.spec(); })
-      .def_property_readonly("resident_id", &star::Accelerator::resident_id, "id of the resident network, 0 if none")
+      .def_property_readonly("resident_id", &star::Accelerator::resident_id,
+                             "id of the resident network, 0 if none")
       .def_property_readonly("counters", [](const star::Accelerator& a) { return a.counters(); })
       .def("reset_counters", &star::Accelerator::reset_counters)
-      .def("evict", &star::Accelerator::evict, "Forget the resident network (the next use reloads it).")
-      .def("load_cost", [](const star::Accelerator& a, std::uint64_t nbytes) {
-        if (nbytes > star::kMaxLoadBytes) {
-          throw py::value_error("nbytes " + std::to_string(nbytes) + " is beyond the 2^60 bytes a load may have");
-        }
-        return a.load_cost(nbytes);
-      }, py::arg("nbytes"), "Cost of moving nbytes over SPI (pure).")
-      .def("inference_cost", [](const star::Accelerator& a, const star::Fp32Mlp& n) {
-        return a.inference_cost(n.shape(), n.precision());
-      }, py::arg("net"), "Cost of one inference with the weights already in SRAM (pure).")
-      .def("inference_cost", [](const star::Accelerator& a, const star::Int16Mlp& n) {
-        return a.inference_cost(n.shape(), n.precision());
-      }, py::arg("net"))
-      .def("fits", [](const star::Accelerator& a, const star::Fp32Mlp& n) { return a.fits(n); }, py::arg("net"))
-      .def("fits", [](const star::Accelerator& a, const star::Int16Mlp& n) { return a.fits(n); }, py::arg("net"))
-      .def("is_resident", [](const star::Accelerator& a, const star::Fp32Mlp& n) { return a.is_resident(n); },
-           py::arg("net"))
-      .def("is_resident", [](const star::Accelerator& a, const star::Int16Mlp& n) { return a.is_resident(n); },
-           py::arg("net"))
+      .def("evict", &star::Accelerator::evict,
+           "Forget the resident network (the next use reloads it).")
+      .def(
+          "load_cost",
+          [](const star::Accelerator& a, std::uint64_t nbytes) {
+            if (nbytes > star::kMaxLoadBytes) {
+              throw py::value_error("nbytes " + std::to_string(nbytes) +
+                                    " is beyond the 2^60 bytes a load may have");
+            }
+            return a.load_cost(nbytes);
+          },
+          py::arg("nbytes"), "Cost of moving nbytes over SPI (pure).")
+      .def(
+          "inference_cost",
+          [](const star::Accelerator& a, const star::Fp32Mlp& n) {
+            return a.inference_cost(n.shape(), n.precision());
+          },
+          py::arg("net"), "Cost of one inference with the weights already in SRAM (pure).")
+      .def(
+          "inference_cost",
+          [](const star::Accelerator& a, const star::Int16Mlp& n) {
+            return a.inference_cost(n.shape(), n.precision());
+          },
+          py::arg("net"))
+      .def(
+          "fits", [](const star::Accelerator& a, const star::Fp32Mlp& n) { return a.fits(n); },
+          py::arg("net"))
+      .def(
+          "fits", [](const star::Accelerator& a, const star::Int16Mlp& n) { return a.fits(n); },
+          py::arg("net"))
+      .def(
+          "is_resident",
+          [](const star::Accelerator& a, const star::Fp32Mlp& n) { return a.is_resident(n); },
+          py::arg("net"))
+      .def(
+          "is_resident",
+          [](const star::Accelerator& a, const star::Int16Mlp& n) { return a.is_resident(n); },
+          py::arg("net"))
       .def("load", &accel_load<star::Fp32Mlp>, py::arg("net"),
-           "Make net resident; costs only if it is not. A network larger than the SRAM is not made resident "
+           "Make net resident; costs only if it is not. A network larger than the SRAM is not made "
+           "resident "
            "(infer streams it). Returns the Report.")
       .def("load", &accel_load<star::Int16Mlp>, py::arg("net"))
       .def("infer", &accel_infer<star::Fp32Mlp>, py::arg("net"), py::arg("x"),

@@ -7,9 +7,8 @@
 #include <cstdio>
 #include <cstdlib>
 #include <random>
-#include <vector>
-
 #include <star/star.hpp>
+#include <vector>
 
 namespace {
 
@@ -44,15 +43,18 @@ star::HardwareSpec paper_spec() {
 
 void print_report(const char* what, const star::Report& r) {
   std::printf("%s\n", what);
-  std::printf("  inferences %llu, loads %llu, bytes loaded %llu, MACs %llu, activations %llu,\n"
-              "  SRAM reads %llu, SRAM writes %llu\n",
-              (unsigned long long)r.inferences, (unsigned long long)r.loads, (unsigned long long)r.bytes_loaded,
-              (unsigned long long)r.macs, (unsigned long long)r.activations, (unsigned long long)r.sram_reads,
-              (unsigned long long)r.sram_writes);
-  std::printf("  time   load %.1f ns, compute %.1f ns, activation %.1f ns, total %.1f ns\n", r.load_ns,
-              r.compute_ns, r.activation_ns, r.total_ns());
-  std::printf("  energy load %.1f pJ, compute %.1f pJ, activation %.1f pJ, static %.1f pJ, total %.1f pJ\n",
-              r.load_pj, r.compute_pj, r.activation_pj, r.static_pj, r.total_pj());
+  std::printf(
+      "  inferences %llu, loads %llu, bytes loaded %llu, MACs %llu, activations %llu,\n"
+      "  SRAM reads %llu, SRAM writes %llu\n",
+      (unsigned long long)r.inferences, (unsigned long long)r.loads,
+      (unsigned long long)r.bytes_loaded, (unsigned long long)r.macs,
+      (unsigned long long)r.activations, (unsigned long long)r.sram_reads,
+      (unsigned long long)r.sram_writes);
+  std::printf("  time   load %.1f ns, compute %.1f ns, activation %.1f ns, total %.1f ns\n",
+              r.load_ns, r.compute_ns, r.activation_ns, r.total_ns());
+  std::printf(
+      "  energy load %.1f pJ, compute %.1f pJ, activation %.1f pJ, static %.1f pJ, total %.1f pJ\n",
+      r.load_pj, r.compute_pj, r.activation_pj, r.static_pj, r.total_pj());
 }
 
 }  // namespace
@@ -82,9 +84,10 @@ int main(int argc, char** argv) {
   }
   // Input Q3.12 (|x| < 8), output Q3.12.
   star::Int16Mlp net(std::move(layers), 12, 12, "example");
-  std::printf("network: %d -> 4 x [%d] -> %d, %llu params, %llu bytes at int16, %llu MACs per inference\n",
-              dof + 7, K, dof, (unsigned long long)net.num_params(), (unsigned long long)net.param_bytes(),
-              (unsigned long long)net.shape().macs());
+  std::printf(
+      "network: %d -> 4 x [%d] -> %d, %llu params, %llu bytes at int16, %llu MACs per inference\n",
+      dof + 7, K, dof, (unsigned long long)net.num_params(), (unsigned long long)net.param_bytes(),
+      (unsigned long long)net.shape().macs());
 
   star::Accelerator acc(paper_spec());
   star::Workspace ws;

@@ -1,9 +1,9 @@
 // C++ tests of the accelerator core: fixed point (rounding, saturation), the
 // tanh table, the int16 kernels against the plain reference loops, the fp32
 // network, hardware-spec validation and the emulator's residency, tiling and
-// cost accounting. No framework: each failed CHECK prints, the exit code
-// counts them. Built twice by CMake: with the build's SIMD kernels and with
-// STAR_NO_SIMD (the scalar fallback).
+// cost accounting. No framework (CHECK: cpp/tests/check.hpp). CMake builds it
+// several ways: the build's SIMD kernels, STAR_NO_SIMD (the scalar fallback),
+// the 16-sample int16 layout and this machine's own instruction set.
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -13,18 +13,8 @@
 #include <string>
 #include <vector>
 
+#include "check.hpp"
 #include "star/star.hpp"
-
-static int g_failures = 0;
-static int g_checks = 0;
-#define CHECK(cond)                                               \
-  do {                                                            \
-    ++g_checks;                                                   \
-    if (!(cond)) {                                                \
-      std::printf("FAIL %s:%d: %s\n", __FILE__, __LINE__, #cond); \
-      ++g_failures;                                               \
-    }                                                             \
-  } while (0)
 
 // Runs f, which must throw std::invalid_argument mentioning `needle`.
 template <class F>
@@ -71,7 +61,7 @@ static void test_rounding() {
   CHECK(star::requantize(8192, -2) == 32767);
   CHECK(star::requantize(-8192, -2) == -32768);
   CHECK(star::requantize(-8193, -2) == -32768);
-  CHECK(star::requantize(std::int64_t(1) << 40, -30) == 32767);   // clamp before scaling
+  CHECK(star::requantize(std::int64_t(1) << 40, -30) == 32767);  // clamp before scaling
   CHECK(star::requantize(-(std::int64_t(1) << 40), -30) == -32768);
   CHECK(star::requantize(1, -30) == 32767);
   CHECK(star::requantize(0, -30) == 0);
@@ -86,7 +76,8 @@ static void test_saturation() {
   CHECK(star::saturate_int16(std::numeric_limits<std::int64_t>::min()) == -32768);
   // Requantisation saturates instead of wrapping: (32767.5 + ...) -> 32767.
   CHECK(star::requantize((std::int64_t(32767) << 10) + 511, 10) == 32767);
-  CHECK(star::requantize((std::int64_t(32767) << 10) + 512, 10) == 32767);  // rounds to 32768 -> 32767
+  CHECK(star::requantize((std::int64_t(32767) << 10) + 512, 10) ==
+        32767);  // rounds to 32768 -> 32767
   CHECK(star::requantize((std::int64_t(40000) << 10), 10) == 32767);
   CHECK(star::requantize(-(std::int64_t(40000) << 10), 10) == -32768);
   CHECK(star::requantize(-(std::int64_t(32768) << 10) - 512, 10) == -32768);  // -32768.5 -> -32768
@@ -102,26 +93,28 @@ static void test_quantize_input() {
   CHECK(Q(0.0f, 12) == 0);
   CHECK(Q(-0.0f, 12) == 0);
   CHECK(Q(1.0f, 12) == 4096);
-  CHECK(Q(0.5f / 4096, 12) == 1);     // tie -> up
-  CHECK(Q(-0.5f / 4096, 12) == 0);    // tie -> up (towards +inf)
-  CHECK(Q(-1.5f / 4096, 12) == -1);   // tie -> up
+  CHECK(Q(0.5f / 4096, 12) == 1);    // tie -> up
+  CHECK(Q(-0.5f / 4096, 12) == 0);   // tie -> up (towards +inf)
+  CHECK(Q(-1.5f / 4096, 12) == -1);  // tie -> up
   CHECK(Q(1.4999f / 4096, 12) == 1);
-  CHECK(Q(7.9996f, 12) == 32766);     // 32766.36 -> 32766
-  CHECK(Q(7.9998f, 12) == 32767);     // 32767.18: at the top, saturates
-  CHECK(Q(8.0f, 12) == 32767);        // saturates
+  CHECK(Q(7.9996f, 12) == 32766);  // 32766.36 -> 32766
+  CHECK(Q(7.9998f, 12) == 32767);  // 32767.18: at the top, saturates
+  CHECK(Q(8.0f, 12) == 32767);     // saturates
   CHECK(Q(1e30f, 12) == 32767);
   CHECK(Q(-8.0f, 12) == -32768);
   CHECK(Q(-8.0001f, 12) == -32768);
   CHECK(Q(-1e30f, 12) == -32768);
-  CHECK(Q(0.49999997f, 0) == 0);      // largest float below 0.5
+  CHECK(Q(0.49999997f, 0) == 0);  // largest float below 0.5
   CHECK(Q(0.5f, 0) == 1);
   CHECK(Q(-0.5f, 0) == 0);
   CHECK(Q(32766.5f, 0) == 32767);
   CHECK(Q(std::numeric_limits<float>::denorm_min(), 30) == 0);
   CHECK(Q(-std::numeric_limits<float>::denorm_min(), 30) == 0);
   CHECK(star::quantize_input(std::nanf(""), 12, &q) == star::QuantizeResult::not_finite);
-  CHECK(star::quantize_input(std::numeric_limits<float>::infinity(), 12, &q) == star::QuantizeResult::not_finite);
-  CHECK(star::quantize_input(-std::numeric_limits<float>::infinity(), 0, &q) == star::QuantizeResult::not_finite);
+  CHECK(star::quantize_input(std::numeric_limits<float>::infinity(), 12, &q) ==
+        star::QuantizeResult::not_finite);
+  CHECK(star::quantize_input(-std::numeric_limits<float>::infinity(), 0, &q) ==
+        star::QuantizeResult::not_finite);
   CHECK(star::dequantize(-32768, 15) == -1.0f);
   CHECK(star::dequantize(1, 30) == std::ldexp(1.0f, -30));
 }
@@ -131,7 +124,8 @@ static void test_quantize_input() {
 static void test_tanh_table() {
   CHECK(star::kTanhTable[0] == 0);
   CHECK(star::kTanhTable[star::kTanhTableSize - 1] == 32767);
-  for (int k = 1; k < star::kTanhTableSize; ++k) CHECK(star::kTanhTable[k] >= star::kTanhTable[k - 1]);
+  for (int k = 1; k < star::kTanhTableSize; ++k)
+    CHECK(star::kTanhTable[k] >= star::kTanhTable[k - 1]);
   double max_err = 0.0;
   int worst = 0;
   bool odd = true, packed_same = true, monotone = true;
@@ -149,8 +143,10 @@ static void test_tanh_table() {
     if (y < prev) monotone = false;
     prev = y;
   }
-  std::printf("tanh_q15: max |error| vs tanh over all 65536 Q3.12 inputs = %.4e (%.3f LSB of Q0.15) at z=%d\n",
-              max_err, max_err * 32768.0, worst);
+  std::printf(
+      "tanh_q15: max |error| vs tanh over all 65536 Q3.12 inputs = %.4e (%.3f LSB of Q0.15) at "
+      "z=%d\n",
+      max_err, max_err * 32768.0, worst);
   CHECK(max_err <= star::kTanhMaxAbsError + 1e-9);
   CHECK(max_err < 1.5 / 32768.0);
   CHECK(odd);
@@ -163,8 +159,9 @@ static void test_tanh_table() {
 
 // ---------------------------------------------------------------- networks
 
-static star::Int16Mlp random_int16(std::mt19937& rng, const std::vector<int>& dims, int wmax, int input_frac,
-                                   int output_frac, int weight_frac = 14, int bias_frac = 14) {
+static star::Int16Mlp random_int16(std::mt19937& rng, const std::vector<int>& dims, int wmax,
+                                   int input_frac, int output_frac, int weight_frac = 14,
+                                   int bias_frac = 14) {
   std::uniform_int_distribution<int> w(-wmax, wmax), b(-32768, 32767);
   std::vector<star::Int16Layer> layers;
   for (std::size_t l = 0; l + 1 < dims.size(); ++l) {
@@ -182,13 +179,16 @@ static star::Int16Mlp random_int16(std::mt19937& rng, const std::vector<int>& di
   return star::Int16Mlp(std::move(layers), input_frac, output_frac);
 }
 
-static bool same_as_reference(const star::Int16Mlp& net, const std::vector<std::int16_t>& x, std::size_t n) {
+static bool same_as_reference(const star::Int16Mlp& net, const std::vector<std::int16_t>& x,
+                              std::size_t n) {
   star::Workspace ws;
-  std::vector<std::int16_t> ref(n * std::size_t(net.output_dim())), fast(ref.size()), one(ref.size());
+  std::vector<std::int16_t> ref(n * std::size_t(net.output_dim())), fast(ref.size()),
+      one(ref.size());
   net.forward_q_reference(x.data(), n, ref.data());
   net.forward_q(x.data(), n, fast.data(), ws);  // batched path (block kernel if any)
   for (std::size_t r = 0; r < n; ++r) {         // single-sample path
-    net.forward_q(x.data() + r * std::size_t(net.input_dim()), 1, one.data() + r * std::size_t(net.output_dim()), ws);
+    net.forward_q(x.data() + r * std::size_t(net.input_dim()), 1,
+                  one.data() + r * std::size_t(net.output_dim()), ws);
   }
   std::size_t bad_fast = 0, bad_one = 0;
   for (std::size_t i = 0; i < ref.size(); ++i) {
@@ -205,8 +205,13 @@ static void test_int16_kernels() {
   std::mt19937 rng(11);
   std::uniform_int_distribution<int> xd(-32768, 32767);
   const std::vector<std::vector<int>> shapes = {
-      {14, 48, 48, 48, 48, 7}, {13, 22, 22, 22, 22, 6}, {1, 1}, {3, 5, 2}, {16, 9, 17, 1},
-      {7, 33, 8}, {300, 260, 3},  // > 2 * 127 pairs: several int32 chunks per row
+      {14, 48, 48, 48, 48, 7},
+      {13, 22, 22, 22, 22, 6},
+      {1, 1},
+      {3, 5, 2},
+      {16, 9, 17, 1},
+      {7, 33, 8},
+      {300, 260, 3},  // > 2 * 127 pairs: several int32 chunks per row
   };
   for (const auto& dims : shapes) {
     for (int wmax : {32767, 2000}) {
@@ -246,7 +251,8 @@ static void test_int16_kernels() {
     const star::Int16Mlp net3(layers, 30, 0);
     net3.forward_q(x.data(), 5, y, ws);
     CHECK(same_as_reference(net3, x, 5));
-    const double exact = (-3000.0 * 32767.0 * 32768.0 * sign) / std::ldexp(1.0, 42) + (-32768.0 / std::ldexp(1.0, 30));
+    const double exact = (-3000.0 * 32767.0 * 32768.0 * sign) / std::ldexp(1.0, 42) +
+                         (-32768.0 / std::ldexp(1.0, 30));
     CHECK(y[0] == static_cast<std::int16_t>(std::floor(exact + 0.5)));
     (void)net2;
   }
@@ -271,7 +277,8 @@ static void test_int16_kernels() {
   }
   // Negative right shift (the accumulator has fewer fractional bits than the output).
   {
-    const star::Int16Mlp net = random_int16(rng, {5, 6, 4}, 3, 0, 14, 0, 0);  // layer 0: shift 0 + 0 - 12 < 0
+    const star::Int16Mlp net =
+        random_int16(rng, {5, 6, 4}, 3, 0, 14, 0, 0);  // layer 0: shift 0 + 0 - 12 < 0
     CHECK(net.format(0).shift == -12);
     std::vector<std::int16_t> x(5 * 40);
     for (auto& v : x) v = static_cast<std::int16_t>(xd(rng) / 4096);
@@ -290,11 +297,13 @@ static void test_int16_validation() {
     layers[0].bias_frac = bf;
     return layers;
   };
-  CHECK(throws_with([&] { star::Int16Mlp n(make(3, 2, 5, 2, 10, 10), 10, 10); }, "weight has 5 elements"));
+  CHECK(throws_with([&] { star::Int16Mlp n(make(3, 2, 5, 2, 10, 10), 10, 10); },
+                    "weight has 5 elements"));
   CHECK(throws_with([&] { star::Int16Mlp n(make(3, 2, 6, 3, 10, 10), 10, 10); }, "bias has 3"));
   CHECK(throws_with([&] { star::Int16Mlp n(make(3, 2, 6, 2, 31, 10), 10, 10); }, "weight_frac"));
   CHECK(throws_with([&] { star::Int16Mlp n(make(3, 2, 6, 2, 10, 10), -1, 10); }, "input_frac"));
-  CHECK(throws_with([&] { star::Int16Mlp n(make(0, 2, 0, 2, 10, 10), 10, 10); }, "in and out must be >= 1"));
+  CHECK(throws_with([&] { star::Int16Mlp n(make(0, 2, 0, 2, 10, 10), 10, 10); },
+                    "in and out must be >= 1"));
   auto layers = make(3, 2, 6, 2, 10, 10);
   layers[0].weight[4] = -32768;
   CHECK(throws_with([&] { star::Int16Mlp n(layers, 10, 10); }, "-32768"));
@@ -328,17 +337,20 @@ static void test_fp32() {
   CHECK(net.forward(x.data(), n, y.data(), ws) == star::Status::ok);
   double max_err = 0.0;
   for (std::size_t r = 0; r < n; ++r) {
-    std::vector<double> cur(x.begin() + std::ptrdiff_t(r * 14), x.begin() + std::ptrdiff_t(r * 14 + 14));
+    std::vector<double> cur(x.begin() + std::ptrdiff_t(r * 14),
+                            x.begin() + std::ptrdiff_t(r * 14 + 14));
     for (std::size_t l = 0; l < layers.size(); ++l) {
       std::vector<double> nxt(std::size_t(layers[l].out));
       for (int o = 0; o < layers[l].out; ++o) {
         double a = layers[l].bias[std::size_t(o)];
-        for (int i = 0; i < layers[l].in; ++i) a += double(layers[l].weight[std::size_t(o * layers[l].in + i)]) * cur[std::size_t(i)];
+        for (int i = 0; i < layers[l].in; ++i)
+          a += double(layers[l].weight[std::size_t(o * layers[l].in + i)]) * cur[std::size_t(i)];
         nxt[std::size_t(o)] = (l + 1 < layers.size()) ? std::tanh(a) : a;
       }
       cur = nxt;
     }
-    for (int o = 0; o < 7; ++o) max_err = std::max(max_err, std::fabs(cur[std::size_t(o)] - y[r * 7 + std::size_t(o)]));
+    for (int o = 0; o < 7; ++o)
+      max_err = std::max(max_err, std::fabs(cur[std::size_t(o)] - y[r * 7 + std::size_t(o)]));
   }
   CHECK(max_err < 1e-4);
   x[3 * 14 + 5] = std::nanf("");
@@ -380,29 +392,91 @@ static star::HardwareSpec test_spec() {
 static void test_spec_validation() {
   star::HardwareSpec s = test_spec();
   s.validate();  // does not throw
-  CHECK(throws_with([&] { auto t = test_spec(); t.sram_bytes = 0; t.validate(); }, "'sram_bytes'"));
-  CHECK(throws_with([&] { auto t = test_spec(); t.mac_latency_ns_int16 = -1; t.validate(); }, "'mac_latency_ns_int16' must be >= 0"));
-  CHECK(throws_with([&] { auto t = test_spec(); t.spi_ns_per_transfer = 0; t.validate(); }, "'spi_ns_per_transfer' must be > 0"));
-  CHECK(throws_with([&] { auto t = test_spec(); t.static_power_mw = std::nan(""); t.validate(); }, "'static_power_mw'"));
-  CHECK(throws_with([&] { auto t = test_spec(); t.supports_fp32 = t.supports_int16 = false; t.validate(); }, "supports_fp32"));
-  CHECK(throws_with([&] { star::Accelerator a([] { auto t = test_spec(); t.parallel_macs = 0; return t; }()); }, "'parallel_macs'"));
-  // from_fields: the full set round-trips; unknown / missing / repeated / mistyped fields are errors.
+  CHECK(throws_with(
+      [&] {
+        auto t = test_spec();
+        t.sram_bytes = 0;
+        t.validate();
+      },
+      "'sram_bytes'"));
+  CHECK(throws_with(
+      [&] {
+        auto t = test_spec();
+        t.mac_latency_ns_int16 = -1;
+        t.validate();
+      },
+      "'mac_latency_ns_int16' must be >= 0"));
+  CHECK(throws_with(
+      [&] {
+        auto t = test_spec();
+        t.spi_ns_per_transfer = 0;
+        t.validate();
+      },
+      "'spi_ns_per_transfer' must be > 0"));
+  CHECK(throws_with(
+      [&] {
+        auto t = test_spec();
+        t.static_power_mw = std::nan("");
+        t.validate();
+      },
+      "'static_power_mw'"));
+  CHECK(throws_with(
+      [&] {
+        auto t = test_spec();
+        t.supports_fp32 = t.supports_int16 = false;
+        t.validate();
+      },
+      "supports_fp32"));
+  CHECK(throws_with(
+      [&] {
+        star::Accelerator a([] {
+          auto t = test_spec();
+          t.parallel_macs = 0;
+          return t;
+        }());
+      },
+      "'parallel_macs'"));
+  // from_fields: the full set round-trips; unknown / missing / repeated / mistyped fields are
+  // errors.
   std::vector<std::pair<std::string, double>> kv;
   for (const auto& f : star::HardwareSpec::fields()) kv.emplace_back(f.name, s.get(f.name));
   const star::HardwareSpec back = star::HardwareSpec::from_fields(kv, "rt");
   for (const auto& f : star::HardwareSpec::fields()) CHECK(back.get(f.name) == s.get(f.name));
   auto with = [&](const std::string& key, double v) {
     auto c = kv;
-    for (auto& p : c) if (p.first == key) p.second = v;
+    for (auto& p : c)
+      if (p.first == key) p.second = v;
     return c;
   };
-  CHECK(throws_with([&] { auto c = kv; c.emplace_back("sram_kb", 2.0); star::HardwareSpec::from_fields(c); }, "unknown field 'sram_kb'"));
-  CHECK(throws_with([&] { auto c = kv; c.erase(c.begin() + 3); star::HardwareSpec::from_fields(c); }, "'sram_write_energy_pj' is missing"));
-  CHECK(throws_with([&] { auto c = kv; c.push_back(c[0]); star::HardwareSpec::from_fields(c); }, "'sram_bytes' is given twice"));
-  CHECK(throws_with([&] { star::HardwareSpec::from_fields(with("spi_lanes", 2.5)); }, "'spi_lanes' must be a whole number"));
-  CHECK(throws_with([&] { star::HardwareSpec::from_fields(with("sram_bytes", 0)); }, "'sram_bytes' must be a whole number >= 1"));
-  CHECK(throws_with([&] { star::HardwareSpec::from_fields(with("supports_fp32", 2)); }, "'supports_fp32' must be true or false"));
-  CHECK(throws_with([&] { star::HardwareSpec::from_fields(with("activation_latency_ns", -2)); }, "'activation_latency_ns' must be >= 0"));
+  CHECK(throws_with(
+      [&] {
+        auto c = kv;
+        c.emplace_back("sram_kb", 2.0);
+        star::HardwareSpec::from_fields(c);
+      },
+      "unknown field 'sram_kb'"));
+  CHECK(throws_with(
+      [&] {
+        auto c = kv;
+        c.erase(c.begin() + 3);
+        star::HardwareSpec::from_fields(c);
+      },
+      "'sram_write_energy_pj' is missing"));
+  CHECK(throws_with(
+      [&] {
+        auto c = kv;
+        c.push_back(c[0]);
+        star::HardwareSpec::from_fields(c);
+      },
+      "'sram_bytes' is given twice"));
+  CHECK(throws_with([&] { star::HardwareSpec::from_fields(with("spi_lanes", 2.5)); },
+                    "'spi_lanes' must be a whole number"));
+  CHECK(throws_with([&] { star::HardwareSpec::from_fields(with("sram_bytes", 0)); },
+                    "'sram_bytes' must be a whole number >= 1"));
+  CHECK(throws_with([&] { star::HardwareSpec::from_fields(with("supports_fp32", 2)); },
+                    "'supports_fp32' must be true or false"));
+  CHECK(throws_with([&] { star::HardwareSpec::from_fields(with("activation_latency_ns", -2)); },
+                    "'activation_latency_ns' must be >= 0"));
 }
 
 static star::Int16Mlp net_with_params(std::mt19937& rng, int K) {
@@ -429,7 +503,7 @@ static void test_emulator_costs() {
     q.spi_lanes = 4;
     q.spi_setup_ns_per_load = 0;
     star::Accelerator a(q);
-    CHECK(a.load_cost(3).load_ns == 2 * 25.0);     // 24 bits / 16 per transfer -> 2
+    CHECK(a.load_cost(3).load_ns == 2 * 25.0);  // 24 bits / 16 per transfer -> 2
     CHECK(a.load_cost(2).load_ns == 1 * 25.0);
     CHECK(a.load_cost(2001).loads == 3);
     CHECK(a.load_cost(2001).load_ns == (500 + 500 + 1) * 25.0);  // ceil per tile
@@ -439,9 +513,9 @@ static void test_emulator_costs() {
   const star::Int16Mlp net = random_int16(rng, {5, 7, 3}, 100, 12, 12);  // 35 + 21 MACs
   r = acc.inference_cost(net.shape(), star::Precision::int16);
   CHECK(r.macs == 56 && r.activations == 7);
-  CHECK(r.compute_ns == (5 + 3) * 1.0);      // ceil(35/8) + ceil(21/8)
-  CHECK(r.activation_ns == 3 * 2.0);         // ceil(7/3)
-  CHECK(r.sram_reads == 17);                 // ceil(66 params * 16 bits / 64)
+  CHECK(r.compute_ns == (5 + 3) * 1.0);  // ceil(35/8) + ceil(21/8)
+  CHECK(r.activation_ns == 3 * 2.0);     // ceil(7/3)
+  CHECK(r.sram_reads == 17);             // ceil(66 params * 16 bits / 64)
   CHECK(std::fabs(r.compute_pj - (56 * 1.1 + 17 * 10.0)) < 1e-9);
   CHECK(std::fabs(r.activation_pj - 7 * 5.0) < 1e-12);
   const star::Report rf = acc.inference_cost(net.shape(), star::Precision::fp32);
@@ -530,7 +604,5 @@ int main() {
   test_spec_validation();
   test_emulator_costs();
   test_emulator_residency();
-  if (g_failures == 0) std::printf("star_core_tests: all %d checks passed\n", g_checks);
-  else std::printf("star_core_tests: %d of %d checks FAILED\n", g_failures, g_checks);
-  return g_failures == 0 ? 0 : 1;
+  return star_test::check_summary("star_core_tests");
 }

@@ -1,25 +1,17 @@
-// Selector unit tests, no framework: each CHECK failure prints and the exit code counts them.
+// Selector unit tests (CHECK: cpp/tests/check.hpp).
 #include <cmath>
 #include <cstdio>
 #include <limits>
 
+#include "check.hpp"
 #include "star/star.hpp"
-
-static int g_failures = 0;
-#define CHECK(cond)                                                   \
-  do {                                                                \
-    if (!(cond)) {                                                    \
-      std::printf("FAIL %s:%d: %s\n", __FILE__, __LINE__, #cond);     \
-      ++g_failures;                                                   \
-    }                                                                 \
-  } while (0)
 
 static void test_selector() {
   CHECK(star::partition_of(0, 0, 0, 8) == 0);
-  CHECK(star::partition_of(0, 1, 0, 4) == 0);   // phi = 0 along +y
-  CHECK(star::partition_of(1, 0, 0, 4) == 1);   // phi = pi/2 along +x
-  CHECK(star::partition_of(0, -1, 0, 4) == 2);  // phi = pi
-  CHECK(star::partition_of(-1, 0, 0, 4) == 3);  // phi = 3pi/2
+  CHECK(star::partition_of(0, 1, 0, 4) == 0);        // phi = 0 along +y
+  CHECK(star::partition_of(1, 0, 0, 4) == 1);        // phi = pi/2 along +x
+  CHECK(star::partition_of(0, -1, 0, 4) == 2);       // phi = pi
+  CHECK(star::partition_of(-1, 0, 0, 4) == 3);       // phi = 3pi/2
   CHECK(star::partition_of(-1e-300, 1, 0, 4) == 0);  // 2pi - 1e-300 rounds to 2pi: folds to 0
   CHECK(star::partition_of(1, 1, 1, 1) == 0);
   CHECK(star::partition_of(1, 1, 1, 0) == star::kInvalidPartition);
@@ -38,6 +30,5 @@ static void test_selector() {
 
 int main() {
   test_selector();
-  if (g_failures == 0) std::printf("star_selector_tests: all checks passed\n");
-  return g_failures == 0 ? 0 : 1;
+  return star_test::check_summary("star_selector_tests");
 }

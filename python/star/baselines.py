@@ -67,9 +67,8 @@ from typing import Any
 
 import numpy as np
 
+from star.layers import Layers
 from star.runtime import RELATIVE, Controller, Network
-
-Layers = list[tuple[np.ndarray, np.ndarray]]
 
 MEMORY_RICH_BYTES = 1024 * 1024  # the paper's "up to 1 MB" network (read as 1 MiB)
 KINDS = (
@@ -673,20 +672,20 @@ def _train_kind(
 
         K = args.hidden or 64
         env = TorchReachEnv(robot, 32, 0, num_envs=1, seed=args.seed, bank_size=50_000)
-        cfg = FKConfig(
+        fk_cfg = FKConfig(
             max_steps=args.steps, max_seconds=args.max_seconds, unroll=2, batch_size=2048
         )
-        res = train_fk(env, K, cfg, seed=args.seed, progress=False)
-        return res.layers, {
+        fk_res = train_fk(env, K, fk_cfg, seed=args.seed, progress=False)
+        return fk_res.layers, {
             "mapping": "absolute",
             "K": K,
             "max_step": None,
             "trainer": "star.fk_trainer.train_fk",
-            "config": cfg.to_dict(),
-            "steps": res.steps,
-            "seconds": res.seconds,
-            "kinematic_one_shot_success": res.success,
-            "kinematic_median_distance_m": res.median_distance,
+            "config": fk_cfg.to_dict(),
+            "steps": fk_res.steps,
+            "seconds": fk_res.seconds,
+            "kinematic_one_shot_success": fk_res.success,
+            "kinematic_median_distance_m": fk_res.median_distance,
         }
     raise ValueError(f"unknown kind {kind!r}; known: {KINDS}")
 

@@ -850,6 +850,8 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> Ro
         for r in rows7:
             if star and r["method"].startswith("Memory-rich"):
                 for ref, label in ((star, "STAR"), (cold, "STAR cold")):
+                    if ref is None:
+                        continue
                     headline[f"{prec}, {r['method']} / {label}"] = {
                         "time": r["accel_ms"] / ref["accel_ms"],
                         "energy": r["energy_uj"] / ref["energy_uj"],

@@ -109,8 +109,8 @@ def describe(path: Path, shipped: bool) -> PoolEntry:
 
     pool = WeightPool.load(path, check_model=False)
     m = pool.meta
-    rates = [pool.info(i).get("success_rate") for i in pool.finished()]
-    rates = [float(r) for r in rates if r is not None]
+    stored = [pool.info(i).get("success_rate") for i in pool.finished()]
+    rates = [float(r) for r in stored if r is not None]
     trainer = str(m.get("trainer"))
     if m.get("transfer"):
         trainer += " + transfer"

@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
+from typing import Any
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -42,7 +43,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     bounds = fit_task_space(robot)
     lo, hi = robot.joint_limits
-    info = {
+    info: dict[str, Any] = {
         "robot": robot.name,
         "dof": robot.dof,
         "model_path": str(robot.model_path),

@@ -26,14 +26,14 @@ Two implementations share `observation` and `reward`:
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 try:
     import gymnasium as gym
 except ImportError:  # pragma: no cover - gymnasium is a hard dependency
-    gym = None
+    gym = None  # type: ignore[assignment]
 
 if TYPE_CHECKING:
     import torch
@@ -81,7 +81,8 @@ def calibration_observations(robot: Any, n: int = 512, seed: int = 12345) -> np.
 def reward(d: Any, cfg: ReachConfig) -> Any:
     """Eq. (4): c where d <= tau, else exp(-alpha d); numpy, torch or float."""
     if isinstance(d, np.ndarray) or np.isscalar(d):
-        return np.where(d <= cfg.tau, cfg.c, np.exp(-cfg.alpha * np.asarray(d)))
+        arr = np.asarray(d)
+        return np.where(arr <= cfg.tau, cfg.c, np.exp(-cfg.alpha * arr))
     import torch
 
     return torch.where(d <= cfg.tau, torch.full_like(d, cfg.c), torch.exp(-cfg.alpha * d))
@@ -161,6 +162,10 @@ class TorchReachEnv:
     starts (optional): a TargetBank whose joint configurations the tasks start
     from (the conventional relative set-up of Fig. 8: starts in the training
     partition); None starts them uniformly in the joint limits (STAR).
+
+    joint1_window (optional): (lo, hi) rad that commands hold joint 1 to, one arm
+    family for a sector behind the base (star.arm_family); starts still use the
+    robot's limits.
     """
 
     def __init__(
@@ -177,6 +182,7 @@ class TorchReachEnv:
         mapping: str = "absolute",
         max_step: float | None = None,
         starts: TargetBank | None = None,
+        joint1_window: tuple[float, float] | None = None,
     ) -> None:
         import torch
 
@@ -208,6 +214,14 @@ class TorchReachEnv:
         lo, hi = robot.joint_limits
         self.lo = torch.tensor(lo, dtype=torch.float32)
         self.hi = torch.tensor(hi, dtype=torch.float32)
+        if joint1_window is not None:
+            w_lo, w_hi = (float(v) for v in joint1_window)
+            if not lo[0] <= w_lo < w_hi <= hi[0]:
+                raise ValueError(
+                    f"joint-1 window [{w_lo}, {w_hi}] rad must be a non-empty part of joint "
+                    f"1's limits [{lo[0]}, {hi[0]}]"
+                )
+            self.lo[0], self.hi[0] = w_lo, w_hi
         self.q = torch.zeros(self.num_envs, self.dof)
         self.p = torch.zeros(self.num_envs, 3)
         self.tar = torch.zeros(self.num_envs, 3)
@@ -255,7 +269,8 @@ class TorchReachEnv:
 
         a = action.detach().to(torch.float32)
         if self.mapping == "relative":
-            a = self.q + a.clamp(-self.max_step, self.max_step)
+            step = cast(float, self.max_step)  # a relative env always has one
+            a = self.q + a.clamp(-step, step)
         q = torch.maximum(torch.minimum(a, self.hi), self.lo)
         self.q = q
         self.p = self._fk(q)

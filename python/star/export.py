@@ -475,7 +475,7 @@ def add_export_parser(sub: Any) -> None:
 
 
 def _pool_networks(
-    pool_dir: str, partition: int | None, calib: np.ndarray | None
+    pool_dir: str | os.PathLike, partition: int | None, calib: np.ndarray | None
 ) -> tuple[list[QuantizedNetwork], int | None, str, Any]:
     """The int16 networks of a weight pool (all partitions, or one), its P, a source
     line and its robot."""

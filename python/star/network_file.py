@@ -25,7 +25,6 @@ reader never sees half a file.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import re
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from star.files import atomic_write_bytes
+from star.layers import layers_npz, npz_arrays
 from star.quantize import (
     HIDDEN_FRAC,
     TANH_IN_FRAC,
@@ -74,11 +74,11 @@ def _as_network(net: Any) -> FloatNetwork | QuantizedNetwork:
 def network_bytes(net: Any, meta: dict[str, Any] | None = None) -> bytes:
     """The .npz file contents for a network (see the module docstring)."""
     n = _as_network(net)
-    arrays: dict[str, np.ndarray] = {}
     dtype = np.float32 if n.precision == "fp32" else np.int16
-    for li, (W, b) in enumerate(n.layers):
-        arrays[f"W{li}"] = np.ascontiguousarray(W, dtype=dtype)
-        arrays[f"b{li}"] = np.ascontiguousarray(b, dtype=dtype)
+    layers = [
+        (np.ascontiguousarray(W, dtype=dtype), np.ascontiguousarray(b, dtype=dtype))
+        for W, b in n.layers
+    ]
     info: dict[str, Any] = {
         "format": FORMAT,
         "version": VERSION,
@@ -105,10 +105,8 @@ def network_bytes(net: Any, meta: dict[str, Any] | None = None) -> bytes:
     if meta:
         user.update(meta)
     info["user"] = user
-    arrays["meta"] = np.array(json.dumps(info, sort_keys=True, default=_json_default))
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return buf.getvalue()
+    meta_arr = np.array(json.dumps(info, sort_keys=True, default=_json_default))
+    return layers_npz(layers, {"meta": meta_arr})
 
 
 def _json_default(o: Any) -> Any:
@@ -135,9 +133,7 @@ def load_network(path: str | os.PathLike) -> FloatNetwork | QuantizedNetwork:
     except OSError as exc:
         raise NetworkFileError(f"network file {path} cannot be read: {exc}") from None
     try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            names = list(z.files)
-            arrays = {k: z[k] for k in names}
+        arrays = npz_arrays(data)
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, zlib.error) as exc:
         raise NetworkFileError(
             f"network file {path} is truncated or corrupted (not a readable .npz: {exc})"

@@ -35,7 +35,6 @@ pool").
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 import re
@@ -48,6 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from star.files import atomic_write_bytes, atomic_write_json
+from star.layers import Layers, layers_npz, npz_layers
 
 if TYPE_CHECKING:
     import torch
@@ -56,8 +56,6 @@ POOL_FORMAT = "star-weight-pool"
 POOL_VERSION = 1
 META_FILE = "pool.json"
 N_LAYERS = 5
-
-Layers = list[tuple[np.ndarray, np.ndarray]]
 
 
 class PoolError(ValueError):
@@ -261,13 +259,7 @@ class WeightPool:
         if not 0 <= i < self.P:
             raise PoolError(f"partition index must be in [0, {self.P}), got {i}")
         layers = check_layers(layers, self.dof, self.K)
-        buf = io.BytesIO()
-        arrays = {}
-        for li, (W, b) in enumerate(layers):
-            arrays[f"W{li}"] = W
-            arrays[f"b{li}"] = b
-        np.savez(buf, **arrays)
-        data = buf.getvalue()
+        data = layers_npz(layers)
         old = self.meta["partitions"].get(str(i), {}).get("file")
         name = partition_file(i, alt=old == partition_file(i))
         atomic_write_bytes(self.path / name, data)
@@ -373,8 +365,7 @@ class WeightPool:
                 f"pool.json)"
             )
         try:
-            with np.load(io.BytesIO(data), allow_pickle=False) as z:
-                layers = [(z[f"W{li}"], z[f"b{li}"]) for li in range(N_LAYERS)]
+            layers = npz_layers(data, N_LAYERS)
         except Exception as exc:  # zipfile.BadZipFile, ValueError, KeyError, EOFError, ...
             raise PoolError(
                 f"partition file {fpath} cannot be read ({type(exc).__name__}: {exc})"

@@ -52,7 +52,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -229,6 +229,9 @@ def mlp(n_in: int, width: int, n_out: int, out_gain: float) -> nn.Sequential:
 class Normaliser(nn.Module):
     """Fixed affine map x -> (x - mean) / std (buffers, not trained)."""
 
+    mean: torch.Tensor
+    std: torch.Tensor
+
     def __init__(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         super().__init__()
         self.register_buffer("mean", mean.clone().float())
@@ -240,6 +243,11 @@ class Normaliser(nn.Module):
 
 class Actor(nn.Module):
     """Gaussian policy; `forward` gives the mean joint targets in radians."""
+
+    # buffers, declared for the type checker (register_buffer does not type them)
+    centre: torch.Tensor
+    half_range: torch.Tensor
+    input_mask: torch.Tensor
 
     def __init__(
         self, norm: Normaliser, K: int, lo: np.ndarray, hi: np.ndarray, init_log_std: float
@@ -259,7 +267,7 @@ class Actor(nn.Module):
         self.input_mask.zero_()
         self.input_mask[n + 3 : n + 6] = 1.0
         with torch.no_grad():
-            self.net[0].weight.mul_(self.input_mask)
+            cast(nn.Linear, self.net[0]).weight.mul_(self.input_mask)
 
     def forward_u(self, obs: torch.Tensor) -> torch.Tensor:
         """Mean in normalised action units (u = 0 is mid-range, +-1 the limits)."""
@@ -372,7 +380,7 @@ def mean_action(
 
 @torch.no_grad()
 def one_shot_checks(
-    actors: Sequence[Actor], env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
+    actors: Sequence[nn.Module], env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
 ) -> list[torch.Tensor]:
     """one_shot_check of several actors on the same pairs, in one FK pass for all of them
     (training checks the iterate and the weight average every iteration)."""
@@ -400,7 +408,8 @@ def rollout_checks(
             break
         obs = _task_obs(env, q, tar)
         dq = torch.cat([a(o) for a, o in zip(actors, obs.split(len(targets)), strict=True)])
-        q_new = _clip(env, q + dq.clamp(-env.max_step, env.max_step))
+        step = cast(float, env.max_step)  # a relative env always has one
+        q_new = _clip(env, q + dq.clamp(-step, step))
         q = torch.where(act[:, None], q_new, q)
         p = env._fk(q)
         d = (p - tar).norm(dim=-1)
@@ -603,7 +612,8 @@ def train_ppo(
         )
     torch.manual_seed(seed)
     if relative:  # the actor's range is the joint change per step
-        lo, hi = np.full(env.dof, -env.max_step), np.full(env.dof, env.max_step)
+        step = cast(float, env.max_step)  # a relative env always has one
+        lo, hi = np.full(env.dof, -step), np.full(env.dof, step)
     else:
         lo, hi = env.robot.joint_limits
     norm = measure_normaliser(env, seed=seed)
@@ -615,8 +625,9 @@ def train_ppo(
         n_j = env.dof
         with torch.no_grad():
             for net in (actor.net, critic.net):
-                net[0].weight[:, : n_j + 3] = 0.0
-                net[0].weight[:, -1] = 0.0
+                first = cast(nn.Linear, net[0])
+                first.weight[:, : n_j + 3] = 0.0
+                first.weight[:, -1] = 0.0
     if cfg.actor_inputs == "target":
         actor.mask_to_target()
     if init_actor is not None:
@@ -631,7 +642,7 @@ def train_ppo(
     trained = list(actor.parameters()) + (list(critic.parameters()) if uses_critic else [])
     params = [p for p in trained if p.requires_grad]
     others = [p for p in params if p is not actor.log_std]
-    groups = [{"params": others, "scale": 1.0}]
+    groups: list[dict[str, Any]] = [{"params": others, "scale": 1.0}]
     if actor.log_std.requires_grad:
         groups.append({"params": [actor.log_std], "scale": cfg.log_std_lr_scale})
     for g in groups:

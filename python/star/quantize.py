@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from star.layers import Layers
+
 # Formats of the hardware tanh unit and the limits the C++ core enforces
 # (cpp/include/star/fixed_point.hpp; tests/test_quantize.py pins them to star._core).
 TANH_IN_FRAC = 12  # Q3.12 into tanh
@@ -40,8 +42,6 @@ MAX_BIAS_SHIFT = 40
 WEIGHT_MAX = 32767  # weights are symmetric: -32768 is never used
 TANH_TABLE_SIZE = 513
 TANH_SEGMENT_SHIFT = 6  # 64 Q3.12 codes per table segment
-
-Layers = list[tuple[np.ndarray, np.ndarray]]
 
 
 # --------------------------------------------------------------------------- tanh table

@@ -168,7 +168,7 @@ class _Chain:
                     )
                 )
             self._cache[key] = hit
-        return hit  # type: ignore[return-value]
+        return hit
 
     def fk(self, q_t: torch.Tensor) -> torch.Tensor:
         """q_t: (dof, N) joint angles (rad) -> (3, N) ee positions (m)."""
@@ -313,16 +313,16 @@ class Robot:
         arr = self._as_float64(q)
         self._check_q(arr, finite_checked=True)
         single = arr.ndim == 1
-        q2 = arr[None, :] if single else arr
-        q_t = np.ascontiguousarray(q2.T)
+        rows = arr[None, :] if single else arr
+        q_t = np.ascontiguousarray(rows.T)
         if not q_t.flags.writeable:
             q_t = q_t.copy()
         with torch.no_grad():
-            p = self._chain.fk(torch.from_numpy(q_t)).numpy()
-        if not np.isfinite(p.sum()):
+            pos = self._chain.fk(torch.from_numpy(q_t)).numpy()
+        if not np.isfinite(pos.sum()):
             self._check_finite(arr)
-        p = np.ascontiguousarray(p.T)
-        return p[0] if single else p
+        pos = np.ascontiguousarray(pos.T)
+        return pos[0] if single else pos
 
     # ------------------------------------------------------------------ joint space
 

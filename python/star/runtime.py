@@ -46,8 +46,7 @@ import numpy as np
 from star import _core
 from star.accelerator import make_accelerator
 from star.envs import calibration_observations, observation
-
-Layers = list[tuple[np.ndarray, np.ndarray]]
+from star.layers import Layers
 
 ABSOLUTE = "absolute"
 RELATIVE = "relative"

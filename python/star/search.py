@@ -29,6 +29,7 @@ import os
 import shlex
 import sys
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -39,7 +40,8 @@ import numpy as np
 from star.envs import ReachConfig
 from star.files import FolderBusyError, atomic_write_json, folder_lock
 from star.fk_trainer import FKConfig
-from star.pool import PoolError, WeightPool, check_layers
+from star.layers import Layers, layers_npz, npz_layers
+from star.pool import N_LAYERS, PoolError, WeightPool, check_layers
 from star.ppo import PPOConfig
 from star.transfer import wave_parents
 
@@ -61,6 +63,8 @@ class TrainSpec:
     max_inferences: int = 15
     threads: int = 1
     bank_size: int = 200_000  # training targets per partition
+    # hold joint 1 to one arm family in sectors it cannot point at (star.arm_family)
+    arm_families: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -74,6 +78,7 @@ class TrainSpec:
             "eval_targets": self.eval_targets,
             "max_inferences": self.max_inferences,
             "bank_size": self.bank_size,
+            "arm_families": self.arm_families,
         }
 
 
@@ -116,20 +121,33 @@ def default_ppo_config() -> PPOConfig:
     )
 
 
-def ppo_env(spec: TrainSpec, robot: Any, P: int, i: int) -> Any:
-    """The kinematic environment PPO trains partition i of P in (spec's tasks and groups)."""
+def family_window(spec: TrainSpec, robot: Any, P: int, i: int) -> Any:
+    """The joint-1 window partition i trains in (star.arm_family), or None."""
+    from star.arm_family import joint1_window
+
+    return joint1_window(robot, P, i) if spec.arm_families else None
+
+
+def _env(spec: TrainSpec, robot: Any, P: int, i: int, num_envs: int, group: int) -> Any:
     from star.envs import TorchReachEnv
 
+    w = family_window(spec, robot, P, i)
     return TorchReachEnv(
         robot,
         P,
         i,
-        spec.ppo.num_envs,
+        num_envs,
         spec.reach,
         seed=spec.seed,
         bank_size=spec.bank_size,
-        group=spec.ppo.group_size,
+        group=group,
+        joint1_window=None if w is None else (w.lo, w.hi),
     )
+
+
+def ppo_env(spec: TrainSpec, robot: Any, P: int, i: int) -> Any:
+    """The kinematic environment PPO trains partition i of P in (spec's tasks and groups)."""
+    return _env(spec, robot, P, i, spec.ppo.num_envs, spec.ppo.group_size)
 
 
 def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dict[str, Any]:
@@ -139,17 +157,19 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
     """
     import torch
 
-    from star.envs import TorchReachEnv
     from star.robots import load_robot
 
     torch.set_num_threads(spec.threads)
     robot = load_robot(spec.robot)
     t0 = time.monotonic()
     extra: dict[str, Any] = {}
+    window = family_window(spec, robot, P, i)
+    if window is not None:
+        extra["joint1_window"] = window.to_dict()
     if spec.trainer in ("fk", "fk+ppo"):
         from star.fk_trainer import train_fk
 
-        env = TorchReachEnv(robot, P, i, 1, spec.reach, seed=spec.seed, bank_size=spec.bank_size)
+        env = _env(spec, robot, P, i, 1, 1)
         fk_res = train_fk(
             env,
             spec.K,
@@ -273,7 +293,9 @@ def transfer_partition(
     scores = [(float((d <= spec.reach.tau).float().mean()), -float(d.median())) for d in dists]
     k = max(range(len(cands)), key=lambda c: scores[c])
     src, beta, layers = cands[k]
+    window = family_window(spec, robot, P, i)
     extra: dict[str, Any] = {
+        **({} if window is None else {"joint1_window": window.to_dict()}),
         "start_from": {"partition": src, "joint1_shift_rad": beta},
         "candidates": [
             {"partition": j, "joint1_shift_rad": b, "kinematic_success": sc[0]}
@@ -331,7 +353,7 @@ def _sub(run_dir: str | None, name: str) -> str | None:
 # ---- partition-count search --------------------------------------------------------------
 
 
-def load_records(paths: list[str | os.PathLike]) -> list[dict[str, Any]]:
+def load_records(paths: Sequence[str | os.PathLike]) -> list[dict[str, Any]]:
     recs: list[dict[str, Any]] = []
     for p in paths:
         p = Path(p)
@@ -437,22 +459,15 @@ def run_search(
     return ok, results[ok]
 
 
-def _save_layers(path: Path, layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
-    import io
-
+def _save_layers(path: Path, layers: Layers) -> None:
     from star.files import atomic_write_bytes
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez(
-        buf, **{f"{k}{li}": a for li, (W, b) in enumerate(layers) for k, a in (("W", W), ("b", b))}
-    )
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, layers_npz(layers))
 
 
-def _load_layers(path: Path) -> list[tuple[np.ndarray, np.ndarray]]:
-    with np.load(path, allow_pickle=False) as z:
-        return [(z[f"W{li}"], z[f"b{li}"]) for li in range(5)]
+def _load_layers(path: Path) -> Layers:
+    return npz_layers(path.read_bytes(), N_LAYERS)
 
 
 # ---- the whole run -----------------------------------------------------------------------
@@ -486,11 +501,15 @@ def train_pool(
     command: str | None = None,
     only: list[int] | None = None,
     transfer: TransferSpec | None = None,
+    retrain: list[int] | str | None = None,
 ) -> WeightPool:
     """Algorithm 1 end to end; P given skips the search. Resumes whatever `out` holds.
 
     transfer: train the partitions by transfer between sectors (TransferSpec); None
     trains every partition from scratch.
+    retrain: stored partitions to train again, or "families" (every sector joint 1
+    cannot point at, star.arm_family). The new actor replaces the stored one only if
+    its physics success is higher; either way pool.json keeps both records.
     """
 
     out = Path(out)
@@ -511,6 +530,7 @@ def train_pool(
                 command,
                 only,
                 transfer,
+                retrain,
             )
     except FolderBusyError as exc:
         raise PoolError(str(exc)) from None
@@ -530,6 +550,7 @@ def _train_pool_locked(
     command: str | None,
     only: list[int] | None,
     transfer: TransferSpec | None,
+    retrain: list[int] | str | None = None,
 ) -> WeightPool:
     from star.robots import load_robot
     from star.task_space import fit_task_space
@@ -557,11 +578,17 @@ def _train_pool_locked(
                 "use another --out or the same options"
             )
         rec = pool.meta.get("transfer")
-        if transfer is not None and rec is not None and rec.get("requested") != transfer.to_dict():
-            raise PoolError(
-                f"{pool_dir} was trained by transfer with {rec.get('requested')}, this command "
-                f"asks for {transfer.to_dict()}; use the same --seeds and --fine-tune-seconds"
-            )
+        if transfer is not None and rec is not None:
+            # a pool from before a setting existed records it when it is continued
+            req, mine = rec.get("requested", {}), transfer.to_dict()
+            if {k: mine.get(k) for k in req} != req:
+                raise PoolError(
+                    f"{pool_dir} was trained by transfer with {req}, this command asks for "
+                    f"{mine}; use the same --seeds, --fine-tune-seconds and --family-fk-steps"
+                )
+            if req != mine:
+                rec["requested"] = mine
+                pool.save_meta()
         # A pool continued by another command (say, without --only) records it, so its
         # metadata says how every partition was made.
         cmd = command or shlex.join(sys.argv)
@@ -602,15 +629,33 @@ def _train_pool_locked(
     wanted = range(P) if only is None else sorted(set(only))
     if any(not 0 <= i < P for i in wanted):
         raise ValueError(f"--only partitions must be in [0, {P}), got {only}")
+    redo = _retrain_set(retrain, spec, robot, P) & set(pool.finished())
+    wanted = sorted(set(wanted) | redo)
     from star.progress import clock
 
     t0 = time.monotonic()
-    todo = [i for i in wanted if i not in pool.finished()]
+    todo = [i for i in wanted if i not in pool.finished() or i in redo]
     _announce(spec, len(todo), workers, transfer)
     stored: list[float] = []  # when each partition of this run was stored
 
     def store(res: dict[str, Any]) -> None:
         i = res.pop("partition")
+        if i in redo:
+            redo.discard(i)
+            old = {k: v for k, v in pool.info(i).items() if k not in ("file", "sha256")}
+            if res["success_rate"] <= old["success_rate"]:
+                res.pop("layers")
+                old.setdefault("retrained", []).append(res)
+                pool.meta["partitions"][str(i)].update(retrained=old["retrained"])
+                pool.save_meta()
+                print(
+                    f"star train: partition {i} retrained to {res['success_rate']:.3f}, not "
+                    f"above the stored {old['success_rate']:.3f}: kept the stored one",
+                    file=sys.stderr,
+                )
+                stored.append(time.monotonic())
+                return
+            res["replaced"] = old
         pool.write_partition(i, res.pop("layers"), **res)
         stored.append(time.monotonic())
         done = len(pool.finished())
@@ -642,6 +687,7 @@ def _train_pool_locked(
             seed_spec = replace(spec, trainer=transfer.seed_trainer)
         return train_partition, (seed_spec, P, i, str(run_root / f"partition_{i:04d}"))
 
+    jobs: dict[int, tuple[list[int], Any]]
     if transfer is None or P == 1:
         jobs = {i: ([], train_job) for i in wanted}
     else:
@@ -660,8 +706,24 @@ def _train_pool_locked(
             run = str(run_root / f"partition_{i:04d}")
             return transfer_partition, (spec, P, i, sources, rho, transfer.fine_tune_seconds, run)
 
-        jobs = {i: (starts.get(i, []), train_job if i in seeds else transfer_job) for i in wanted}
-    _run_jobs(pool, jobs, workers, store)
+        family = _family_sectors(spec, robot, P, transfer)
+
+        def family_job(i: int) -> tuple[Any, tuple]:
+            fam = replace(
+                spec,
+                trainer="fk+ppo",
+                fk=replace(spec.fk, max_steps=transfer.family_fk_steps),
+                ppo=replace(spec.ppo, max_seconds=transfer.fine_tune_seconds, stop_success=rho),
+            )
+            return train_partition, (fam, P, i, str(run_root / f"partition_{i:04d}"))
+
+        def job(i: int) -> Any:
+            if i in family:
+                return family_job
+            return train_job if i in seeds else transfer_job
+
+        jobs = {i: ([] if i in family else starts.get(i, []), job(i)) for i in wanted}
+    _run_jobs(pool, jobs, workers, store, redo)
     runs = pool.meta.setdefault("train_wall_seconds_runs", [])
     runs.append(time.monotonic() - t0)
     pool.meta["train_wall_seconds_this_run"] = runs[-1]
@@ -671,6 +733,30 @@ def _train_pool_locked(
     )
     pool.save_meta()
     return pool
+
+
+def _retrain_set(retrain: list[int] | str | None, spec: TrainSpec, robot: Any, P: int) -> set[int]:
+    if retrain is None:
+        return set()
+    if retrain == "families":
+        from star.arm_family import wrap_sectors
+
+        if not spec.arm_families:
+            raise ValueError("--retrain families needs the arm families (drop --no-arm-families)")
+        return set(wrap_sectors(robot, P))
+    if isinstance(retrain, str) or any(not 0 <= int(i) < P for i in retrain):
+        raise ValueError(f"--retrain takes partitions in [0, {P}) or 'families', got {retrain}")
+    return {int(i) for i in retrain}
+
+
+def _family_sectors(spec: TrainSpec, robot: Any, P: int, transfer: TransferSpec) -> set[int]:
+    """Sectors a transfer run trains from scratch in their arm family's window: turned
+    actors and their fine-tunes stay near 0.85 there (docs/training.md, the joint-1 wrap)."""
+    from star.arm_family import wrap_sectors
+
+    if not spec.arm_families or transfer.family_fk_steps <= 0:
+        return set()
+    return set(wrap_sectors(robot, P))
 
 
 def _announce(spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | None) -> None:
@@ -711,10 +797,19 @@ class TransferSpec:
     fine_tune_seconds: float = 120.0
     # trainer of the seeds not yet trained (None: the pool's); recorded per partition
     seed_trainer: str | None = None
+    # a sector joint 1 cannot point at (star.arm_family) trains from scratch in its
+    # family's window: this many FK steps (a step count, not seconds, so that the
+    # learning rate anneals fully and a rerun is the same), then PPO for at most
+    # fine_tune_seconds
+    family_fk_steps: int = 12_000
 
     def to_dict(self) -> dict[str, Any]:
         seeds = "auto" if self.seeds is None else sorted(set(self.seeds))
-        return {"seeds": seeds, "fine_tune_seconds": self.fine_tune_seconds}
+        return {
+            "seeds": seeds,
+            "fine_tune_seconds": self.fine_tune_seconds,
+            "family_fk_steps": self.family_fk_steps,
+        }
 
 
 def _resolve_seeds(
@@ -750,8 +845,12 @@ def _resolve_seeds(
                     "train without transfer (--no-transfer)"
                 )
             _run_jobs(pool, {0: ([], train_job)}, workers, store)
-        scores = turned_scores(load_robot(spec.robot), pool.actor(0), 0, P, tau=spec.reach.tau)
-        worst = int(np.argmin(scores))
+        robot = load_robot(spec.robot)
+        scores = turned_scores(robot, pool.actor(0), 0, P, tau=spec.reach.tau)
+        # family sectors train on their own (_family_sectors), so they are not seeds
+        open_ = np.ones(P, dtype=bool)
+        open_[sorted(_family_sectors(spec, robot, P, transfer))] = False
+        worst = int(np.flatnonzero(open_)[np.argmin(scores[open_])])
         seeds = [0] + ([worst] if scores[worst] < rho and worst != 0 else [])
         rec["turned_seed0_kinematic_success"] = [round(float(x), 4) for x in scores]
         print(
@@ -766,11 +865,17 @@ def _resolve_seeds(
 
 
 def _run_jobs(
-    pool: WeightPool, jobs: dict[int, tuple[list[int], Any]], workers: int, store: Any
+    pool: WeightPool,
+    jobs: dict[int, tuple[list[int], Any]],
+    workers: int,
+    store: Any,
+    redo: set[int] | None = None,
 ) -> None:
-    """Run every job whose partition is not stored yet, each once its dependencies are
-    stored (in this process, or in `workers` processes with one torch thread each)."""
-    pending = {i: job for i, job in jobs.items() if i not in set(pool.finished())}
+    """Run every job whose partition is not stored yet (or is in `redo`, which `store`
+    empties as they land), each once its dependencies are stored (in this process, or
+    in `workers` processes with one torch thread each)."""
+    redo = set() if redo is None else redo
+    pending = {i: job for i, job in jobs.items() if i not in set(pool.finished()) or i in redo}
     for i, (deps, _) in pending.items():
         missing = [d for d in deps if d not in pending and d not in set(pool.finished())]
         if missing:
@@ -780,7 +885,7 @@ def _run_jobs(
             )
 
     def ready() -> list[int]:
-        done = set(pool.finished())
+        done = set(pool.finished()) - redo
         return sorted(i for i, (deps, _) in pending.items() if all(d in done for d in deps))
 
     if workers <= 1:

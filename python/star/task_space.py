@@ -315,7 +315,7 @@ def sample_targets(
         if len(q) == 0:
             continue
         xyz = robot.fk(q)
-        keep = partition_of(xyz, P) == i
+        keep = np.asarray(partition_of(xyz, P)) == i
         out_xyz.append(xyz[keep])
         out_q.append(q[keep])
         have += int(keep.sum())

@@ -77,6 +77,15 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         help="train only these partitions (the pool stays incomplete)",
     )
     p.add_argument(
+        "--retrain",
+        nargs="+",
+        default=None,
+        metavar="I",
+        help="train these stored partitions again, or 'families' for every sector behind "
+        "the base that joint 1 cannot point at; a new actor replaces the stored one only "
+        "if it scores higher in physics (pool.json keeps both records)",
+    )
+    p.add_argument(
         "--bank-size", type=int, default=200_000, help="training targets drawn per partition"
     )
     x = p.add_argument_group(
@@ -112,6 +121,21 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=120.0,
         help="at most this long fine-tuning a transferred partition (0 = none)",
+    )
+    x.add_argument(
+        "--family-fk-steps",
+        type=int,
+        default=12_000,
+        help="a sector behind the base that joint 1 cannot point at trains from scratch "
+        "in one arm family's joint-1 window: this many FK steps, then PPO for at most "
+        "--fine-tune-seconds (0 = turn and fine-tune it like any other)",
+    )
+    x.add_argument(
+        "--no-arm-families",
+        dest="arm_families",
+        action="store_false",
+        help="train sectors behind the base over joint 1's whole range (mixes the arm's "
+        "two ways of reaching them; about 0.85 there against 0.96 with a window)",
     )
     t = p.add_argument_group("training length (per partition; first limit reached stops)")
     t.add_argument("--max-seconds", type=float, default=600.0, help="wall seconds")
@@ -244,7 +268,7 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
 
     budget = parse_budget(args.budget)
     K = args.hidden or max_hidden_width(budget, robot_dof, args.precision)
-    if K > _TRAIN_RANGES["hidden"][1]:
+    if K > MAX_HIDDEN:
         raise ValueError(
             f"--budget {args.budget}: sizes the actor to K = {K} hidden units, beyond the "
             f"{_TRAIN_RANGES['hidden'][1]} this trainer supports; give a smaller budget"
@@ -306,9 +330,25 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
         eval_targets=args.eval_targets,
         threads=args.threads,
         bank_size=args.bank_size,
+        arm_families=args.arm_families,
     )
     return spec, budget
 
+
+def _retrain_arg(values: list[str] | None) -> list[int] | str | None:
+    if values is None:
+        return None
+    if values == ["families"]:
+        return "families"
+    try:
+        return [int(v) for v in values]
+    except ValueError:
+        raise ValueError(
+            f"--retrain takes partition numbers or the word 'families', got {' '.join(values)}"
+        ) from None
+
+
+MAX_HIDDEN = 1 << 16  # units per hidden layer a training run accepts
 
 # flag: (lowest, highest, lowest allowed itself?); None means unbounded on that side
 _TRAIN_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
@@ -317,13 +357,14 @@ _TRAIN_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "tau": (0.0, None, False),
     "workers": (1, 256, True),
     "threads": (1, 1024, True),
-    "hidden": (1, 1 << 16, True),
+    "hidden": (1, MAX_HIDDEN, True),
     "eval_targets": (1, None, True),
     "bank_size": (1, None, True),
     "max_seconds": (0.0, None, False),
     "max_iterations": (1, None, True),
     "fk_steps": (1, None, True),
     "fine_tune_seconds": (0.0, None, True),
+    "family_fk_steps": (0, None, True),
     "search_start": (1, MAX_PARTITIONS, True),
     "max_partitions": (1, MAX_PARTITIONS, True),
 }
@@ -383,7 +424,10 @@ def cmd_train(args: argparse.Namespace) -> int:
             max_P=args.max_partitions,
             bounds_files=args.bounds,
             only=args.only,
-            transfer=TransferSpec(args.seeds, args.fine_tune_seconds, args.seed_trainer)
+            retrain=_retrain_arg(args.retrain),
+            transfer=TransferSpec(
+                args.seeds, args.fine_tune_seconds, args.seed_trainer, args.family_fk_steps
+            )
             if args.transfer
             else None,
             command="star " + shlex.join(sys.argv[1:])

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-Layers = list[tuple[np.ndarray, np.ndarray]]
+from star.layers import Layers
 
 TWO_PI = 2.0 * math.pi
 

@@ -78,12 +78,15 @@ struct Report {
   // Whether r * n and (*this + r) keep every count below 2^64 (checked before the
   // unchecked arithmetic below, so a counter never wraps around).
   bool counts_fit(std::uint64_t n, const Report& base) const noexcept {
-    const std::uint64_t mine[] = {inferences, loads, bytes_loaded, macs, activations, sram_reads, sram_writes};
-    const std::uint64_t theirs[] = {base.inferences, base.loads,      base.bytes_loaded, base.macs,
+    const std::uint64_t mine[] = {inferences,  loads,      bytes_loaded, macs,
+                                  activations, sram_reads, sram_writes};
+    const std::uint64_t theirs[] = {base.inferences,  base.loads,      base.bytes_loaded, base.macs,
                                     base.activations, base.sram_reads, base.sram_writes};
     for (int k = 0; k < 7; ++k) {
       std::uint64_t prod = 0, sum = 0;
-      if (__builtin_mul_overflow(mine[k], n, &prod) || __builtin_add_overflow(prod, theirs[k], &sum)) return false;
+      if (__builtin_mul_overflow(mine[k], n, &prod) ||
+          __builtin_add_overflow(prod, theirs[k], &sum))
+        return false;
     }
     return true;
   }
@@ -113,7 +116,9 @@ inline constexpr std::uint64_t kNoNetwork = 0;  // resident_id() when SRAM holds
 // Largest load load_cost() accounts (1 EiB): its bit counts stay below 2^64.
 inline constexpr std::uint64_t kMaxLoadBytes = std::uint64_t(1) << 60;
 
-inline std::uint64_t ceil_div(std::uint64_t a, std::uint64_t b) noexcept { return a / b + (a % b != 0 ? 1 : 0); }
+inline std::uint64_t ceil_div(std::uint64_t a, std::uint64_t b) noexcept {
+  return a / b + (a % b != 0 ? 1 : 0);
+}
 
 class Accelerator {
  public:
@@ -151,7 +156,8 @@ class Accelerator {
              static_cast<double>(ceil_div(8 * b, bits_per_transfer)) * spec_.spi_ns_per_transfer;
     };
     r.loads = full + (rest > 0 ? 1 : 0);
-    r.load_ns = static_cast<double>(full) * tile_ns(spec_.sram_bytes) + (rest > 0 ? tile_ns(rest) : 0.0);
+    r.load_ns =
+        static_cast<double>(full) * tile_ns(spec_.sram_bytes) + (rest > 0 ? tile_ns(rest) : 0.0);
     // bytes <= kMaxLoadBytes keeps 8 * bytes, and so every count here, below 2^64
     r.sram_writes = full * ceil_div(8 * spec_.sram_bytes, spec_.sram_access_bits) +
                     (rest > 0 ? ceil_div(8 * rest, spec_.sram_access_bits) : 0);
@@ -164,21 +170,26 @@ class Accelerator {
   // One inference of a network of this shape, weights already in SRAM.
   Report inference_cost(const MlpShape& shape, Precision p) const noexcept {
     Report r;
-    const double mac_ns = p == Precision::fp32 ? spec_.mac_latency_ns_fp32 : spec_.mac_latency_ns_int16;
-    const double mac_pj = p == Precision::fp32 ? spec_.mac_energy_pj_fp32 : spec_.mac_energy_pj_int16;
+    const double mac_ns =
+        p == Precision::fp32 ? spec_.mac_latency_ns_fp32 : spec_.mac_latency_ns_int16;
+    const double mac_pj =
+        p == Precision::fp32 ? spec_.mac_energy_pj_fp32 : spec_.mac_energy_pj_int16;
     for (const LayerShape& s : shape.layers()) {
       const std::uint64_t m = std::uint64_t(s.in) * std::uint64_t(s.out);
       r.compute_ns += static_cast<double>(ceil_div(m, spec_.parallel_macs)) * mac_ns;
       if (s.tanh) {
         r.activation_ns +=
-            static_cast<double>(ceil_div(std::uint64_t(s.out), spec_.parallel_activations)) * spec_.activation_latency_ns;
+            static_cast<double>(ceil_div(std::uint64_t(s.out), spec_.parallel_activations)) *
+            spec_.activation_latency_ns;
       }
     }
     r.inferences = 1;
     r.macs = shape.macs();
     r.activations = shape.activations();
-    r.sram_reads = ceil_div(8 * shape.num_params() * std::uint64_t(bytes_per_param(p)), spec_.sram_access_bits);
-    r.compute_pj = static_cast<double>(r.macs) * mac_pj + static_cast<double>(r.sram_reads) * spec_.sram_read_energy_pj;
+    r.sram_reads = ceil_div(8 * shape.num_params() * std::uint64_t(bytes_per_param(p)),
+                            spec_.sram_access_bits);
+    r.compute_pj = static_cast<double>(r.macs) * mac_pj +
+                   static_cast<double>(r.sram_reads) * spec_.sram_read_energy_pj;
     r.activation_pj = static_cast<double>(r.activations) * spec_.activation_energy_pj;
     return r;
   }
@@ -238,8 +249,8 @@ class Accelerator {
 
   // n rows of input_dim floats -> n rows of output_dim floats, and the cost.
   template <class Net>
-  Status infer(const Net& net, const float* x, std::size_t n, float* y, Workspace& ws, Report* out = nullptr,
-               std::size_t* bad_row = nullptr) {
+  Status infer(const Net& net, const float* x, std::size_t n, float* y, Workspace& ws,
+               Report* out = nullptr, std::size_t* bad_row = nullptr) {
     if (!supports(net.precision())) return Status::precision_not_supported;
     const Status st = net.forward(x, n, y, ws, bad_row);
     if (st != Status::ok) return st;

@@ -28,8 +28,8 @@
 namespace star {
 
 // Fixed formats of the hardware tanh unit.
-inline constexpr int kTanhInFrac = 12;   // pre-activation entering tanh: Q3.12
-inline constexpr int kHiddenFrac = 15;   // activation leaving tanh:      Q0.15
+inline constexpr int kTanhInFrac = 12;  // pre-activation entering tanh: Q3.12
+inline constexpr int kHiddenFrac = 15;  // activation leaving tanh:      Q0.15
 
 // Range every stored fractional-bit count must lie in.
 inline constexpr int kMinFrac = 0;

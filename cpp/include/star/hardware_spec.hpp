@@ -25,16 +25,16 @@ struct HardwareSpec {
   std::string name = "custom";
 
   // On-chip SRAM holding the resident network's weights and biases.
-  std::uint64_t sram_bytes = 0;        // capacity
+  std::uint64_t sram_bytes = 0;         // capacity
   std::uint64_t sram_access_bits = 64;  // width of one SRAM read / write access
-  double sram_read_energy_pj = 0.0;    // per access of sram_access_bits
-  double sram_write_energy_pj = 0.0;   // per access of sram_access_bits
+  double sram_read_energy_pj = 0.0;     // per access of sram_access_bits
+  double sram_write_energy_pj = 0.0;    // per access of sram_access_bits
 
   // Serial link that loads weights from off-chip memory.
-  double spi_ns_per_transfer = 0.0;        // one transfer (clock cycle)
+  double spi_ns_per_transfer = 0.0;         // one transfer (clock cycle)
   std::uint64_t spi_bits_per_transfer = 1;  // bits per lane per transfer
   std::uint64_t spi_lanes = 1;              // data lanes (1 SPI, 4 QSPI, 8 OSPI)
-  double spi_setup_ns_per_load = 0.0;      // command / address overhead per load (burst)
+  double spi_setup_ns_per_load = 0.0;       // command / address overhead per load (burst)
   double spi_energy_pj_per_byte = 0.0;
 
   // Datapath.
@@ -42,8 +42,8 @@ struct HardwareSpec {
   bool supports_int16 = false;
   double mac_latency_ns_fp32 = 0.0;  // one step of parallel_macs MACs
   double mac_latency_ns_int16 = 0.0;
-  std::uint64_t parallel_macs = 1;   // MACs per step
-  double mac_energy_pj_fp32 = 0.0;   // per MAC
+  std::uint64_t parallel_macs = 1;  // MACs per step
+  double mac_energy_pj_fp32 = 0.0;  // per MAC
   double mac_energy_pj_int16 = 0.0;
   double activation_latency_ns = 0.0;  // one step of parallel_activations tanh
   std::uint64_t parallel_activations = 1;
@@ -55,23 +55,27 @@ struct HardwareSpec {
     const char* name;
     Kind kind;
     const char* unit;
-    double HardwareSpec::*real = nullptr;
-    std::uint64_t HardwareSpec::*cnt = nullptr;
-    bool HardwareSpec::*flg = nullptr;
+    double HardwareSpec::* real = nullptr;
+    std::uint64_t HardwareSpec::* cnt = nullptr;
+    bool HardwareSpec::* flg = nullptr;
   };
 
   // All numeric fields, in file order.
   static const std::vector<Field>& fields() {
     static const std::vector<Field> f = {
         {"sram_bytes", Kind::count, "bytes", nullptr, &HardwareSpec::sram_bytes, nullptr},
-        {"sram_access_bits", Kind::count, "bits", nullptr, &HardwareSpec::sram_access_bits, nullptr},
+        {"sram_access_bits", Kind::count, "bits", nullptr, &HardwareSpec::sram_access_bits,
+         nullptr},
         {"sram_read_energy_pj", Kind::nonneg, "pJ per access", &HardwareSpec::sram_read_energy_pj},
-        {"sram_write_energy_pj", Kind::nonneg, "pJ per access", &HardwareSpec::sram_write_energy_pj},
+        {"sram_write_energy_pj", Kind::nonneg, "pJ per access",
+         &HardwareSpec::sram_write_energy_pj},
         {"spi_ns_per_transfer", Kind::positive, "ns", &HardwareSpec::spi_ns_per_transfer},
-        {"spi_bits_per_transfer", Kind::count, "bits per lane", nullptr, &HardwareSpec::spi_bits_per_transfer},
+        {"spi_bits_per_transfer", Kind::count, "bits per lane", nullptr,
+         &HardwareSpec::spi_bits_per_transfer},
         {"spi_lanes", Kind::count, "lanes", nullptr, &HardwareSpec::spi_lanes},
         {"spi_setup_ns_per_load", Kind::nonneg, "ns", &HardwareSpec::spi_setup_ns_per_load},
-        {"spi_energy_pj_per_byte", Kind::nonneg, "pJ per byte", &HardwareSpec::spi_energy_pj_per_byte},
+        {"spi_energy_pj_per_byte", Kind::nonneg, "pJ per byte",
+         &HardwareSpec::spi_energy_pj_per_byte},
         {"supports_fp32", Kind::flag, "bool", nullptr, nullptr, &HardwareSpec::supports_fp32},
         {"supports_int16", Kind::flag, "bool", nullptr, nullptr, &HardwareSpec::supports_int16},
         {"mac_latency_ns_fp32", Kind::nonneg, "ns per step", &HardwareSpec::mac_latency_ns_fp32},
@@ -79,10 +83,12 @@ struct HardwareSpec {
         {"parallel_macs", Kind::count, "MACs per step", nullptr, &HardwareSpec::parallel_macs},
         {"mac_energy_pj_fp32", Kind::nonneg, "pJ per MAC", &HardwareSpec::mac_energy_pj_fp32},
         {"mac_energy_pj_int16", Kind::nonneg, "pJ per MAC", &HardwareSpec::mac_energy_pj_int16},
-        {"activation_latency_ns", Kind::nonneg, "ns per step", &HardwareSpec::activation_latency_ns},
+        {"activation_latency_ns", Kind::nonneg, "ns per step",
+         &HardwareSpec::activation_latency_ns},
         {"parallel_activations", Kind::count, "activations per step", nullptr,
          &HardwareSpec::parallel_activations},
-        {"activation_energy_pj", Kind::nonneg, "pJ per activation", &HardwareSpec::activation_energy_pj},
+        {"activation_energy_pj", Kind::nonneg, "pJ per activation",
+         &HardwareSpec::activation_energy_pj},
         {"static_power_mw", Kind::nonneg, "mW", &HardwareSpec::static_power_mw},
     };
     return f;
@@ -117,7 +123,8 @@ struct HardwareSpec {
       }
       this->*(f->cnt) = static_cast<std::uint64_t>(v);
     } else if (f->flg) {
-      if (v != 0.0 && v != 1.0) throw std::invalid_argument(where(key) + "must be true or false, got " + num(v));
+      if (v != 0.0 && v != 1.0)
+        throw std::invalid_argument(where(key) + "must be true or false, got " + num(v));
       this->*(f->flg) = (v == 1.0);
     } else {
       this->*(f->real) = v;
@@ -150,7 +157,8 @@ struct HardwareSpec {
     for (const Field& f : fields()) {
       if (f.real) {
         const double v = this->*(f.real);
-        if (!std::isfinite(v)) throw std::invalid_argument(where(f.name) + "must be finite, got " + num(v));
+        if (!std::isfinite(v))
+          throw std::invalid_argument(where(f.name) + "must be finite, got " + num(v));
         if (f.kind == Kind::positive && !(v > 0.0)) {
           throw std::invalid_argument(where(f.name) + "must be > 0, got " + num(v));
         }
@@ -159,7 +167,8 @@ struct HardwareSpec {
         }
       } else if (f.cnt) {
         if (this->*(f.cnt) < 1) {
-          throw std::invalid_argument(where(f.name) + "must be >= 1, got " + std::to_string(this->*(f.cnt)));
+          throw std::invalid_argument(where(f.name) + "must be >= 1, got " +
+                                      std::to_string(this->*(f.cnt)));
         }
       }
     }
@@ -168,18 +177,23 @@ struct HardwareSpec {
     std::uint64_t bits_per_transfer = 0;
     if (__builtin_mul_overflow(spi_bits_per_transfer, spi_lanes, &bits_per_transfer) ||
         bits_per_transfer > (std::uint64_t(1) << 53)) {
-      throw std::invalid_argument(where("spi_bits_per_transfer") + "x spi_lanes must be at most 2^53 bits per "
-                                  "transfer, got " + std::to_string(spi_bits_per_transfer) + " x " +
+      throw std::invalid_argument(where("spi_bits_per_transfer") +
+                                  "x spi_lanes must be at most 2^53 bits per "
+                                  "transfer, got " +
+                                  std::to_string(spi_bits_per_transfer) + " x " +
                                   std::to_string(spi_lanes));
     }
     if (!supports_fp32 && !supports_int16) {
-      throw std::invalid_argument(where("supports_fp32") + "and supports_int16 are both false; "
-                                                           "the accelerator must run at least one precision");
+      throw std::invalid_argument(where("supports_fp32") +
+                                  "and supports_int16 are both false; "
+                                  "the accelerator must run at least one precision");
     }
   }
 
  private:
-  std::string where(const std::string& key) const { return "hardware spec '" + name + "': field '" + key + "' "; }
+  std::string where(const std::string& key) const {
+    return "hardware spec '" + name + "': field '" + key + "' ";
+  }
   std::string unknown_message(const std::string& key) const {
     std::string known;
     for (const Field& f : fields()) known += (known.empty() ? "" : ", ") + std::string(f.name);

@@ -59,11 +59,11 @@ namespace detail {
 // Lane steps an int32 accumulator of split products can take (see above).
 inline constexpr int kChunkSteps = 127;
 
-
 // The reference: exact sum_i w[i] x[i] in int64, any n.
 inline std::int64_t dot_i16_scalar(const std::int16_t* w, const std::int16_t* x, int n) noexcept {
   std::int64_t acc = 0;
-  for (int i = 0; i < n; ++i) acc += static_cast<std::int32_t>(w[i]) * static_cast<std::int32_t>(x[i]);
+  for (int i = 0; i < n; ++i)
+    acc += static_cast<std::int32_t>(w[i]) * static_cast<std::int32_t>(x[i]);
   return acc;
 }
 
@@ -118,14 +118,19 @@ struct PackedWeights {
 
   PackedWeights() = default;
   PackedWeights(const std::int16_t* W, int in_, int out_)
-      : in(in_), out(out_), np(num_pairs(in_)), ng(num_groups(out_)),
+      : in(in_),
+        out(out_),
+        np(num_pairs(in_)),
+        ng(num_groups(out_)),
         w(std::size_t(np) * std::size_t(ng) * 16, 0) {
     for (int o = 0; o < out; ++o) {
-      for (int i = 0; i < in; ++i) w[index(o, i)] = W[std::size_t(o) * std::size_t(in) + std::size_t(i)];
+      for (int i = 0; i < in; ++i)
+        w[index(o, i)] = W[std::size_t(o) * std::size_t(in) + std::size_t(i)];
     }
   }
   std::size_t index(int o, int i) const noexcept {
-    return (std::size_t(o / 8) * std::size_t(np) + std::size_t(i / 2)) * 16 + std::size_t(2 * (o % 8) + (i % 2));
+    return (std::size_t(o / 8) * std::size_t(np) + std::size_t(i / 2)) * 16 +
+           std::size_t(2 * (o % 8) + (i % 2));
   }
   std::int16_t at(int o, int i) const noexcept { return w[index(o, i)]; }
   const std::int16_t* data() const noexcept { return w.data(); }
@@ -141,8 +146,9 @@ inline std::int32_t load_pair(const std::int16_t* p) noexcept {
 // x holds 2 np elements (an odd tail lane meets a zero weight); xl / xh are
 // split_bytes(x). The scalar build reads x, the SIMD builds xl / xh.
 template <int G>
-inline void gemv_groups(const PackedWeights& P, int g0, const std::int16_t* x, const std::int16_t* xl,
-                        const std::int16_t* xh, std::int64_t* acc) noexcept {
+inline void gemv_groups(const PackedWeights& P, int g0, const std::int16_t* x,
+                        const std::int16_t* xl, const std::int16_t* xh,
+                        std::int64_t* acc) noexcept {
   const int np = P.np;
 #if defined(STAR_SIMD_AVX2)
   (void)x;
@@ -154,7 +160,8 @@ inline void gemv_groups(const PackedWeights& P, int g0, const std::int16_t* x, c
       const __m256i a = _mm256_set1_epi32(load_pair(xl + 2 * j));
       const __m256i b = _mm256_set1_epi32(load_pair(xh + 2 * j));
       for (int k = 0; k < G; ++k) {
-        const __m256i v = load256(P.data() + (std::size_t(g0 + k) * std::size_t(np) + std::size_t(j)) * 16);
+        const __m256i v =
+            load256(P.data() + (std::size_t(g0 + k) * std::size_t(np) + std::size_t(j)) * 16);
         L[k] = dp_i16(L[k], v, a);
         H[k] = dp_i16(H[k], v, b);
       }
@@ -186,7 +193,8 @@ inline void gemv_groups(const PackedWeights& P, int g0, const std::int16_t* x, c
       const __m128i b = _mm_set1_epi32(load_pair(xh + 2 * j));
       for (int k = 0; k < 2 * G; ++k) {
         const __m128i v =
-            load128(P.data() + (std::size_t(g0 + k / 2) * std::size_t(np) + std::size_t(j)) * 16 + 8 * (k % 2));
+            load128(P.data() + (std::size_t(g0 + k / 2) * std::size_t(np) + std::size_t(j)) * 16 +
+                    8 * (k % 2));
         L[k] = _mm_add_epi32(L[k], _mm_madd_epi16(v, a));
         H[k] = _mm_add_epi32(H[k], _mm_madd_epi16(v, b));
       }
@@ -210,7 +218,8 @@ inline void gemv_groups(const PackedWeights& P, int g0, const std::int16_t* x, c
     const std::int16_t* wg = P.data() + std::size_t(g0 + k) * std::size_t(np) * 16;
     for (int j = 0; j < np; ++j) {
       const std::int32_t x0 = x[2 * j], x1 = x[2 * j + 1];
-      for (int l = 0; l < 8; ++l) a[l] += std::int32_t(wg[16 * j + 2 * l]) * x0 + std::int32_t(wg[16 * j + 2 * l + 1]) * x1;
+      for (int l = 0; l < 8; ++l)
+        a[l] += std::int32_t(wg[16 * j + 2 * l]) * x0 + std::int32_t(wg[16 * j + 2 * l + 1]) * x1;
     }
     for (int l = 0; l < 8; ++l) acc[8 * (g0 + k) + l] = a[l];
   }
@@ -225,21 +234,23 @@ inline bool quantize_floats(const float* x, std::size_t n, int frac, std::int16_
   bool finite = true;
 #if defined(STAR_SIMD_AVX2)
   const __m256d scale = _mm256_set1_pd(pow2(frac));
-  const __m256d lo = _mm256_set1_pd(-32768.0), hi = _mm256_set1_pd(32767.0), half = _mm256_set1_pd(0.5);
+  const __m256d lo = _mm256_set1_pd(-32768.0), hi = _mm256_set1_pd(32767.0),
+                half = _mm256_set1_pd(0.5);
   const __m256d zero = _mm256_setzero_pd();
   __m256d ok = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
   for (; i + 4 <= n; i += 4) {
     const __m256d v = _mm256_mul_pd(_mm256_cvtps_pd(_mm_loadu_ps(x + i)), scale);
-    ok = _mm256_and_pd(ok, _mm256_cmp_pd(_mm256_sub_pd(v, v), zero, _CMP_EQ_OQ));  // false for NaN, inf
+    ok = _mm256_and_pd(ok,
+                       _mm256_cmp_pd(_mm256_sub_pd(v, v), zero, _CMP_EQ_OQ));  // false for NaN, inf
     const __m256d t = _mm256_add_pd(_mm256_min_pd(_mm256_max_pd(v, lo), hi), half);
     __m128i k = _mm256_cvttpd_epi32(t);  // truncation towards zero
     // floor: subtract 1 where the truncated value lies above t
     const __m256d gt = _mm256_cmp_pd(_mm256_cvtepi32_pd(k), t, _CMP_GT_OQ);
     // gt is 4 x 64-bit masks; narrow to 4 x 32-bit (-1 / 0) and add.
     const __m256i g = _mm256_castpd_si256(gt);
-    const __m128i g32 = _mm_castps_si128(_mm_shuffle_ps(_mm_castsi128_ps(_mm256_castsi256_si128(g)),
-                                                        _mm_castsi128_ps(_mm256_extracti128_si256(g, 1)),
-                                                        _MM_SHUFFLE(2, 0, 2, 0)));
+    const __m128i g32 = _mm_castps_si128(
+        _mm_shuffle_ps(_mm_castsi128_ps(_mm256_castsi256_si128(g)),
+                       _mm_castsi128_ps(_mm256_extracti128_si256(g, 1)), _MM_SHUFFLE(2, 0, 2, 0)));
     k = _mm_add_epi32(k, g32);
     const __m128i p = _mm_packs_epi32(k, k);
     std::memcpy(q + i, &p, 8);
@@ -251,8 +262,8 @@ inline bool quantize_floats(const float* x, std::size_t n, int frac, std::int16_
 }
 
 // y[o] = f(requantize(acc[o] + bias_acc[o], shift)), f = tanh_q15 or identity.
-inline void finish_rows(const std::int64_t* acc, const std::int64_t* bias_acc, int n, int shift, bool tanh,
-                        std::int16_t* y) noexcept {
+inline void finish_rows(const std::int64_t* acc, const std::int64_t* bias_acc, int n, int shift,
+                        bool tanh, std::int16_t* y) noexcept {
   if (shift > 0) {
     // The common case, written so that it vectorises (AVX-512 has 64-bit
     // arithmetic shifts and min/max; elsewhere it runs as scalar code).
@@ -273,9 +284,9 @@ inline void finish_rows(const std::int64_t* acc, const std::int64_t* bias_acc, i
 
 // One layer, one sample. x: 2 np int16 (the odd tail lane, if any, meets a
 // zero weight); xl / xh: scratch of 2 np; acc: scratch of 8 ng.
-inline void layer_single(const PackedWeights& P, const std::int16_t* x, std::int16_t* xl, std::int16_t* xh,
-                         std::int64_t* acc, const std::int64_t* bias_acc, int shift, bool tanh,
-                         std::int16_t* y) noexcept {
+inline void layer_single(const PackedWeights& P, const std::int16_t* x, std::int16_t* xl,
+                         std::int16_t* xh, std::int64_t* acc, const std::int64_t* bias_acc,
+                         int shift, bool tanh, std::int16_t* y) noexcept {
 #if defined(STAR_SIMD_AVX2) || defined(STAR_SIMD_SSE2)
   split_bytes(x, 2 * P.np, xl, xh);
 #endif
@@ -335,25 +346,29 @@ inline constexpr bool kHaveBlockKernel = true;
 
 // Fill a split block from m <= kBlock rows of nin int16 features (rows past
 // m become zeros): one gather per feature pair and half, then the byte split.
-inline void fill_block(const std::int16_t* x, int m, int nin, std::int16_t* lo, std::int16_t* hi) noexcept {
+inline void fill_block(const std::int16_t* x, int m, int nin, std::int16_t* lo,
+                       std::int16_t* hi) noexcept {
   const int full = nin / 2;  // pairs with both features inside the row
   const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
   const __m256i mask8 = _mm256_set1_epi16(0xFF);
   for (int h = 0; h < kHalves; ++h) {
-    const __m256i idx = _mm256_mullo_epi32(_mm256_add_epi32(lane, _mm256_set1_epi32(8 * h)), _mm256_set1_epi32(nin));
+    const __m256i idx = _mm256_mullo_epi32(_mm256_add_epi32(lane, _mm256_set1_epi32(8 * h)),
+                                           _mm256_set1_epi32(nin));
     const __m256i live = _mm256_cmpgt_epi32(_mm256_set1_epi32(m - 8 * h), lane);
     for (int j = 0; j < full; ++j) {
       // 4 bytes at x + s * nin + 2 j (int16 units, scale 2): features 2j, 2j+1 of row s.
-      const __m256i v = _mm256_mask_i32gather_epi32(_mm256_setzero_si256(),
-                                                    reinterpret_cast<const int*>(x + 2 * j), idx, live, 2);
-      const std::size_t at = std::size_t(16) * (std::size_t(kHalves) * std::size_t(j) + std::size_t(h));
+      const __m256i v = _mm256_mask_i32gather_epi32(
+          _mm256_setzero_si256(), reinterpret_cast<const int*>(x + 2 * j), idx, live, 2);
+      const std::size_t at =
+          std::size_t(16) * (std::size_t(kHalves) * std::size_t(j) + std::size_t(h));
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(lo + at), _mm256_and_si256(v, mask8));
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(hi + at), _mm256_srai_epi16(v, 8));
     }
   }
   if (nin % 2 != 0) {  // last feature alone; its pair partner is a zero weight
     for (int s = 0; s < kBlock; ++s) {
-      put_split(lo, hi, nin - 1, s, s < m ? x[std::size_t(s) * std::size_t(nin) + std::size_t(nin - 1)] : 0);
+      put_split(lo, hi, nin - 1, s,
+                s < m ? x[std::size_t(s) * std::size_t(nin) + std::size_t(nin - 1)] : 0);
       put_split(lo, hi, nin, s, 0);
     }
   }
@@ -383,11 +398,13 @@ inline __m256i clamp_epi64_int16(__m256i v) noexcept {
 // [a0 a1 a2 a3], [b0 b1 b2 b3] int64 (int32-range values) -> 8 int32 lanes.
 inline __m256i pack_epi64_epi32(__m256i a, __m256i b) noexcept {
   const __m256i idx = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);
-  return _mm256_permute2x128_si256(_mm256_permutevar8x32_epi32(a, idx), _mm256_permutevar8x32_epi32(b, idx), 0x20);
+  return _mm256_permute2x128_si256(_mm256_permutevar8x32_epi32(a, idx),
+                                   _mm256_permutevar8x32_epi32(b, idx), 0x20);
 }
 inline __m256i tanh_q15_epi32(__m256i z) noexcept {
   const __m256i a = _mm256_abs_epi32(z);
-  const __m256i k = _mm256_min_epi32(_mm256_srai_epi32(a, kTanhSegmentShift), _mm256_set1_epi32(kTanhTableSize - 2));
+  const __m256i k = _mm256_min_epi32(_mm256_srai_epi32(a, kTanhSegmentShift),
+                                     _mm256_set1_epi32(kTanhTableSize - 2));
   const __m256i r = _mm256_sub_epi32(a, _mm256_slli_epi32(k, kTanhSegmentShift));
   const __m256i e = _mm256_i32gather_epi32(reinterpret_cast<const int*>(kTanhPacked.v), k, 4);
   const __m256i lo = _mm256_and_si256(e, _mm256_set1_epi32(0xFFFF));
@@ -416,9 +433,11 @@ struct Acc8 {
   // sat16((t + 2^(s-1)) >> s) as 8 int32 lanes, s >= 1.
   __m256i requantize(__m128i count, std::int64_t half) const noexcept {
     constexpr __mmask8 all = 0xFF;
-    const __m512i q = _mm512_maskz_sra_epi64(all, _mm512_add_epi64(t, _mm512_set1_epi64(half)), count);
-    const __m512i c = _mm512_maskz_max_epi64(all, _mm512_maskz_min_epi64(all, q, _mm512_set1_epi64(kInt16Max)),
-                                             _mm512_set1_epi64(kInt16Min));
+    const __m512i q =
+        _mm512_maskz_sra_epi64(all, _mm512_add_epi64(t, _mm512_set1_epi64(half)), count);
+    const __m512i c =
+        _mm512_maskz_max_epi64(all, _mm512_maskz_min_epi64(all, q, _mm512_set1_epi64(kInt16Max)),
+                               _mm512_set1_epi64(kInt16Min));
     return _mm512_maskz_cvtepi64_epi32(all, c);
   }
   void store(std::int64_t* p) const noexcept { _mm512_storeu_si512(p, t); }
@@ -450,9 +469,10 @@ struct Acc8 {
 // block. Results go to the next layer's split block (nlo/nhi) or, for the
 // last layer, to y[s * ystride + o + r].
 template <int R>
-inline void block_rows(const PackedWeights& P, int o, const std::int16_t* lo, const std::int16_t* hi,
-                       const std::int64_t* bias_acc, int shift, bool tanh, std::int16_t* nlo, std::int16_t* nhi,
-                       std::int16_t* y, int ystride) noexcept {
+inline void block_rows(const PackedWeights& P, int o, const std::int16_t* lo,
+                       const std::int16_t* hi, const std::int64_t* bias_acc, int shift, bool tanh,
+                       std::int16_t* nlo, std::int16_t* nhi, std::int16_t* y,
+                       int ystride) noexcept {
   constexpr int NH = kHalves;
   const int np = P.np;
   const std::int16_t* wrow[R];
@@ -519,8 +539,10 @@ inline void block_rows(const PackedWeights& P, int o, const std::int16_t* lo, co
     for (int r = 0; r < R; r += 2) {
       for (int h = 0; h < NH; ++h) {
         const __m256i odd = (r + 1 < R) ? Z[r + 1][h] : _mm256_setzero_si256();
-        const __m256i v = _mm256_or_si256(_mm256_and_si256(Z[r][h], mask16), _mm256_slli_epi32(odd, 16));
-        const std::size_t at = std::size_t(16) * (std::size_t(NH) * std::size_t((o + r) / 2) + std::size_t(h));
+        const __m256i v =
+            _mm256_or_si256(_mm256_and_si256(Z[r][h], mask16), _mm256_slli_epi32(odd, 16));
+        const std::size_t at =
+            std::size_t(16) * (std::size_t(NH) * std::size_t((o + r) / 2) + std::size_t(h));
         _mm256_storeu_si256(reinterpret_cast<__m256i*>(nlo + at), _mm256_and_si256(v, mask8));
         _mm256_storeu_si256(reinterpret_cast<__m256i*>(nhi + at), _mm256_srai_epi16(v, 8));
       }
@@ -531,7 +553,8 @@ inline void block_rows(const PackedWeights& P, int o, const std::int16_t* lo, co
         alignas(32) std::int32_t z[8];
         _mm256_store_si256(reinterpret_cast<__m256i*>(z), Z[r][h]);
         for (int l = 0; l < 8; ++l) {
-          y[std::size_t(8 * h + l) * std::size_t(ystride) + std::size_t(o + r)] = static_cast<std::int16_t>(z[l]);
+          y[std::size_t(8 * h + l) * std::size_t(ystride) + std::size_t(o + r)] =
+              static_cast<std::int16_t>(z[l]);
         }
       }
     }
@@ -547,9 +570,10 @@ inline constexpr int kBlockRows = 4;
 #endif
 
 template <int R>
-inline void block_tail(const PackedWeights& P, int o, int left, const std::int16_t* lo, const std::int16_t* hi,
-                       const std::int64_t* bias_acc, int shift, bool tanh, std::int16_t* nlo, std::int16_t* nhi,
-                       std::int16_t* y, int ystride) noexcept {
+inline void block_tail(const PackedWeights& P, int o, int left, const std::int16_t* lo,
+                       const std::int16_t* hi, const std::int64_t* bias_acc, int shift, bool tanh,
+                       std::int16_t* nlo, std::int16_t* nhi, std::int16_t* y,
+                       int ystride) noexcept {
   if constexpr (R > 0) {
     if (left == R) {
       block_rows<R>(P, o, lo, hi, bias_acc, shift, tanh, nlo, nhi, y, ystride);
@@ -561,8 +585,8 @@ inline void block_tail(const PackedWeights& P, int o, int left, const std::int16
 
 // One layer for the kBlock samples of a split block.
 inline void layer_block(const PackedWeights& P, const std::int16_t* lo, const std::int16_t* hi,
-                        const std::int64_t* bias_acc, int shift, bool tanh, std::int16_t* nlo, std::int16_t* nhi,
-                        std::int16_t* y, int ystride) noexcept {
+                        const std::int64_t* bias_acc, int shift, bool tanh, std::int16_t* nlo,
+                        std::int16_t* nhi, std::int16_t* y, int ystride) noexcept {
   int o = 0;
   for (; o + kBlockRows <= P.out; o += kBlockRows) {
     block_rows<kBlockRows>(P, o, lo, hi, bias_acc, shift, tanh, nlo, nhi, y, ystride);

@@ -42,9 +42,7 @@ inline const char* precision_name(Precision p) noexcept {
 }
 
 // Stored bytes per parameter (weights and biases alike): fp32 4, int16 2.
-inline constexpr int bytes_per_param(Precision p) noexcept {
-  return p == Precision::fp32 ? 4 : 2;
-}
+inline constexpr int bytes_per_param(Precision p) noexcept { return p == Precision::fp32 ? 4 : 2; }
 
 // Outcome of a run-time call.
 enum class Status : int {
@@ -122,9 +120,9 @@ class MlpShape {
                                     std::to_string(kMaxFanIn));
       }
       if (l > 0 && s.in != layers_[l - 1].out) {
-        throw std::invalid_argument(where + ": in=" + std::to_string(s.in) +
-                                    " does not match the previous layer's out=" +
-                                    std::to_string(layers_[l - 1].out));
+        throw std::invalid_argument(
+            where + ": in=" + std::to_string(s.in) +
+            " does not match the previous layer's out=" + std::to_string(layers_[l - 1].out));
       }
       layers_[l].tanh = (l + 1 < layers_.size());
     }
@@ -141,7 +139,8 @@ class MlpShape {
   // Weights plus biases: sum over layers of in * out + out.
   std::uint64_t num_params() const noexcept {
     std::uint64_t n = 0;
-    for (const auto& s : layers_) n += std::uint64_t(s.in) * std::uint64_t(s.out) + std::uint64_t(s.out);
+    for (const auto& s : layers_)
+      n += std::uint64_t(s.in) * std::uint64_t(s.out) + std::uint64_t(s.out);
     return n;
   }
   // Multiply-accumulates of one inference: sum of in * out (bias adds not counted).
@@ -181,10 +180,12 @@ class Fp32Mlp {
       const Fp32Layer& L = layers[l];
       check_sizes(l, L.weight.size(), L.bias.size(), L.in, L.out);
       for (float v : L.weight) {
-        if (!std::isfinite(v)) throw std::invalid_argument("layer " + std::to_string(l) + ": weight is not finite");
+        if (!std::isfinite(v))
+          throw std::invalid_argument("layer " + std::to_string(l) + ": weight is not finite");
       }
       for (float v : L.bias) {
-        if (!std::isfinite(v)) throw std::invalid_argument("layer " + std::to_string(l) + ": bias is not finite");
+        if (!std::isfinite(v))
+          throw std::invalid_argument("layer " + std::to_string(l) + ": bias is not finite");
       }
       W_.emplace_back(Eigen::Map<const RowMatrix>(L.weight.data(), L.out, L.in));
       b_.emplace_back(Eigen::Map<const Eigen::VectorXf>(L.bias.data(), L.out));
@@ -261,12 +262,13 @@ class Fp32Mlp {
   }
   static void check_sizes(std::size_t l, std::size_t nw, std::size_t nb, int in, int out) {
     if (nw != std::size_t(in) * std::size_t(out)) {
-      throw std::invalid_argument("layer " + std::to_string(l) + ": weight has " + std::to_string(nw) +
-                                  " elements, expected out*in = " + std::to_string(out) + "*" +
-                                  std::to_string(in));
+      throw std::invalid_argument(
+          "layer " + std::to_string(l) + ": weight has " + std::to_string(nw) +
+          " elements, expected out*in = " + std::to_string(out) + "*" + std::to_string(in));
     }
     if (nb != std::size_t(out)) {
-      throw std::invalid_argument("layer " + std::to_string(l) + ": bias has " + std::to_string(nb) +
+      throw std::invalid_argument("layer " + std::to_string(l) + ": bias has " +
+                                  std::to_string(nb) +
                                   " elements, expected out = " + std::to_string(out));
     }
   }
@@ -321,7 +323,8 @@ class Int16Mlp {
       check_frac(where + " bias_frac", L.bias_frac);
       for (std::int16_t w : L.weight) {
         if (w < kWeightMin) {
-          throw std::invalid_argument(where + ": weight -32768 is not allowed (weights are symmetric, "
+          throw std::invalid_argument(where +
+                                      ": weight -32768 is not allowed (weights are symmetric, "
                                       "|w| <= 32767)");
         }
       }
@@ -334,16 +337,17 @@ class Int16Mlp {
       P.shift = P.in_frac + L.weight_frac - P.out_frac;
       if (P.bias_shift < 0 || P.bias_shift > kMaxBiasShift) {
         throw std::invalid_argument(where + ": bias_frac=" + std::to_string(L.bias_frac) +
-                                    " must lie in [in_frac + weight_frac - " + std::to_string(kMaxBiasShift) +
-                                    ", in_frac + weight_frac] = [" +
-                                    std::to_string(P.in_frac + L.weight_frac - kMaxBiasShift) + ", " +
-                                    std::to_string(P.in_frac + L.weight_frac) + "]");
+                                    " must lie in [in_frac + weight_frac - " +
+                                    std::to_string(kMaxBiasShift) + ", in_frac + weight_frac] = [" +
+                                    std::to_string(P.in_frac + L.weight_frac - kMaxBiasShift) +
+                                    ", " + std::to_string(P.in_frac + L.weight_frac) + "]");
       }
       P.weight = detail::PackedWeights(L.weight.data(), L.in, L.out);
       P.bias = L.bias;
       P.bias_acc.resize(std::size_t(L.out));
       for (int o = 0; o < L.out; ++o) {
-        P.bias_acc[std::size_t(o)] = static_cast<std::int64_t>(L.bias[std::size_t(o)]) * (std::int64_t(1) << P.bias_shift);
+        P.bias_acc[std::size_t(o)] =
+            static_cast<std::int64_t>(L.bias[std::size_t(o)]) * (std::int64_t(1) << P.bias_shift);
       }
       packed_.push_back(std::move(P));
     }
@@ -382,7 +386,8 @@ class Int16Mlp {
     L.bias = P.bias;
     L.weight.resize(std::size_t(s.in) * s.out);
     for (int o = 0; o < s.out; ++o) {
-      for (int i = 0; i < s.in; ++i) L.weight[std::size_t(o) * std::size_t(s.in) + std::size_t(i)] = P.weight.at(o, i);
+      for (int i = 0; i < s.in; ++i)
+        L.weight[std::size_t(o) * std::size_t(s.in) + std::size_t(i)] = P.weight.at(o, i);
     }
     return L;
   }
@@ -405,7 +410,8 @@ class Int16Mlp {
   // The integer network: n rows of int16 input (input_frac) -> n rows of
   // int16 output (output_frac). Every int16 input is valid. Batches of 4 or
   // more rows use the 8-sample block kernel where the build has it.
-  void forward_q(const std::int16_t* xq, std::size_t n, std::int16_t* yq, Workspace& ws) const noexcept {
+  void forward_q(const std::int16_t* xq, std::size_t n, std::int16_t* yq,
+                 Workspace& ws) const noexcept {
     if (detail::kHaveBlockKernel && n >= std::size_t(detail::kBlock) / 2) {
       forward_q_blocks(xq, n, yq, ws);
       return;
@@ -494,15 +500,17 @@ class Int16Mlp {
   }
   static void check_frac(const std::string& what, int f) {
     if (f < kMinFrac || f > kMaxFrac) {
-      throw std::invalid_argument(what + "=" + std::to_string(f) + " must lie in [" + std::to_string(kMinFrac) +
-                                  ", " + std::to_string(kMaxFrac) + "]");
+      throw std::invalid_argument(what + "=" + std::to_string(f) + " must lie in [" +
+                                  std::to_string(kMinFrac) + ", " + std::to_string(kMaxFrac) + "]");
     }
   }
 
-  void forward_q_blocks(const std::int16_t* xq, std::size_t n, std::int16_t* yq, Workspace& ws) const noexcept {
+  void forward_q_blocks(const std::int16_t* xq, std::size_t n, std::int16_t* yq,
+                        Workspace& ws) const noexcept {
 #if defined(STAR_SIMD_AVX2)
     constexpr int B = detail::kBlock;
-    const std::size_t blk = std::size_t(16 * detail::kHalves) * std::size_t(detail::num_pairs(shape_.max_width()));
+    const std::size_t blk =
+        std::size_t(16 * detail::kHalves) * std::size_t(detail::num_pairs(shape_.max_width()));
     std::int16_t* lo[2] = {ws.i16(0, blk), ws.i16(2, blk)};
     std::int16_t* hi[2] = {ws.i16(1, blk), ws.i16(3, blk)};
     const int nin = input_dim();
@@ -516,11 +524,11 @@ class Int16Mlp {
         const LayerShape& sh = shape_.layers()[l];
         const int cur = int(l % 2), nxt = 1 - cur;
         if (l + 1 == packed_.size()) {
-          detail::layer_block(P.weight, lo[cur], hi[cur], P.bias_acc.data(), P.shift, false, nullptr, nullptr,
-                               ytmp, nout);
+          detail::layer_block(P.weight, lo[cur], hi[cur], P.bias_acc.data(), P.shift, false,
+                              nullptr, nullptr, ytmp, nout);
         } else {
-          detail::layer_block(P.weight, lo[cur], hi[cur], P.bias_acc.data(), P.shift, sh.tanh, lo[nxt], hi[nxt],
-                               nullptr, 0);
+          detail::layer_block(P.weight, lo[cur], hi[cur], P.bias_acc.data(), P.shift, sh.tanh,
+                              lo[nxt], hi[nxt], nullptr, 0);
         }
       }
       std::copy_n(ytmp, std::size_t(m) * std::size_t(nout), yq + r0 * std::size_t(nout));

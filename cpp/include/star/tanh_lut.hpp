@@ -85,7 +85,8 @@ inline constexpr std::int16_t tanh_q15(std::int16_t z) noexcept {
   const std::int32_t r = a - (k << kTanhSegmentShift);
   const std::int32_t lo = kTanhTable[k];
   const std::int32_t hi = kTanhTable[k + 1];
-  const std::int32_t y = lo + (((hi - lo) * r + (1 << (kTanhSegmentShift - 1))) >> kTanhSegmentShift);
+  const std::int32_t y =
+      lo + (((hi - lo) * r + (1 << (kTanhSegmentShift - 1))) >> kTanhSegmentShift);
   return static_cast<std::int16_t>(z < 0 ? -y : y);
 }
 
@@ -113,7 +114,8 @@ inline constexpr std::int32_t tanh_q15_i32(std::int32_t z) noexcept {
   k = k > kTanhTableSize - 2 ? kTanhTableSize - 2 : k;
   const std::int32_t r = a - (k << kTanhSegmentShift);
   const std::int32_t e = kTanhPacked.v[k];
-  const std::int32_t y = (e & 0xFFFF) + (((e >> 16) * r + (1 << (kTanhSegmentShift - 1))) >> kTanhSegmentShift);
+  const std::int32_t y =
+      (e & 0xFFFF) + (((e >> 16) * r + (1 << (kTanhSegmentShift - 1))) >> kTanhSegmentShift);
   return z < 0 ? -y : y;
 }
 }  // namespace detail

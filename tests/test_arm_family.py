@@ -1,0 +1,121 @@
+"""Arm families behind the base (star.arm_family) and their use in pool training."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from star.arm_family import _pointing_angle, joint1_window, wrap_sectors
+from star.robots import load_robot
+from star.task_space import azimuth, partition_of
+
+
+@pytest.mark.parametrize("name", ["panda", "drv90l"])
+def test_pointing_angle_turns_the_arm_to_the_azimuth(name):
+    robot = load_robot(name)
+    rng = np.random.default_rng(3)
+    lo, hi = robot.joint_limits
+    q = np.zeros((50, robot.dof))
+    q[:, 0] = rng.uniform(lo[0], hi[0], 50)
+    phi = azimuth(robot.fk(q))
+    got = _pointing_angle(robot, phi)
+    assert np.allclose(np.remainder(got - q[:, 0] + math.pi, 2 * math.pi) - math.pi, 0, atol=1e-9)
+
+
+def test_drv90l_wrap_sectors_at_the_design_point():
+    robot = load_robot("drv90l")
+    lo, hi = (float(v[0]) for v in robot.joint_limits)
+    w = wrap_sectors(robot, 512)
+    ks = sorted(w)
+    # the 20 degrees straight behind the base (joint 1 reaches +-170), contiguous
+    assert ks == list(range(ks[0], ks[0] + len(ks))) and 28 <= len(ks) <= 30
+    fams = [w[k].family for k in ks]
+    assert fams[0] == fams[-1] == "side" and "back" in fams
+    for k in ks:
+        assert lo <= w[k].lo < w[k].hi <= hi
+        assert w[k].beyond_rad > 0
+        if w[k].family == "side":  # at a limit, the sector's own side
+            assert w[k].lo == lo or w[k].hi == hi
+        else:  # joint 1 turned the other way round: near 0 for a sector behind
+            assert w[k].lo < 0.6 and w[k].hi > -0.6
+    # the sector straight behind (-x, azimuth 3 pi / 2) leans back
+    behind = partition_of(np.array([-0.5, 0.0, 0.5]), 512)
+    assert w[behind].family == "back"
+    # a sector in front has no window
+    assert joint1_window(robot, 512, 0) is None
+
+
+@pytest.mark.parametrize(("name", "P"), [("panda", 4), ("panda", 8), ("drv90l", 16)])
+def test_wide_sectors_that_joint_1_partly_points_at_get_no_window(name, P):
+    assert wrap_sectors(load_robot(name), P) == {}
+
+
+def test_env_holds_joint_1_to_the_window_and_rejects_bad_ones():
+    from star.envs import TorchReachEnv
+
+    robot = load_robot("drv90l")
+    env = TorchReachEnv(robot, 512, 384, 4, bank_size=100, joint1_window=(-0.4, 0.4))
+    env.reset()
+    a = torch.zeros(4, robot.dof)
+    a[:, 0] = torch.tensor([-3.0, -0.1, 0.2, 3.0])
+    env.step(a)
+    assert torch.allclose(env.q[:, 0], torch.tensor([-0.4, -0.1, 0.2, 0.4]))
+    with pytest.raises(ValueError, match="joint-1 window"):
+        TorchReachEnv(robot, 512, 384, 4, bank_size=100, joint1_window=(0.5, 0.4))
+    with pytest.raises(ValueError, match="joint-1 window"):
+        TorchReachEnv(robot, 512, 384, 4, bank_size=100, joint1_window=(-4.0, 0.4))
+
+
+def _tiny_spec(**kw):
+    from tests.test_transfer import _tiny_spec as spec
+
+    s = spec()
+    for k, v in kw.items():
+        setattr(s, k, v)
+    return s
+
+
+def test_transfer_run_trains_family_sectors_in_their_window(tmp_path):
+    from star.search import TransferSpec, train_pool
+
+    robot = load_robot("panda")
+    fam = wrap_sectors(robot, 128)
+    k = next(i for i in sorted(fam) if fam[i].family == "back")
+    transfer = TransferSpec(seeds=[0], fine_tune_seconds=0.5, family_fk_steps=30)
+    out = tmp_path / "pool"
+    train_pool(_tiny_spec(), 1024, "fp32", out, P=128, rho=0.5, only=[0, k], transfer=transfer)
+    e = json.loads((out / "pool.json").read_text())["partitions"][str(k)]
+    assert e["joint1_window"]["family"] == "back"
+    assert e["joint1_window"]["lo_rad"] == pytest.approx(fam[k].lo)
+    assert e["trainer"] == "fk+ppo" and "start_from" not in e  # from scratch, not turned
+    # without arm families the same sector is turned like any other (from seed k + 1)
+    out2 = tmp_path / "pool2"
+    spec = _tiny_spec(arm_families=False)
+    transfer = TransferSpec(seeds=[0, k + 1], fine_tune_seconds=0.0)
+    only = [0, k, k + 1]
+    train_pool(spec, 1024, "fp32", out2, P=128, rho=0.5, only=only, transfer=transfer)
+    e2 = json.loads((out2 / "pool.json").read_text())["partitions"][str(k)]
+    assert "joint1_window" not in e2 and "start_from" in e2
+
+
+def test_retrain_keeps_the_stored_actor_unless_the_new_one_scores_higher(tmp_path):
+    from star.search import TransferSpec, train_pool
+
+    out = tmp_path / "pool"
+    transfer = TransferSpec(seeds=[0], fine_tune_seconds=0.0)
+    spec = _tiny_spec()
+    train_pool(spec, 1024, "fp32", out, P=4, rho=0.5, transfer=transfer)
+    before = json.loads((out / "pool.json").read_text())["partitions"]["1"]
+    data = (out / before["file"]).read_bytes()
+    # the same training again scores the same: the stored actor stays, both recorded
+    train_pool(spec, 1024, "fp32", out, P=4, rho=0.5, transfer=transfer, retrain=[1])
+    after = json.loads((out / "pool.json").read_text())["partitions"]["1"]
+    assert after["file"] == before["file"] and (out / after["file"]).read_bytes() == data
+    assert len(after["retrained"]) == 1
+    assert after["retrained"][0]["success_rate"] <= before["success_rate"]
+    with pytest.raises(ValueError, match="--retrain"):
+        train_pool(spec, 1024, "fp32", out, P=4, rho=0.5, transfer=transfer, retrain=[7])
