@@ -3,9 +3,9 @@
 import numpy as np
 import torch
 
+from star.actor import held_out_tasks, one_shot_check
 from star.envs import TorchReachEnv
 from star.fk_trainer import FKConfig, train_fk
-from star.ppo import held_out_tasks, one_shot_check
 from star.robots import load_robot
 from star.search import default_reach_config
 

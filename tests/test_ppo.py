@@ -7,18 +7,20 @@ import numpy as np
 import pytest
 import torch
 
-from star.envs import ReachConfig, TorchReachEnv
-from star.pool import layers_forward
-from star.ppo import (
-    PPOConfig,
+from star.actor import (
     bank_distances,
-    gae_advantages,
-    gaussian_log_prob,
-    group_advantages,
     joint_sensitivity,
     one_shot_check,
     one_shot_checks,
     rollout_checks,
+)
+from star.envs import ReachConfig, TorchReachEnv
+from star.pool import layers_forward
+from star.ppo import (
+    PPOConfig,
+    gae_advantages,
+    gaussian_log_prob,
+    group_advantages,
     train_ppo,
 )
 from star.robots import load_robot

@@ -129,8 +129,8 @@ def test_wave_parents_are_one_step_nearer_a_seed():
 
 
 def test_import_layers_inverts_export_layers():
+    from star.actor import Actor, measure_normaliser
     from star.envs import TorchReachEnv
-    from star.ppo import Actor, measure_normaliser
 
     robot = load_robot("panda")
     env = TorchReachEnv(robot, 8, 5, 16, bank_size=2000)
@@ -198,7 +198,8 @@ def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
     assert pool.is_complete()
     meta = json.loads((out / "pool.json").read_text())
     assert meta["transfer"]["seeds"] == [0]
-    assert meta["transfer"]["requested"] == {"seeds": [0], "fine_tune_seconds": 0.0}
+    want = {"seeds": [0], "fine_tune_seconds": 0.0, "family_fk_steps": 12_000}
+    assert meta["transfer"]["requested"] == want
     assert "start_from" not in meta["partitions"]["0"]  # the seed is trained in full
     assert meta["train_wall_seconds_total"] > 0
     robot = load_robot("panda")

@@ -132,7 +132,7 @@ def _draw(
 def _relative_actor(robot: Any, K: int, max_step: float, obs: Any) -> Any:
     import torch
 
-    from star.ppo import Actor, Normaliser
+    from star.actor import Actor, Normaliser
 
     n = robot.dof
     norm = Normaliser(obs.mean(0), obs.std(0).clamp_min(1e-3))

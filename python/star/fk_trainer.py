@@ -1,6 +1,6 @@
 """Second trainer (beyond the paper): minimise the reach distance through differentiable FK.
 
-The actor is the same network as PPO's (star.ppo.Actor: fixed observation
+The actor is the same network as PPO's (star.actor.Actor: fixed observation
 normalisation, 4 x [K] tanh, linear output mapped to joint angles) and is
 exported the same way, so a pool made by either trainer is deployed alike.
 
@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from star.actor import Actor, measure_normaliser, one_shot_check
 from star.envs import TorchReachEnv, observation
-from star.ppo import Actor, measure_normaliser, one_shot_check
 from star.progress import ProgressBar
 
 

@@ -58,6 +58,17 @@ import numpy as np
 import torch
 from torch import nn
 
+from star.actor import (
+    Actor,
+    Critic,
+    Normaliser,
+    bank_distances,
+    held_out_tasks,
+    joint_sensitivity,
+    measure_normaliser,
+    one_shot_checks,
+    rollout_checks,
+)
 from star.envs import TorchReachEnv
 from star.progress import ProgressBar
 
@@ -210,259 +221,6 @@ class PPOConfig:
         return d
 
 
-def mlp(n_in: int, width: int, n_out: int, out_gain: float) -> nn.Sequential:
-    """Linear-tanh x4 then Linear; orthogonal init (gain sqrt 2 hidden, out_gain last)."""
-    dims = [n_in] + [width] * 4
-    layers: list[nn.Module] = []
-    for a, b in zip(dims[:-1], dims[1:], strict=True):
-        lin = nn.Linear(a, b)
-        nn.init.orthogonal_(lin.weight, math.sqrt(2.0))
-        nn.init.zeros_(lin.bias)
-        layers += [lin, nn.Tanh()]
-    last = nn.Linear(width, n_out)
-    nn.init.orthogonal_(last.weight, out_gain)
-    nn.init.zeros_(last.bias)
-    layers.append(last)
-    return nn.Sequential(*layers)
-
-
-class Normaliser(nn.Module):
-    """Fixed affine map x -> (x - mean) / std (buffers, not trained)."""
-
-    mean: torch.Tensor
-    std: torch.Tensor
-
-    def __init__(self, mean: torch.Tensor, std: torch.Tensor) -> None:
-        super().__init__()
-        self.register_buffer("mean", mean.clone().float())
-        self.register_buffer("std", std.clone().float())
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.mean) / self.std
-
-
-class Actor(nn.Module):
-    """Gaussian policy; `forward` gives the mean joint targets in radians."""
-
-    # buffers, declared for the type checker (register_buffer does not type them)
-    centre: torch.Tensor
-    half_range: torch.Tensor
-    input_mask: torch.Tensor
-
-    def __init__(
-        self, norm: Normaliser, K: int, lo: np.ndarray, hi: np.ndarray, init_log_std: float
-    ) -> None:
-        super().__init__()
-        n = len(lo)
-        self.norm = norm
-        self.net = mlp(norm.mean.numel(), K, n, out_gain=0.01)
-        self.register_buffer("centre", torch.as_tensor((lo + hi) / 2, dtype=torch.float32))
-        self.register_buffer("half_range", torch.as_tensor((hi - lo) / 2, dtype=torch.float32))
-        self.log_std = nn.Parameter(torch.full((n,), float(init_log_std)))
-        self.register_buffer("input_mask", torch.ones(norm.mean.numel()))
-
-    def mask_to_target(self) -> None:
-        """Read only p_tar (Eq. 2 entries n+3 .. n+5); zero the other inputs' weights."""
-        n = self.half_range.numel()
-        self.input_mask.zero_()
-        self.input_mask[n + 3 : n + 6] = 1.0
-        with torch.no_grad():
-            cast(nn.Linear, self.net[0]).weight.mul_(self.input_mask)
-
-    def forward_u(self, obs: torch.Tensor) -> torch.Tensor:
-        """Mean in normalised action units (u = 0 is mid-range, +-1 the limits)."""
-        return self.net(self.norm(obs) * self.input_mask)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.centre + self.half_range * self.forward_u(obs)
-
-    def import_layers(self, layers: Sequence[tuple[np.ndarray, np.ndarray]]) -> None:
-        """Set the weights so that export_layers() gives `layers` back (a warm start from
-        a deployed actor, e.g. a neighbour's turned one). Inputs this actor's mask holds
-        at zero must have zero weights in `layers`."""
-        lins = [m for m in self.net if isinstance(m, nn.Linear)]
-        if len(layers) != len(lins):
-            raise ValueError(f"expected {len(lins)} layers, got {len(layers)}")
-        mask = self.input_mask.double().numpy()
-        for li, (lin, (W, b)) in enumerate(zip(lins, layers, strict=True)):
-            W = np.asarray(W, dtype=np.float64)
-            b = np.asarray(b, dtype=np.float64)
-            if W.shape != tuple(lin.weight.shape) or b.shape != tuple(lin.bias.shape):
-                raise ValueError(
-                    f"layer {li}: W {W.shape}, b {b.shape} do not fit "
-                    f"{tuple(lin.weight.shape)}, {tuple(lin.bias.shape)}"
-                )
-            if li == 0:
-                if np.any(W[:, mask == 0.0] != 0.0):
-                    raise ValueError("the actor reads inputs this actor's mask holds at zero")
-                mean = self.norm.mean.double().numpy()
-                b = b + W @ mean
-                W = W * self.norm.std.double().numpy()[None, :]
-            if li == len(lins) - 1:
-                half = self.half_range.double().numpy()
-                W = W / half[:, None]
-                b = (b - self.centre.double().numpy()) / half
-            with torch.no_grad():
-                lin.weight.copy_(torch.from_numpy(W))
-                lin.bias.copy_(torch.from_numpy(b))
-
-    def export_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The deployable actor: 5 (W (out, in), b) float32 pairs on raw observations.
-
-        Layer 0 absorbs the observation normalisation: W0' = W0 / std,
-        b0' = b0 - W0' mean. Layer 4 absorbs the action map: W4' = half * W4,
-        b4' = centre + half * b4. Computed in float64, stored float32.
-        """
-        lins = [m for m in self.net if isinstance(m, nn.Linear)]
-        out: list[tuple[np.ndarray, np.ndarray]] = []
-        for li, lin in enumerate(lins):
-            W = lin.weight.detach().double().numpy().copy()
-            b = lin.bias.detach().double().numpy().copy()
-            if li == 0:
-                mean = self.norm.mean.double().numpy()
-                std = self.norm.std.double().numpy()
-                W = W * self.input_mask.double().numpy()[None, :] / std[None, :]
-                b = b - W @ mean
-            if li == len(lins) - 1:
-                half = self.half_range.double().numpy()
-                W = half[:, None] * W
-                b = self.centre.double().numpy() + half * b
-            out.append((W.astype(np.float32), b.astype(np.float32)))
-        return out
-
-
-class Critic(nn.Module):
-    def __init__(self, norm: Normaliser, width: int) -> None:
-        super().__init__()
-        self.norm = norm
-        self.net = mlp(norm.mean.numel(), width, 1, out_gain=1.0)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(self.norm(obs)).squeeze(-1)
-
-
-def measure_normaliser(env: TorchReachEnv, n: int = 8192, seed: int = 0) -> Normaliser:
-    """Mean / std (floored at 1e-3) of n initial task observations of env's partition.
-
-    Tasks drawn as the environment draws them (start uniform in the joint
-    limits or from its start bank, target from the partition), with their own
-    seeded generator.
-    """
-    from star.envs import observation
-
-    rng = np.random.default_rng([seed, env.partition, 5])
-    q = torch.as_tensor(env.sample_starts(n, rng), dtype=torch.float32)
-    tar = torch.as_tensor(env.bank.draw(n, rng), dtype=torch.float32)
-    obs = observation(q, env._fk(q), tar)
-    return Normaliser(obs.mean(0), obs.std(0).clamp_min(1e-3))
-
-
-def _task_obs(env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-    p0 = env._fk(starts)
-    return torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1)
-
-
-def _clip(env: TorchReachEnv, q: torch.Tensor) -> torch.Tensor:
-    return torch.maximum(torch.minimum(q, env.hi), env.lo)
-
-
-@torch.no_grad()
-def mean_action(
-    actor: Callable[[torch.Tensor], torch.Tensor],
-    env: TorchReachEnv,
-    starts: torch.Tensor,
-    targets: torch.Tensor,
-) -> torch.Tensor:
-    """The policy mean's joint targets (rad), clipped to the limits as the env clips them,
-    for (start q, target) pairs."""
-    return _clip(env, actor(_task_obs(env, starts, targets)))
-
-
-@torch.no_grad()
-def one_shot_checks(
-    actors: Sequence[nn.Module], env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
-) -> list[torch.Tensor]:
-    """one_shot_check of several actors on the same pairs, in one FK pass for all of them
-    (training checks the iterate and the weight average every iteration)."""
-    obs = _task_obs(env, starts, targets)
-    q = torch.cat([_clip(env, a(obs)) for a in actors])
-    d = (env._fk(q) - targets.repeat(len(actors), 1)).norm(dim=-1)
-    return list(d.split(len(targets)))
-
-
-@torch.no_grad()
-def rollout_checks(
-    actors: Sequence[Actor], env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
-) -> list[torch.Tensor]:
-    """Relative mapping: final distances (m) of each actor's policy mean run kinematically
-    from `starts` for up to env.cfg.episode_steps steps, a task stopping once d <= tau
-    (as the runtime stops it)."""
-    k = len(actors)
-    tar = targets.repeat(k, 1)
-    q = starts.repeat(k, 1).clone()
-    p = env._fk(q)
-    d = (p - tar).norm(dim=-1)
-    for _ in range(env.cfg.episode_steps):
-        act = d > env.cfg.tau
-        if not act.any():
-            break
-        obs = _task_obs(env, q, tar)
-        dq = torch.cat([a(o) for a, o in zip(actors, obs.split(len(targets)), strict=True)])
-        step = cast(float, env.max_step)  # a relative env always has one
-        q_new = _clip(env, q + dq.clamp(-step, step))
-        q = torch.where(act[:, None], q_new, q)
-        p = env._fk(q)
-        d = (p - tar).norm(dim=-1)
-    return list(d.split(len(targets)))
-
-
-def held_out_tasks(env: TorchReachEnv, n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The (start q, target) pairs of the per-iteration held-out check (rad, metres):
-    a draw of env's partition seeded apart from the training targets."""
-    from star.task_space import sample_targets
-
-    rng = np.random.default_rng([seed, 424242])
-    xyz, _ = sample_targets(env.robot, env.P, env.partition, n, rng)
-    starts = torch.as_tensor(env.sample_starts(n, rng), dtype=torch.float32)
-    return starts, torch.as_tensor(xyz, dtype=torch.float32)
-
-
-def one_shot_check(
-    actor: Actor, env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor
-) -> torch.Tensor:
-    """Kinematic one-shot distances (m) of the policy mean on fixed (start q, target) pairs."""
-    return one_shot_checks([actor], env, starts, targets)[0]
-
-
-def joint_sensitivity(
-    actor: Callable[[torch.Tensor], torch.Tensor],
-    env: TorchReachEnv,
-    starts: torch.Tensor,
-    targets: torch.Tensor,
-) -> torch.Tensor:
-    """Per joint, the median end-effector speed (m per unit of normalised action) at
-    the actions of `actor` (observation -> joint targets, rad) on (start, target)
-    pairs: |column j of the Jacobian| x the joint's half range."""
-    q = mean_action(actor, env, starts, targets).requires_grad_(True)
-    with torch.enable_grad():
-        p = env._fk(q)
-        # each row of p depends on its own row of q only, so one backward per coordinate
-        # gives that coordinate's row of every task's Jacobian
-        rows = [torch.autograd.grad(p[:, c].sum(), q, retain_graph=c < 2)[0] for c in range(3)]
-    col_norm = torch.stack(rows, 1).norm(dim=1)  # (N, n)
-    lo, hi = env.robot.joint_limits
-    half = torch.as_tensor((hi - lo) / 2, dtype=torch.float32)  # as Actor.half_range
-    return (col_norm * half).median(0).values
-
-
-@torch.no_grad()
-def bank_distances(actor: Actor, env: TorchReachEnv) -> torch.Tensor:
-    """One-shot distance (m) of the policy mean on every target of env's bank, for an
-    actor that reads p_tar only (the start does not matter, so zeros stand in)."""
-    tar = torch.as_tensor(env.bank.xyz, dtype=torch.float32)
-    return one_shot_check(actor, env, torch.zeros(len(tar), env.dof), tar)
-
-
 def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
     """Log density of x under independent normals, summed over the last axis.
 
@@ -579,22 +337,36 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     return ck
 
 
-def train_ppo(
-    env: TorchReachEnv,
-    K: int,
-    cfg: PPOConfig,
-    seed: int = 0,
-    run_dir: str | os.PathLike | None = None,
-    progress: bool | str = True,
-    init_actor: Callable[[Actor], None] | None = None,
-) -> PPOResult:
-    """Train one actor of width K on `env` (whose num_envs must equal cfg.num_envs).
+@dataclass
+class _Run:
+    """One training run's state: what a checkpoint holds, and what every step reads."""
 
-    run_dir (optional) receives log.csv and checkpoint.pt; if a checkpoint is
-    there the run continues from it. init_actor, if given, may modify the
-    fresh actor before training (a warm start); it is not applied on resume.
-    progress: a progress line on stderr; a string labels it (say, "partition 12").
-    """
+    env: TorchReachEnv
+    cfg: PPOConfig
+    K: int
+    seed: int
+    actor: Actor
+    critic: Critic
+    ema: Actor | None  # the moving average of the actor's weights, if kept
+    opt: torch.optim.Adam
+    params: list[nn.Parameter]  # what the optimiser trains (gradients clipped together)
+    uses_critic: bool  # task groups need no value estimate
+    relative: bool  # the baselines' joint-change mapping
+    ev_start: torch.Tensor  # held-out check pairs
+    ev_tar: torch.Tensor
+    best: dict[str, Any]  # the best actor on the held-out check so far
+    it: int = 0
+    seconds_before: float = 0.0  # training time of earlier, resumed segments
+    history: list[dict[str, float]] = field(default_factory=list)
+    sens: torch.Tensor | None = None  # joint_sensitivity, for std_joint_ratio
+
+    def checks(self, actors: Sequence[nn.Module]) -> list[torch.Tensor]:
+        """Held-out final distances (m) of each actor's policy mean."""
+        check = rollout_checks if self.relative else one_shot_checks
+        return check(actors, self.env, self.ev_start, self.ev_tar)
+
+
+def _check_setup(env: TorchReachEnv, cfg: PPOConfig) -> None:
     if env.num_envs != cfg.num_envs:
         raise ValueError(f"env has {env.num_envs} environments, config needs {cfg.num_envs}")
     if cfg.group_size != env.group:
@@ -602,15 +374,25 @@ def train_ppo(
             f"group_size {cfg.group_size} needs an env built with group={cfg.group_size}"
         )
     cfg.check()
-    relative = env.mapping == "relative"
-    if relative and (
+    if env.mapping == "relative" and (
         cfg.actor_inputs != "all" or cfg.hard_task_share or cfg.std_feedback or cfg.group_size > 1
     ):
         raise ValueError(
             "a relative mapping reads the current joints and takes many steps per task: it "
             "needs actor_inputs 'all', no hard_task_share, no std_feedback and group_size 1"
         )
+
+
+def _new_run(
+    env: TorchReachEnv,
+    K: int,
+    cfg: PPOConfig,
+    seed: int,
+    init_actor: Callable[[Actor], None] | None,
+) -> _Run:
+    """Seeded networks, optimiser and held-out pairs (the order of draws fixes the run)."""
     torch.manual_seed(seed)
+    relative = env.mapping == "relative"
     if relative:  # the actor's range is the joint change per step
         step = cast(float, env.max_step)  # a relative env always has one
         lo, hi = np.full(env.dof, -step), np.full(env.dof, step)
@@ -635,7 +417,6 @@ def train_ppo(
     if cfg.std_feedback > 0:
         actor.log_std.requires_grad_(False)
     ema = copy.deepcopy(actor).requires_grad_(False) if cfg.ema_decay > 0 else None
-    best: dict[str, Any] = {"success": -1.0, "median": math.inf, "state": None}
     # With task groups the advantage needs no value estimate, so the critic is neither
     # evaluated nor trained (about a third of an iteration's time at K = 48).
     uses_critic = cfg.group_size == 1
@@ -651,56 +432,142 @@ def train_ppo(
     # default); the same numbers, bit for bit
     opt = torch.optim.Adam(groups, lr=cfg.learning_rate, eps=1e-5, foreach=True)
     ev_start, ev_tar = held_out_tasks(env, cfg.eval_targets, seed)
+    best: dict[str, Any] = {"success": -1.0, "median": math.inf, "state": None}
+    run = _Run(
+        env, cfg, K, seed, actor, critic, ema, opt, params, uses_critic, relative,
+        ev_start, ev_tar, best,
+    )  # fmt: skip
     if init_actor is not None and cfg.keep_best:
         # a warm start competes too, so fine-tuning never returns a worse actor than it got
-        d0 = (rollout_checks if relative else one_shot_checks)([actor], env, ev_start, ev_tar)[0]
-        best = {
+        d0 = run.checks([actor])[0]
+        run.best = {
             "success": float((d0 <= env.cfg.tau).float().mean()),
             "median": float(d0.median()),
             "iteration": 0,
             "state": copy.deepcopy(actor.state_dict()),
         }
+    return run
 
-    start_it, seconds_before, history = 0, 0.0, []
-    sens: torch.Tensor | None = None  # joint_sensitivity, for std_joint_ratio
-    ckpt_path = Path(run_dir) / "checkpoint.pt" if run_dir else None
-    log_path = Path(run_dir) / "log.csv" if run_dir else None
-    if run_dir:
-        Path(run_dir).mkdir(parents=True, exist_ok=True)
-    if ckpt_path is not None and ckpt_path.is_file():
-        ck = load_checkpoint(ckpt_path)
-        try:
-            actor.load_state_dict(ck["actor"])
-            critic.load_state_dict(ck["critic"])
-            opt.load_state_dict(ck["optimizer"])
-        except (RuntimeError, ValueError) as exc:  # another robot, K or critic width
-            raise ValueError(
-                f"{ckpt_path} holds a run of another shape (K={ck.get('K')}, not {K}, or "
-                f"another robot or critic width), so it cannot be continued; use an empty "
-                f"run folder ({str(exc).splitlines()[0]})"
-            ) from exc
-        start_it, seconds_before, history = ck["iteration"], ck["seconds"], ck["history"]
-        if ema is not None and ck.get("ema") is not None:
-            ema.load_state_dict(ck["ema"])
-        best = ck.get("best", best)
-        sens = ck.get("sensitivity")
-        if ck.get("bank_priority") is not None:
-            env.bank.set_priority(ck["bank_priority"].numpy(), cfg.hard_task_share)
-        torch.set_rng_state(ck["torch_rng"])
-        env.rng.bit_generator.state = ck["env_rng"]
-        env.q, env.p, env.tar, env.t = (ck["env_state"][k] for k in ("q", "p", "tar", "t"))
-        next_obs = env.obs()
-        if log_path is not None:  # rows logged after the checkpoint are redone: drop them
-            with open(log_path, "w", newline="") as f:
-                w = csv.writer(f)
-                w.writerow(LOG_FIELDS)
-                w.writerows([row.get(k, "") for k in LOG_FIELDS] for row in history)
-    else:
-        next_obs = env.reset()
+
+def _start(run: _Run, ckpt_path: Path | None, log_path: Path | None) -> torch.Tensor:
+    """Continue from the checkpoint if there is one, else reset the env; the first obs."""
+    env = run.env
+    if ckpt_path is None or not ckpt_path.is_file():
         if log_path is not None:
             with open(log_path, "w", newline="") as f:
                 csv.writer(f).writerow(LOG_FIELDS)
+        return env.reset()
+    ck = load_checkpoint(ckpt_path)
+    try:
+        run.actor.load_state_dict(ck["actor"])
+        run.critic.load_state_dict(ck["critic"])
+        run.opt.load_state_dict(ck["optimizer"])
+    except (RuntimeError, ValueError) as exc:  # another robot, K or critic width
+        raise ValueError(
+            f"{ckpt_path} holds a run of another shape (K={ck.get('K')}, not {run.K}, or "
+            f"another robot or critic width), so it cannot be continued; use an empty "
+            f"run folder ({str(exc).splitlines()[0]})"
+        ) from exc
+    run.it, run.seconds_before, run.history = ck["iteration"], ck["seconds"], ck["history"]
+    if run.ema is not None and ck.get("ema") is not None:
+        run.ema.load_state_dict(ck["ema"])
+    run.best = ck.get("best", run.best)
+    run.sens = ck.get("sensitivity")
+    if ck.get("bank_priority") is not None:
+        env.bank.set_priority(ck["bank_priority"].numpy(), run.cfg.hard_task_share)
+    torch.set_rng_state(ck["torch_rng"])
+    env.rng.bit_generator.state = ck["env_rng"]
+    env.q, env.p, env.tar, env.t = (ck["env_state"][k] for k in ("q", "p", "tar", "t"))
+    if log_path is not None:  # rows logged after the checkpoint are redone: drop them
+        with open(log_path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(LOG_FIELDS)
+            w.writerows([row.get(k, "") for k in LOG_FIELDS] for row in run.history)
+    return env.obs()
 
+
+def _save_checkpoint(run: _Run, ckpt_path: Path | None, seconds: float) -> None:
+    if ckpt_path is None:
+        return
+    env = run.env
+    tmp = ckpt_path.with_suffix(".tmp")
+    torch.save(
+        {
+            "actor": run.actor.state_dict(),
+            "critic": run.critic.state_dict(),
+            "optimizer": run.opt.state_dict(),
+            "iteration": run.it,
+            "seconds": seconds,
+            "history": run.history,
+            "torch_rng": torch.get_rng_state(),
+            "env_rng": env.rng.bit_generator.state,
+            "env_state": {"q": env.q, "p": env.p, "tar": env.tar, "t": env.t},
+            "ema": None if run.ema is None else run.ema.state_dict(),
+            "best": run.best,
+            "sensitivity": run.sens,
+            "bank_priority": None
+            if env.bank.priority is None
+            else torch.from_numpy(env.bank.priority),
+            "config": run.cfg.to_dict(),
+            "K": run.K,
+            "seed": run.seed,
+        },
+        tmp,
+    )
+    os.replace(tmp, ckpt_path)
+
+
+def _steer(run: _Run) -> None:
+    """Before a rollout: the reward's alpha, the exploration std and the hard-task draws,
+    each from the last iteration's held-out check (options off in PPOConfig())."""
+    cfg, env, actor, history = run.cfg, run.env, run.actor, run.history
+    if cfg.alpha_adapt > 0 and history:
+        env.cfg.alpha = float(
+            np.clip(
+                cfg.alpha_adapt / max(history[-1][f"{cfg.alpha_stat}_distance"], 1e-6),
+                cfg.alpha_min,
+                cfg.alpha_max,
+            )
+        )
+    if cfg.std_feedback > 0 and history:
+        h = history[-1]
+        step = 0.5 * math.log(
+            cfg.std_feedback * h["median_distance"] / max(h["rollout_median_distance"], 1e-9)
+        )
+        if cfg.std_joint_ratio > 0:
+            if run.sens is None or run.it % 10 == 0:
+                # the mapping moves slowly; every iteration would cost ~12% more
+                run.sens = joint_sensitivity(actor, env, run.ev_start, run.ev_tar)
+            sens = run.sens
+            want = (sens.max() / sens.clamp_min(1e-12)).clamp(1.0, cfg.std_joint_ratio).log()
+            with torch.no_grad():
+                cur = actor.log_std - actor.log_std.min()
+                actor.log_std.add_((step + want - cur).clamp(-0.1, 0.1))
+        else:
+            with torch.no_grad():
+                actor.log_std.add_(max(-0.1, min(0.1, step)))
+    if cfg.hard_task_share > 0 and run.it % 25 == 0:
+        weight = bank_distances(actor, env).double().numpy() ** cfg.hard_task_power
+        env.bank.set_priority(weight, cfg.hard_task_share)
+
+
+@dataclass
+class _Batch:
+    """One rollout, flattened over (step, environment) for the update."""
+
+    obs: torch.Tensor
+    act: torch.Tensor
+    logp: torch.Tensor
+    adv: torch.Tensor
+    ret: torch.Tensor
+    val: torch.Tensor
+    distances: torch.Tensor  # every step's final distance (m), for the log
+
+
+@torch.no_grad()
+def _collect(run: _Run, next_obs: torch.Tensor) -> tuple[_Batch, torch.Tensor]:
+    """Algorithm 2, lines 3-5: num_steps steps of every environment, with advantages."""
+    cfg, env, actor, critic = run.cfg, run.env, run.actor, run.critic
     T, N, n = cfg.num_steps, env.num_envs, env.dof
     obs_buf = torch.zeros(T, N, env.obs_dim)
     act_buf = torch.zeros(T, N, n)
@@ -708,6 +575,210 @@ def train_ppo(
     rew_buf = torch.zeros(T, N)
     done_buf = torch.zeros(T, N)
     val_buf = torch.zeros(T, N)
+    roll_d = []
+    for t in range(T):
+        obs_buf[t] = next_obs
+        mean_u = actor.forward_u(next_obs)
+        std = actor.log_std.exp()
+        if cfg.antithetic:
+            eps = torch.randn(N // 2, n)
+            eps = torch.cat([eps, -eps])
+        else:
+            eps = torch.randn_like(mean_u)
+        u = mean_u + std * eps
+        logp_buf[t] = gaussian_log_prob(u, mean_u, std)
+        act_buf[t] = u
+        if run.uses_critic:
+            val_buf[t] = critic(next_obs)
+        next_obs, r, term, trunc, info = env.step(actor.centre + actor.half_range * u)
+        # A truncated task is bootstrapped from the state it ended in.
+        if run.uses_critic and trunc.any():
+            r = r + cfg.gamma * trunc.float() * critic(info["final_obs"])
+        rew_buf[t] = r
+        done_buf[t] = (term | trunc).float()
+        roll_d.append(info["distance"])
+    if run.uses_critic:
+        adv = gae_advantages(
+            rew_buf, val_buf, done_buf, critic(next_obs), cfg.gamma, cfg.gae_lambda
+        )
+        ret = adv + val_buf
+    else:  # one-step tasks: compare each action with its group
+        adv = group_advantages(rew_buf, cfg.group_size)
+        ret = rew_buf
+    batch = _Batch(
+        obs_buf.reshape(T * N, -1),
+        act_buf.reshape(T * N, n),
+        logp_buf.reshape(-1),
+        adv.reshape(-1),
+        ret.reshape(-1),
+        val_buf.reshape(-1),
+        torch.cat(roll_d),
+    )
+    return batch, next_obs
+
+
+def _update(run: _Run, b: _Batch) -> dict[str, float]:
+    """Algorithm 2, lines 11-18: the clipped update over shuffled minibatches; its
+    mean KL, clip fraction and losses."""
+    cfg, actor, critic, opt = run.cfg, run.actor, run.critic, run.opt
+    n_samples = len(b.logp)
+    mb = n_samples // cfg.num_minibatches
+    warm = run.it < cfg.critic_warmup
+    kls, clipfracs, vlosses, plosses = [], [], [], []
+    for _epoch in range(cfg.update_epochs):
+        perm = torch.randperm(n_samples)
+        for s in range(0, mb * cfg.num_minibatches, mb):
+            idx = perm[s : s + mb]
+            mean_u = actor.forward_u(b.obs[idx])
+            logp = gaussian_log_prob(b.act[idx], mean_u, actor.log_std.exp())
+            log_ratio = logp - b.logp[idx]
+            ratio = log_ratio.exp()
+            with torch.no_grad():
+                kl = ((ratio - 1) - log_ratio).mean()
+                kls.append(float(kl))
+                clipfracs.append(float(((ratio - 1).abs() > cfg.clip_coef).float().mean()))
+            a = b.adv[idx]
+            if cfg.norm_adv and cfg.group_size == 1:
+                a = (a - a.mean()) / (a.std() + 1e-8)
+            pg_loss = torch.max(
+                -a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)
+            ).mean()
+            if run.uses_critic:
+                v_loss = 0.5 * (critic(b.obs[idx]) - b.ret[idx]).pow(2).mean()
+            else:
+                v_loss = torch.zeros(())
+            loss = (0.0 if warm else pg_loss) + cfg.vf_coef * v_loss
+            if cfg.ent_coef != 0:  # Table I's is 0: skip the term
+                entropy = (0.5 + 0.5 * math.log(2 * math.pi) + actor.log_std).sum()
+                loss = loss - cfg.ent_coef * entropy
+            if cfg.bound_coef > 0:
+                outside = (mean_u.abs() - 1.0).clamp_min(0.0)
+                loss = loss + cfg.bound_coef * outside.pow(2).sum(-1).mean()
+            opt.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(run.params, cfg.max_grad_norm)
+            opt.step()
+            vlosses.append(float(v_loss.detach()))
+            plosses.append(float(pg_loss.detach()))
+            if cfg.lr_schedule == "adaptive" and not warm:
+                _adapt_lr(opt, kl, cfg)
+    return {
+        "approx_kl": float(np.mean(kls)),
+        "clip_fraction": float(np.mean(clipfracs)),
+        "value_loss": float(np.mean(vlosses)) if run.uses_critic else math.nan,
+        "policy_loss": float(np.mean(plosses)),
+    }
+
+
+def _adapt_lr(opt: torch.optim.Optimizer, kl: torch.Tensor, cfg: PPOConfig) -> None:
+    """The KL-adaptive learning rate: down 1.5x above 2 desired_kl, up below half."""
+    lr = opt.param_groups[0]["lr"]
+    if kl > 2.0 * cfg.desired_kl:
+        lr = max(cfg.lr_min, lr / 1.5)
+    elif kl < cfg.desired_kl / 2.0:
+        lr = min(cfg.lr_max, lr * 1.5)
+    for g in opt.param_groups:
+        g["lr"] = lr * g["scale"]
+
+
+def _average(run: _Run) -> None:
+    if run.ema is None:
+        return
+    # a shorter memory early on, so the average does not drag the initial weights
+    decay = min(run.cfg.ema_decay, run.it / (run.it + 9.0))
+    with torch.no_grad():
+        for pe, p in zip(run.ema.parameters(), run.actor.parameters(), strict=True):
+            pe.mul_(decay).add_(p, alpha=1.0 - decay)
+
+
+def _check(run: _Run, b: _Batch, stats: dict[str, float], seconds: float) -> dict[str, float]:
+    """The held-out check of the iterate (and the average), the best actor so far, and
+    this iteration's log row."""
+    env, cfg, actor, ema = run.env, run.cfg, run.actor, run.ema
+    d_ev, *d_emas = run.checks([actor] if ema is None else [actor, ema])
+    tau = env.cfg.tau
+    success, med = float((d_ev <= tau).float().mean()), float(d_ev.median())
+    ema_success = ema_med = float("nan")
+    if ema is not None:
+        ema_success, ema_med = float((d_emas[0] <= tau).float().mean()), float(d_emas[0].median())
+    # the actor this run would return now: the average if kept, else the iterate
+    cand, cand_success, cand_med = (
+        (ema, ema_success, ema_med) if ema is not None else (actor, success, med)
+    )
+    # better: a higher success, or as high and a smaller median distance
+    if cfg.keep_best and (cand_success, -cand_med) > (run.best["success"], -run.best["median"]):
+        run.best = {
+            "success": cand_success,
+            "median": cand_med,
+            "iteration": run.it,
+            "state": copy.deepcopy(cand.state_dict()),
+        }
+    return {
+        "iteration": run.it,
+        "seconds": round(seconds, 3),
+        "samples": run.it * len(b.logp),
+        "success": success,
+        "mean_distance": float(d_ev.mean()),
+        "median_distance": med,
+        "rollout_success": float((b.distances <= tau).float().mean()),
+        "rollout_median_distance": float(b.distances.median()),
+        "approx_kl": stats["approx_kl"],
+        "clip_fraction": stats["clip_fraction"],
+        "explained_variance": explained_variance(b.val, b.ret) if run.uses_critic else math.nan,
+        "value_loss": stats["value_loss"],
+        "policy_loss": stats["policy_loss"],
+        "learning_rate": run.opt.param_groups[0]["lr"],
+        "mean_std": float(actor.log_std.detach().exp().mean()),
+        "alpha": env.cfg.alpha,
+        "ema_success": ema_success,
+        "ema_median_distance": ema_med,
+        "_returned_success": cand_success,  # not logged: the stop rule reads it
+    }
+
+
+def _returned(run: _Run) -> tuple[Actor, float, float, str]:
+    """The actor the run returns (best, average or last iterate), its check, and which."""
+    h = run.history[-1] if run.history else {}
+    success, med = h.get("success", math.nan), h.get("median_distance", math.nan)
+    if run.cfg.keep_best and run.best["state"] is not None:
+        out = copy.deepcopy(run.actor)
+        out.load_state_dict(run.best["state"])
+        kind = "average" if run.ema is not None else "iterate"
+        return (
+            out,
+            run.best["success"],
+            run.best["median"],
+            (f"best {kind} (iteration {run.best['iteration']})"),
+        )
+    if run.ema is not None:
+        ema_s, ema_m = h.get("ema_success", math.nan), h.get("ema_median_distance", math.nan)
+        return run.ema, ema_s, ema_m, "weight average"
+    return run.actor, success, med, "last iterate"
+
+
+def train_ppo(
+    env: TorchReachEnv,
+    K: int,
+    cfg: PPOConfig,
+    seed: int = 0,
+    run_dir: str | os.PathLike | None = None,
+    progress: bool | str = True,
+    init_actor: Callable[[Actor], None] | None = None,
+) -> PPOResult:
+    """Train one actor of width K on `env` (whose num_envs must equal cfg.num_envs).
+
+    run_dir (optional) receives log.csv and checkpoint.pt; if a checkpoint is
+    there the run continues from it. init_actor, if given, may modify the
+    fresh actor before training (a warm start); it is not applied on resume.
+    progress: a progress line on stderr; a string labels it (say, "partition 12").
+    """
+    _check_setup(env, cfg)
+    run = _new_run(env, K, cfg, seed, init_actor)
+    ckpt_path = Path(run_dir) / "checkpoint.pt" if run_dir else None
+    log_path = Path(run_dir) / "log.csv" if run_dir else None
+    if run_dir:
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+    next_obs = _start(run, ckpt_path, log_path)
     label = progress if isinstance(progress, str) else ""
     bar = (
         ProgressBar(cfg.max_iterations, max_seconds=cfg.max_seconds, label=label)
@@ -715,232 +786,40 @@ def train_ppo(
         else None
     )
     t0 = time.monotonic()
-    it = start_it
-    success = med = float("nan")
 
-    def save_checkpoint() -> None:
-        if ckpt_path is None:
-            return
-        tmp = ckpt_path.with_suffix(".tmp")
-        torch.save(
-            {
-                "actor": actor.state_dict(),
-                "critic": critic.state_dict(),
-                "optimizer": opt.state_dict(),
-                "iteration": it,
-                "seconds": seconds_before + time.monotonic() - t0,
-                "history": history,
-                "torch_rng": torch.get_rng_state(),
-                "env_rng": env.rng.bit_generator.state,
-                "env_state": {"q": env.q, "p": env.p, "tar": env.tar, "t": env.t},
-                "ema": None if ema is None else ema.state_dict(),
-                "best": best,
-                "sensitivity": sens,
-                "bank_priority": None
-                if env.bank.priority is None
-                else torch.from_numpy(env.bank.priority),
-                "config": cfg.to_dict(),
-                "K": K,
-                "seed": seed,
-            },
-            tmp,
-        )
-        os.replace(tmp, ckpt_path)
+    def elapsed() -> float:
+        return run.seconds_before + time.monotonic() - t0
 
-    while it < cfg.max_iterations:
-        if seconds_before + time.monotonic() - t0 >= cfg.max_seconds:
-            break
-        if cfg.alpha_adapt > 0 and history:
-            env.cfg.alpha = float(
-                np.clip(
-                    cfg.alpha_adapt / max(history[-1][f"{cfg.alpha_stat}_distance"], 1e-6),
-                    cfg.alpha_min,
-                    cfg.alpha_max,
-                )
-            )
-        if cfg.std_feedback > 0 and history:
-            h = history[-1]
-            step = 0.5 * math.log(
-                cfg.std_feedback * h["median_distance"] / max(h["rollout_median_distance"], 1e-9)
-            )
-            if cfg.std_joint_ratio > 0:
-                if sens is None or it % 10 == 0:
-                    # the mapping moves slowly; every iteration would cost ~12% more
-                    sens = joint_sensitivity(actor, env, ev_start, ev_tar)
-                want = (sens.max() / sens.clamp_min(1e-12)).clamp(1.0, cfg.std_joint_ratio).log()
-                with torch.no_grad():
-                    cur = actor.log_std - actor.log_std.min()
-                    actor.log_std.add_((step + want - cur).clamp(-0.1, 0.1))
-            else:
-                with torch.no_grad():
-                    actor.log_std.add_(max(-0.1, min(0.1, step)))
-        if cfg.hard_task_share > 0 and it % 25 == 0:
-            weight = bank_distances(actor, env).double().numpy() ** cfg.hard_task_power
-            env.bank.set_priority(weight, cfg.hard_task_share)
-        # ---- rollout (Algorithm 2, lines 3-5) ----
-        roll_d = []
-        with torch.no_grad():
-            for t in range(T):
-                obs_buf[t] = next_obs
-                mean_u = actor.forward_u(next_obs)
-                std = actor.log_std.exp()
-                if cfg.antithetic:
-                    eps = torch.randn(N // 2, n)
-                    eps = torch.cat([eps, -eps])
-                else:
-                    eps = torch.randn_like(mean_u)
-                u = mean_u + std * eps
-                logp_buf[t] = gaussian_log_prob(u, mean_u, std)
-                act_buf[t] = u
-                if uses_critic:
-                    val_buf[t] = critic(next_obs)
-                next_obs, r, term, trunc, info = env.step(actor.centre + actor.half_range * u)
-                # A truncated task is bootstrapped from the state it ended in.
-                if uses_critic and trunc.any():
-                    r = r + cfg.gamma * trunc.float() * critic(info["final_obs"])
-                rew_buf[t] = r
-                done_buf[t] = (term | trunc).float()
-                roll_d.append(info["distance"])
-            if uses_critic:
-                adv = gae_advantages(
-                    rew_buf, val_buf, done_buf, critic(next_obs), cfg.gamma, cfg.gae_lambda
-                )
-                ret = adv + val_buf
-            else:  # one-step tasks: compare each action with its group
-                adv = group_advantages(rew_buf, cfg.group_size)
-                ret = rew_buf
-        b_obs, b_act = obs_buf.reshape(T * N, -1), act_buf.reshape(T * N, n)
-        b_logp, b_adv = logp_buf.reshape(-1), adv.reshape(-1)
-        b_ret, b_val = ret.reshape(-1), val_buf.reshape(-1)
-        # ---- clipped update (lines 11-18) ----
-        mb = (T * N) // cfg.num_minibatches
-        warm = it < cfg.critic_warmup
-        kls, clipfracs, vlosses, plosses = [], [], [], []
-        for _epoch in range(cfg.update_epochs):
-            perm = torch.randperm(T * N)
-            for s in range(0, mb * cfg.num_minibatches, mb):
-                idx = perm[s : s + mb]
-                mean_u = actor.forward_u(b_obs[idx])
-                logp = gaussian_log_prob(b_act[idx], mean_u, actor.log_std.exp())
-                log_ratio = logp - b_logp[idx]
-                ratio = log_ratio.exp()
-                with torch.no_grad():
-                    kl = ((ratio - 1) - log_ratio).mean()
-                    kls.append(float(kl))
-                    clipfracs.append(float(((ratio - 1).abs() > cfg.clip_coef).float().mean()))
-                a = b_adv[idx]
-                if cfg.norm_adv and cfg.group_size == 1:
-                    a = (a - a.mean()) / (a.std() + 1e-8)
-                pg_loss = torch.max(
-                    -a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)
-                ).mean()
-                if uses_critic:
-                    v_loss = 0.5 * (critic(b_obs[idx]) - b_ret[idx]).pow(2).mean()
-                else:
-                    v_loss = torch.zeros(())
-                loss = (0.0 if warm else pg_loss) + cfg.vf_coef * v_loss
-                if cfg.ent_coef != 0:  # Table I's is 0: skip the term
-                    entropy = (0.5 + 0.5 * math.log(2 * math.pi) + actor.log_std).sum()
-                    loss = loss - cfg.ent_coef * entropy
-                if cfg.bound_coef > 0:
-                    outside = (mean_u.abs() - 1.0).clamp_min(0.0)
-                    loss = loss + cfg.bound_coef * outside.pow(2).sum(-1).mean()
-                opt.zero_grad()
-                loss.backward()
-                nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
-                opt.step()
-                vlosses.append(float(v_loss.detach()))
-                plosses.append(float(pg_loss.detach()))
-                if cfg.lr_schedule == "adaptive" and not warm:
-                    lr = opt.param_groups[0]["lr"]
-                    if kl > 2.0 * cfg.desired_kl:
-                        lr = max(cfg.lr_min, lr / 1.5)
-                    elif kl < cfg.desired_kl / 2.0:
-                        lr = min(cfg.lr_max, lr * 1.5)
-                    for g in opt.param_groups:
-                        g["lr"] = lr * g["scale"]
-        it += 1
-        if ema is not None:
-            # a shorter memory early on, so the average does not drag the initial weights
-            decay = min(cfg.ema_decay, it / (it + 9.0))
-            with torch.no_grad():
-                for pe, p in zip(ema.parameters(), actor.parameters(), strict=True):
-                    pe.mul_(decay).add_(p, alpha=1.0 - decay)
-        # ---- diagnostics ----
-        d_ev, *d_emas = (rollout_checks if relative else one_shot_checks)(
-            [actor] if ema is None else [actor, ema], env, ev_start, ev_tar
-        )
-        success = float((d_ev <= env.cfg.tau).float().mean())
-        med = float(d_ev.median())
-        ema_success = ema_med = float("nan")
-        if ema is not None:
-            d_ema = d_emas[0]
-            ema_success = float((d_ema <= env.cfg.tau).float().mean())
-            ema_med = float(d_ema.median())
-        # the actor this run would return now: the average if kept, else the iterate
-        cand, cand_success, cand_med = (
-            (ema, ema_success, ema_med) if ema is not None else (actor, success, med)
-        )
-        # better: a higher success, or as high and a smaller median distance
-        if cfg.keep_best and (cand_success, -cand_med) > (best["success"], -best["median"]):
-            best = {
-                "success": cand_success,
-                "median": cand_med,
-                "iteration": it,
-                "state": copy.deepcopy(cand.state_dict()),
-            }
-        d_roll = torch.cat(roll_d)
-        row = {
-            "iteration": it,
-            "seconds": round(seconds_before + time.monotonic() - t0, 3),
-            "samples": it * T * N,
-            "success": success,
-            "mean_distance": float(d_ev.mean()),
-            "median_distance": med,
-            "rollout_success": float((d_roll <= env.cfg.tau).float().mean()),
-            "rollout_median_distance": float(d_roll.median()),
-            "approx_kl": float(np.mean(kls)),
-            "clip_fraction": float(np.mean(clipfracs)),
-            "explained_variance": explained_variance(b_val, b_ret) if uses_critic else math.nan,
-            "value_loss": float(np.mean(vlosses)) if uses_critic else math.nan,
-            "policy_loss": float(np.mean(plosses)),
-            "learning_rate": opt.param_groups[0]["lr"],
-            "mean_std": float(actor.log_std.detach().exp().mean()),
-            "alpha": env.cfg.alpha,
-            "ema_success": ema_success,
-            "ema_median_distance": ema_med,
-        }
-        history.append(row)
+    while run.it < cfg.max_iterations and elapsed() < cfg.max_seconds:
+        _steer(run)
+        batch, next_obs = _collect(run, next_obs)
+        stats = _update(run, batch)
+        run.it += 1
+        _average(run)
+        row = _check(run, batch, stats, elapsed())
+        returned_success = row.pop("_returned_success")
+        run.history.append(row)
         if log_path is not None:
             with open(log_path, "a", newline="") as f:
                 csv.writer(f).writerow([row[k] for k in LOG_FIELDS])
         if bar is not None:
             bar.update(
-                it,
-                f"{row['seconds']:.0f}s success {success:.3f} "
-                f"median {1000 * med:.1f}mm kl {row['approx_kl']:.4f} "
+                run.it,
+                f"{row['seconds']:.0f}s success {row['success']:.3f} "
+                f"median {1000 * row['median_distance']:.1f}mm kl {row['approx_kl']:.4f} "
                 f"std {row['mean_std']:.4f}"
-                + ("" if ema is None else f" ema success {ema_success:.3f}"),
+                + ("" if run.ema is None else f" ema success {row['ema_success']:.3f}"),
             )
-        if it % cfg.checkpoint_every == 0:
-            save_checkpoint()
-        if cand_success >= cfg.stop_success:
+        if run.it % cfg.checkpoint_every == 0:
+            _save_checkpoint(run, ckpt_path, elapsed())
+        if returned_success >= cfg.stop_success:
             break
-    save_checkpoint()
-    seconds = seconds_before + time.monotonic() - t0
-    out, which = actor, "last iterate"
-    if cfg.keep_best and best["state"] is not None:
-        out = copy.deepcopy(actor)
-        out.load_state_dict(best["state"])
-        success, med = best["success"], best["median"]
-        which = (
-            f"best {'average' if ema is not None else 'iterate'} (iteration {best['iteration']})"
-        )
-    elif ema is not None:
-        out, success, med, which = ema, ema_success, ema_med, "weight average"
+    _save_checkpoint(run, ckpt_path, elapsed())
+    seconds = elapsed()
+    out, success, med, which = _returned(run)
     if bar is not None:
         bar.update(
-            it, f"done: {which}, success {success:.3f} median {1000 * med:.1f}mm", force=True
+            run.it, f"done: {which}, success {success:.3f} median {1000 * med:.1f}mm", force=True
         )
         bar.close()
-    return PPOResult(out, out.export_layers(), it, seconds, success, med, history)
+    return PPOResult(out, out.export_layers(), run.it, seconds, success, med, run.history)

@@ -273,8 +273,9 @@ def transfer_partition(
     and returns plain data."""
     import torch
 
+    from star.actor import held_out_tasks, one_shot_checks
     from star.pool import layers_to_torch
-    from star.ppo import held_out_tasks, one_shot_checks, train_ppo
+    from star.ppo import train_ppo
     from star.robots import load_robot
     from star.transfer import joint_shifts, turn_actor
 
@@ -536,30 +537,22 @@ def train_pool(
         raise PoolError(str(exc)) from None
 
 
-def _train_pool_locked(
+def _open_pool(
     spec: TrainSpec,
     budget: int,
     precision: str,
-    out: Path,
-    P: int | None,
+    pool_dir: Path,
+    P: int,
     rho: float,
-    workers: int,
-    start_P: int,
-    max_P: int,
-    bounds_files: list[str] | None,
+    robot: Any,
     command: str | None,
-    only: list[int] | None,
     transfer: TransferSpec | None,
-    retrain: list[int] | str | None = None,
+    search_rec: dict[str, Any] | None,
 ) -> WeightPool:
-    from star.robots import load_robot
+    """The pool in pool_dir, checked against this command (or a new one); a command that
+    continues it is recorded."""
     from star.task_space import fit_task_space
 
-    robot = load_robot(spec.robot)
-    search_rec = None
-    if P is None:
-        P, search_rec = run_search(spec, budget, precision, rho, out, start_P, max_P, bounds_files)
-    pool_dir = out
     if (pool_dir / "pool.json").is_file():
         pool = WeightPool.load(pool_dir, robot)
         pool.remove_strays()
@@ -615,6 +608,89 @@ def _train_pool_locked(
                 "success_rate measured in MuJoCo physics",
             },
         )
+    return pool
+
+
+class _Store:
+    """Stores each trained partition as it lands, with a progress line. A retrained
+    partition (in `redo`) replaces the stored one only if it scores higher."""
+
+    def __init__(self, pool: WeightPool, t0: float, n_todo: int, redo: set[int]) -> None:
+        self.pool, self.t0, self.n_todo, self.redo = pool, t0, n_todo, redo
+        self.stored: list[float] = []  # when each partition of this run was stored
+
+    def __call__(self, res: dict[str, Any]) -> None:
+        i = res.pop("partition")
+        if i in self.redo:
+            self.redo.discard(i)
+            old = {k: v for k, v in self.pool.info(i).items() if k not in ("file", "sha256")}
+            if res["success_rate"] <= old["success_rate"]:
+                self._keep_stored(i, old, res)
+                return
+            res["replaced"] = old
+        self.pool.write_partition(i, res.pop("layers"), **res)
+        self.stored.append(time.monotonic())
+        self._report(i, res)
+
+    def _keep_stored(self, i: int, old: dict[str, Any], res: dict[str, Any]) -> None:
+        res.pop("layers")
+        tries = [*old.get("retrained", []), res]
+        self.pool.meta["partitions"][str(i)]["retrained"] = tries
+        self.pool.save_meta()
+        self.stored.append(time.monotonic())
+        print(
+            f"star train: partition {i} retrained to {res['success_rate']:.3f}, not above "
+            f"the stored {old['success_rate']:.3f}: kept the stored one",
+            file=sys.stderr,
+        )
+
+    def _report(self, i: int, res: dict[str, Any]) -> None:
+        from star.progress import clock
+
+        stored = self.stored
+        left = self.n_todo - len(stored)
+        pace = f"; {clock(stored[-1] - self.t0)} so far"
+        if len(stored) >= 3:  # the pace since the first one (seeds take far longer)
+            rate = (stored[-1] - stored[0]) / (len(stored) - 1)
+            pace += f", about {clock(rate * left)} to go at the recent pace"
+        how = ""
+        if "start_from" in res:
+            how = (
+                f" (from partition {res['start_from']['partition']}: kinematic "
+                f"{res['kinematic_success_before']:.3f} -> {res['kinematic_success_after']:.3f}, "
+                f"{res['ppo_iterations']} PPO iterations)"
+            )
+        print(
+            f"star train: partition {i} stored ({len(self.pool.finished())}/{self.pool.P}), "
+            f"success {res['success_rate']:.3f}, {res['train_seconds']:.0f}s{how}"
+            + (pace if left > 0 else ""),
+            file=sys.stderr,
+        )
+
+
+def _train_pool_locked(
+    spec: TrainSpec,
+    budget: int,
+    precision: str,
+    out: Path,
+    P: int | None,
+    rho: float,
+    workers: int,
+    start_P: int,
+    max_P: int,
+    bounds_files: list[str] | None,
+    command: str | None,
+    only: list[int] | None,
+    transfer: TransferSpec | None,
+    retrain: list[int] | str | None = None,
+) -> WeightPool:
+    from star.robots import load_robot
+
+    robot = load_robot(spec.robot)
+    search_rec = None
+    if P is None:
+        P, search_rec = run_search(spec, budget, precision, rho, out, start_P, max_P, bounds_files)
+    pool = _open_pool(spec, budget, precision, out, P, rho, robot, command, transfer, search_rec)
     if search_rec is not None and 0 not in pool.finished():
         layers = _load_layers(out / "search" / f"P{P:05d}" / "partition_0000.npz")
         pool.write_partition(
@@ -631,53 +707,10 @@ def _train_pool_locked(
         raise ValueError(f"--only partitions must be in [0, {P}), got {only}")
     redo = _retrain_set(retrain, spec, robot, P) & set(pool.finished())
     wanted = sorted(set(wanted) | redo)
-    from star.progress import clock
-
     t0 = time.monotonic()
     todo = [i for i in wanted if i not in pool.finished() or i in redo]
     _announce(spec, len(todo), workers, transfer)
-    stored: list[float] = []  # when each partition of this run was stored
-
-    def store(res: dict[str, Any]) -> None:
-        i = res.pop("partition")
-        if i in redo:
-            redo.discard(i)
-            old = {k: v for k, v in pool.info(i).items() if k not in ("file", "sha256")}
-            if res["success_rate"] <= old["success_rate"]:
-                res.pop("layers")
-                old.setdefault("retrained", []).append(res)
-                pool.meta["partitions"][str(i)].update(retrained=old["retrained"])
-                pool.save_meta()
-                print(
-                    f"star train: partition {i} retrained to {res['success_rate']:.3f}, not "
-                    f"above the stored {old['success_rate']:.3f}: kept the stored one",
-                    file=sys.stderr,
-                )
-                stored.append(time.monotonic())
-                return
-            res["replaced"] = old
-        pool.write_partition(i, res.pop("layers"), **res)
-        stored.append(time.monotonic())
-        done = len(pool.finished())
-        spent = stored[-1] - t0
-        left = len(todo) - len(stored)
-        pace = f"; {clock(spent)} so far"
-        if len(stored) >= 3:  # the pace since the first one (seeds take far longer)
-            rate = (stored[-1] - stored[0]) / (len(stored) - 1)
-            pace += f", about {clock(rate * left)} to go at the recent pace"
-        how = ""
-        if "start_from" in res:
-            how = (
-                f" (from partition {res['start_from']['partition']}: kinematic "
-                f"{res['kinematic_success_before']:.3f} -> {res['kinematic_success_after']:.3f}, "
-                f"{res['ppo_iterations']} PPO iterations)"
-            )
-        print(
-            f"star train: partition {i} stored ({done}/{P}), success "
-            f"{res['success_rate']:.3f}, {res['train_seconds']:.0f}s{how}"
-            + (pace if left > 0 else ""),
-            file=sys.stderr,
-        )
+    store = _Store(pool, t0, len(todo), redo)
 
     run_root = out / "train"
 

@@ -1,6 +1,6 @@
 """Where partition 0 of a pool misses: kinematic one-shot success by target region.
 
-    python bench/where_it_fails.py models/pools/<pool> [--tasks 20000]
+    python experiments/scripts/where_it_fails.py models/pools/<pool> [--tasks 20000]
 
 Draws tasks as training and `star eval` do (targets uniform over the partition's joint
 samples, starts uniform in the limits; seed 7), runs the actor's mean once, and prints
@@ -15,9 +15,9 @@ import argparse
 import numpy as np
 import torch
 
+from star.actor import mean_action
 from star.envs import ReachConfig, TorchReachEnv
 from star.pool import WeightPool
-from star.ppo import mean_action
 from star.robots import load_robot
 from star.task_space import sample_targets
 

@@ -1,6 +1,6 @@
 """fp32-vs-int16 output error of random actors (until trained ones exist).
 
-    python bench/quantization_error.py
+    python experiments/scripts/quantization_error.py
 
 Random actors of the paper's shape (n + 7 -> 4 x [K] -> n, weights N(0, 1/in),
 biases N(0, 0.1)), quantised by star.quantize.quantize on 4096 calibration

@@ -1,8 +1,8 @@
 """How far a unit of each joint's normalised action moves the end effector, per pool.
 
-    python bench/joint_sensitivity.py [POOL ...]
+    python experiments/scripts/joint_sensitivity.py [POOL ...]
 
-For partition 0 of each pool: star.ppo.joint_sensitivity of its actor (the median over
+For partition 0 of each pool: star.actor.joint_sensitivity of its actor (the median over
 2,000 targets of the partition, starts uniform in the joint limits, seed 0) in metres per
 unit of normalised action (a joint's half range), and each joint's ratio to the most
 sensitive one. This is what PPOConfig.std_joint_ratio shapes the exploration std by
@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from star.actor import joint_sensitivity
 from star.envs import ReachConfig, TorchReachEnv
 from star.pool import WeightPool
-from star.ppo import joint_sensitivity
 from star.robots import load_robot
 from star.task_space import sample_targets
 

@@ -1,8 +1,8 @@
 """Late-phase PPO variants: one `star train` default run to a base iteration, then each
 variant continued from that run's checkpoint to the same final iteration.
 
-    python bench/ppo_late_phase.py --robot drv90l --P 512 --budget 8KiB --base 5000 --to 7000 \
-        --variant C '{}' --variant P2 '{"hard_task_power": 2}' --run runs/late
+    python experiments/scripts/ppo_late_phase.py --robot drv90l --P 512 --budget 8KiB \
+        --base 5000 --to 7000 --variant C '{}' --variant P2 '{"hard_task_power": 2}' --run runs/late
 
 Every variant starts from the same weights, optimiser state and random state, so their
 differences at --to are the changes' alone (a run with no change reproduces the default
@@ -25,8 +25,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from star.actor import one_shot_check
 from star.envs import TorchReachEnv
-from star.ppo import PPOResult, one_shot_check, train_ppo
+from star.ppo import PPOResult, train_ppo
 from star.robots import Robot, load_robot
 from star.search import default_ppo_config, default_reach_config
 from star.sizing import max_hidden_width, parse_budget

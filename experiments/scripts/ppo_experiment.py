@@ -1,6 +1,6 @@
 """One PPO run on partition 0 outside `star train`: the driver of docs/training.md's table.
 
-    python bench/ppo_experiment.py --robot panda --P 128 --K 48 --secs 300 --ep 1 \
+    python experiments/scripts/ppo_experiment.py --robot panda --P 128 --K 48 --secs 300 --ep 1 \
         --aa 3 --logstd -2 --batch 7680 --kl 0.03 --st 2 --run runs/L     # run L
 
 Writes RUN/log.csv (the per-iteration PPO log) and RUN/checkpoint.pt. Flags map to

@@ -2,7 +2,7 @@
 
 Not a test (SB3 is not a dependency of STAR): `pip install stable-baselines3`, then
 
-    python bench/train_sb3_smoke.py --steps 4096
+    python experiments/scripts/train_sb3_smoke.py --steps 4096
 
 It checks the Gymnasium environment with SB3's own env checker, trains SB3's
 PPO for --steps environment steps in full MuJoCo physics, and prints the mean
