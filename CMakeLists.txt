@@ -101,7 +101,8 @@ if(STAR_BUILD_PYTHON)
         message(FATAL_ERROR "models/MANIFEST names ${_d}, which holds no pool")
       endif()
       set(_globs ${_d}/pool.json ${_d}/search.json ${_d}/MODEL.md
-                 ${_d}/partition_[0-9][0-9][0-9][0-9].npz)
+                 ${_d}/partition_[0-9][0-9][0-9][0-9].npz
+                 ${_d}/partition_[0-9][0-9][0-9][0-9].b.npz)
     else()
       set(_globs ${_line})
     endif()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from star.arm_family import _pointing_angle, joint1_window, wrap_sectors
+from star.arm_family import SIDE_REACH_RAD, _pointing_angle, joint1_window, wrap_sectors
 from star.robots import load_robot
 from star.task_space import azimuth, partition_of
 
@@ -26,26 +26,26 @@ def test_pointing_angle_turns_the_arm_to_the_azimuth(name):
     assert np.allclose(np.remainder(got - q[:, 0] + math.pi, 2 * math.pi) - math.pi, 0, atol=1e-9)
 
 
-def test_drv90l_wrap_sectors_at_the_design_point():
+def test_drv90l_side_sectors_at_the_design_point():
     robot = load_robot("drv90l")
     lo, hi = (float(v[0]) for v in robot.joint_limits)
     w = wrap_sectors(robot, 512)
     ks = sorted(w)
-    # the 20 degrees straight behind the base (joint 1 reaches +-170), contiguous
-    assert ks == list(range(ks[0], ks[0] + len(ks))) and 28 <= len(ks) <= 30
-    fams = [w[k].family for k in ks]
-    assert fams[0] == fams[-1] == "side" and "back" in fams
+    # the sectors up to 5 degrees past each joint-1 limit (+-170), 0.7 degrees wide
+    assert len(ks) == 14
     for k in ks:
-        assert lo <= w[k].lo < w[k].hi <= hi
-        assert w[k].beyond_rad > 0
-        if w[k].family == "side":  # at a limit, the sector's own side
-            assert w[k].lo == lo or w[k].hi == hi
-        else:  # joint 1 turned the other way round: near 0 for a sector behind
-            assert w[k].lo < 0.6 and w[k].hi > -0.6
-    # the sector straight behind (-x, azimuth 3 pi / 2) leans back
+        assert w[k].family == "side" and 0 < w[k].beyond_rad <= SIDE_REACH_RAD
+        assert w[k].lo == lo or w[k].hi == hi  # at a limit
+        assert w[k].hi - w[k].lo == pytest.approx(math.radians(20))
+    near_lo = [k for k in ks if w[k].lo == lo]
+    near_hi = [k for k in ks if w[k].hi == hi]
+    assert len(near_lo) == len(near_hi) == 7
+    assert near_lo == list(range(near_lo[0], near_lo[0] + 7))
+    # straight behind (-x, azimuth 3 pi / 2) lies 10 degrees past both limits: the side
+    # family does not cover it, so no window; nor has a sector in front
     behind = partition_of(np.array([-0.5, 0.0, 0.5]), 512)
-    assert w[behind].family == "back"
-    # a sector in front has no window
+    assert near_lo[-1] < behind < near_hi[0]
+    assert joint1_window(robot, 512, behind) is None
     assert joint1_window(robot, 512, 0) is None
 
 
@@ -84,12 +84,12 @@ def test_transfer_run_trains_family_sectors_in_their_window(tmp_path):
 
     robot = load_robot("panda")
     fam = wrap_sectors(robot, 128)
-    k = next(i for i in sorted(fam) if fam[i].family == "back")
+    k = min(fam)
     transfer = TransferSpec(seeds=[0], fine_tune_seconds=0.5, family_fk_steps=30)
     out = tmp_path / "pool"
     train_pool(_tiny_spec(), 1024, "fp32", out, P=128, rho=0.5, only=[0, k], transfer=transfer)
     e = json.loads((out / "pool.json").read_text())["partitions"][str(k)]
-    assert e["joint1_window"]["family"] == "back"
+    assert e["joint1_window"]["family"] == "side"
     assert e["joint1_window"]["lo_rad"] == pytest.approx(fam[k].lo)
     assert e["trainer"] == "fk+ppo" and "start_from" not in e  # from scratch, not turned
     # without arm families the same sector is turned like any other (from seed k + 1)

@@ -10,7 +10,9 @@ SOURCE_MODELS = Path(__file__).resolve().parents[1] / "models"
 #: The installed star/models must stay well under 16 MB (measured 14.6 MB with the
 #: 1 MiB memory-rich networks and the P = 16 Panda pool; the complete pools are 11 MB).
 MAX_INSTALLED_BYTES = 15_000_000
-POOL_FILES = ("pool.json", "search.json", "MODEL.md", "partition_[0-9][0-9][0-9][0-9].npz")
+# a rewritten partition switches between its two names (star.pool.partition_file)
+PARTITIONS = ("partition_[0-9][0-9][0-9][0-9].npz", "partition_[0-9][0-9][0-9][0-9].b.npz")
+POOL_FILES = ("pool.json", "search.json", "MODEL.md", *PARTITIONS)
 
 
 def manifest_files(models: Path) -> set[str]:
@@ -53,6 +55,22 @@ def test_manifest_names_release_artefacts_only():
     for f in ("panda.xml", "drv90l.xml", "baselines/panda-memrich-ppo.npz"):
         assert f in files
     assert sum((SOURCE_MODELS / f).stat().st_size for f in files) < MAX_INSTALLED_BYTES
+
+
+def test_manifest_ships_every_file_its_pools_name():
+    import json
+
+    needs_source()
+    ship = manifest_files(SOURCE_MODELS)
+    pools = [f for f in ship if f.startswith("pools/") and f.endswith("/pool.json")]
+    assert pools
+    for f in pools:
+        meta = json.loads((SOURCE_MODELS / f).read_text())
+        folder = f.rsplit("/", 1)[0]
+        named = {f"{folder}/{e['file']}" for e in meta["partitions"].values()}
+        assert named <= ship, f"{folder}: {sorted(named - ship)[:3]} would not be installed"
+        stray = {s for s in ship if s.startswith(folder + "/partition_")} - named
+        assert not stray, f"{folder}: ships {sorted(stray)[:3]}, which pool.json does not name"
 
 
 def test_installed_models_hold_the_manifest_and_nothing_else():

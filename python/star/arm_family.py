@@ -13,10 +13,15 @@ them, in one of two families (measured on the DRV90L, projected gradient IK on
   leaning back over the top. It covers about 92% of every such sector.
 
 An actor trained over the whole joint-1 range mixes the two and misses the
-targets where they meet (0.85-0.90 kinematic at 8 KiB). Holding joint 1 to one
-family's window while training makes the map continuous: 0.964 against 0.849 on
-DRV90L sector 373 of 512, FK trainer, 10,000 steps. The window is a training
-constraint only; the deployed actor is clipped to the robot's limits as always.
+targets where they meet (0.85-0.90 kinematic at 8 KiB). Where the side family
+covers the sector, holding joint 1 to its window while training makes the map
+continuous: 0.964 against 0.849 on DRV90L sector 373 of 512 (FK trainer, 10,000
+steps), 0.95-0.98 against 0.83-0.89 in physics over the pool's side sectors. So
+only the side family gets a window: the back family alone trained to 0.84-0.88 in
+physics where the mixed actors it would replace had 0.89-0.90 (sectors 376-384 of
+512). The sectors straight behind need both families, near targets by the side and
+far ones by the back, which one actor per sector cannot give. The window is a
+training constraint only; the deployed actor is clipped to the robot's limits.
 """
 
 from __future__ import annotations
@@ -35,17 +40,15 @@ TWO_PI = 2.0 * math.pi
 # How far beyond the joint-1 limit (rad) the side family still covers a sector: 4.7
 # degrees covered 99.8% of DRV90L sector 376 of 512, 7.5 degrees 74% (sector 380).
 SIDE_REACH_RAD = math.radians(5.0)
-# Window widths (rad): the side family sits at the limit and reaches no further in
-# than this; the back family's joint 1 stays this close to the opposite direction.
+# Window width (rad): the side family sits at the limit and reaches no further in.
 SIDE_WINDOW_RAD = math.radians(20.0)
-BACK_HALF_WINDOW_RAD = math.radians(25.0)
 
 
 @dataclass(frozen=True)
 class Joint1Window:
     """Joint-1 interval (rad) one arm family uses for a sector behind the base."""
 
-    family: str  # "side" or "back"
+    family: str  # "side": joint 1 at its nearer limit, the wrist reaching sideways
     lo: float
     hi: float
     beyond_rad: float  # how far past the nearer limit the sector's deepest azimuth lies
@@ -91,11 +94,9 @@ def _nearest_in_range(q: np.ndarray, lo: float, hi: float) -> np.ndarray:
 def joint1_window(
     robot: Robot, P: int, i: int, side_reach_rad: float = SIDE_REACH_RAD
 ) -> Joint1Window | None:
-    """The family window for sector i of P, or None where joint 1 can point at all of it.
-
-    side_reach_rad: the deepest a sector may lie beyond the limit for the side
-    family; deeper ones get the back family (0: always back).
-    """
+    """The side family's window for sector i of P, or None: where joint 1 can point
+    at the whole sector, or where the sector lies more than side_reach_rad beyond the
+    limit (the side family does not cover it; see the module docstring)."""
     from star.task_space import _joint1_is_base_yaw, sector_bounds
 
     if _joint1_is_base_yaw(robot) == 0.0:
@@ -105,36 +106,23 @@ def joint1_window(
         return None
     a, b = sector_bounds(i, P)
     q = _pointing_angle(robot, np.linspace(a, b, 33))
-    beyond = _beyond(q, lo, hi)
-    deepest = float(beyond.max())
-    if deepest <= 0.0:
+    deepest = float(_beyond(q, lo, hi).max())
+    if deepest <= 0.0 or deepest > side_reach_rad:
         return None
     mid = float(q[len(q) // 2])
     nearer_hi = _beyond(np.array([mid]), hi, hi)[0] <= _beyond(np.array([mid]), lo, lo)[0]
+    w_lo, w_hi = (hi - SIDE_WINDOW_RAD, hi) if nearer_hi else (lo, lo + SIDE_WINDOW_RAD)
+    w = Joint1Window("side", max(lo, w_lo), min(hi, w_hi), deepest)
     # A window must hold the whole sector's family; a wide sector that joint 1 can
     # partly point at mixes families anyway and trains over the whole range.
-    if deepest <= side_reach_rad:
-        w_lo, w_hi = (hi - SIDE_WINDOW_RAD, hi) if nearer_hi else (lo, lo + SIDE_WINDOW_RAD)
-        w = Joint1Window("side", max(lo, w_lo), min(hi, w_hi), deepest)
-        pointed = _nearest_in_range(q, lo, hi)
-        return w if np.all((pointed >= w.lo) & (pointed <= w.hi)) else None
-    if float(beyond.min()) <= 0.0:
-        return None
-    back = math.remainder(mid + math.pi, TWO_PI)
-    w = Joint1Window(
-        "back",
-        max(lo, back - BACK_HALF_WINDOW_RAD),
-        min(hi, back + BACK_HALF_WINDOW_RAD),
-        deepest,
-    )
-    turned = np.remainder(q + math.pi - w.lo, TWO_PI) + w.lo
-    return w if np.all(turned <= w.hi) else None
+    pointed = _nearest_in_range(q, lo, hi)
+    return w if np.all((pointed >= w.lo) & (pointed <= w.hi)) else None
 
 
 def wrap_sectors(
     robot: Robot, P: int, side_reach_rad: float = SIDE_REACH_RAD
 ) -> dict[int, Joint1Window]:
-    """Every sector of P that needs a family window, with its window."""
+    """Every sector of P that trains in a family window, with its window."""
     out = {}
     for i in range(P):
         w = joint1_window(robot, P, i, side_reach_rad)

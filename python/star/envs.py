@@ -25,10 +25,12 @@ Two implementations share `observation` and `reward`:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+
+from star.config_flags import cli
 
 try:
     import gymnasium as gym
@@ -46,9 +48,11 @@ class ReachConfig:
     """Task definition shared by both environments (metres, 1/metres)."""
 
     tau: float = 0.005  # success threshold, m
-    c: float = 1.0  # reward on success
-    alpha: float = 10.0  # reward decay, 1/m: exp(-alpha d) when d > tau
-    episode_steps: int = 15  # inferences per task at most
+    c: float = field(default=1.0, metadata=cli("reward on success c", "--reward-c"))
+    alpha: float = field(  # reward decay, 1/m: exp(-alpha d) when d > tau
+        default=10.0, metadata=cli("reward decay 1/m (Eq. 4)")
+    )
+    episode_steps: int = field(default=15, metadata=cli("inferences per task at most"))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

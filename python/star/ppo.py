@@ -69,6 +69,7 @@ from star.actor import (
     one_shot_checks,
     rollout_checks,
 )
+from star.config_flags import cli
 from star.envs import TorchReachEnv
 from star.progress import ProgressBar
 
@@ -77,9 +78,15 @@ from star.progress import ProgressBar
 class PPOConfig:
     """PPO hyper-parameters. Table I of the paper gives the first nine."""
 
-    learning_rate: float = 3e-4
-    batch_size: int = 30_720  # transitions per iteration = num_envs * num_steps
-    num_steps: int = 15  # rollout length per environment per iteration
+    learning_rate: float = field(
+        default=3e-4, metadata=cli("Adam learning rate (the start, where it adapts)", "--lr")
+    )
+    batch_size: int = field(  # transitions per iteration = num_envs * num_steps
+        default=30_720, metadata=cli("transitions per PPO iteration")
+    )
+    num_steps: int = field(  # rollout length per environment per iteration
+        default=15, metadata=cli("rollout steps per environment per iteration")
+    )
     gamma: float = 0.8
     gae_lambda: float = 0.9
     clip_coef: float = 0.1
@@ -91,16 +98,28 @@ class PPOConfig:
     num_minibatches: int = 4
     norm_adv: bool = True
     lr_schedule: str = "adaptive"  # "constant" | "adaptive" (KL-driven, as rsl_rl)
-    desired_kl: float = 0.01
+    desired_kl: float = field(
+        default=0.01, metadata=cli("KL the adaptive lr aims at", "--target-kl")
+    )
     lr_min: float = 1e-6
     lr_max: float = 1e-2
-    init_log_std: float = -1.0  # in normalised action units (fraction of half range)
+    init_log_std: float = field(  # in normalised action units (fraction of half range)
+        default=-1.0, metadata=cli("initial log-std of the exploration, normalised units")
+    )
     critic_width: int = 64
     # If > 0, before each rollout set the reward's alpha (1/m) to
     # alpha_adapt / (median one-shot distance of the last held-out check), within
     # [alpha_min, alpha_max], so exp(-alpha d) keeps its slope at the current error scale.
-    alpha_adapt: float = 0.0
-    alpha_stat: str = "median"  # "median" or "mean" one-shot distance sets the adaptive alpha
+    alpha_adapt: float = field(
+        default=0.0, metadata=cli("alpha = this / current median distance (0 = fixed alpha)")
+    )
+    alpha_stat: str = field(  # "median" or "mean" one-shot distance sets the adaptive alpha
+        default="median",
+        metadata=cli(
+            "which one-shot distance statistic --alpha-adapt divides by",
+            choices=("median", "mean"),
+        ),
+    )
     alpha_min: float = 5.0
     # If > 0, the log-std is not learned but steered: after each iteration every joint's
     # log-std moves by 0.5 * log(std_feedback * median one-shot distance of the policy mean
@@ -115,20 +134,38 @@ class PPOConfig:
     # sensitive joint's; each joint's log-std moves at most 0.1 per iteration. Equal noise in
     # every joint wastes the KL budget: a joint that barely moves the end effector (the
     # flange roll) gets gradients of pure noise, and its random walk counts in the KL.
-    std_joint_ratio: float = 0.0
+    std_joint_ratio: float = field(
+        default=0.0,
+        metadata=cli(
+            "widest joint std / narrowest, set by each joint's effect on the end effector "
+            "(0 = the same std for every joint)"
+        ),
+    )
     # Weight of a penalty on the policy mean outside the joint limits, in normalised
     # units: bound_coef * mean(sum_j max(|u_j| - 1, 0)^2). A mean beyond a limit is
     # clipped, and so are nearly all of its samples: they earn the same reward, so the
     # policy gradient has nothing to pull it back with.
-    bound_coef: float = 0.0
+    bound_coef: float = field(
+        default=0.0,
+        metadata=cli("weight of the penalty on a policy mean outside the joint limits (0 = none)"),
+    )
     # If > 0 (actor_inputs "target" only), this share of the training targets is drawn
     # with probability proportional to the policy mean's one-shot distance on them
     # (recomputed over the whole target bank every 25 iterations), the rest uniformly:
     # more practice where the actor still misses. Held-out checks stay uniform.
-    hard_task_share: float = 0.0
+    hard_task_share: float = field(
+        default=0.0,
+        metadata=cli(
+            "share of training targets drawn in proportion to the actor's current error "
+            "on them (0 = all uniform; needs --actor-inputs target)"
+        ),
+    )
     # Those draws weight a target by (its one-shot distance) ** hard_task_power: above 1
     # the practice shifts from the many near-misses to the few tasks still failed.
-    hard_task_power: float = 1.0
+    hard_task_power: float = field(
+        default=1.0,
+        metadata=cli("those draws weight a target by its error to this power (1 = in proportion)"),
+    )
     # Task groups (one-shot tasks only; the env must be built with group=group_size): each
     # task is tried with group_size independent actions per rollout step, and an action's
     # advantage is its reward relative to its own group, (r - group mean) / group std, in
@@ -136,7 +173,12 @@ class PPOConfig:
     # used nor trained; explained_variance logs NaN). Every task then pulls with the
     # same strength whatever its reward scale: a target still missed by centimetres
     # (exp(-alpha d) ~ 0 for all its actions) is not drowned by the near-misses.
-    group_size: int = 1
+    group_size: int = field(
+        default=1,
+        metadata=cli(
+            "actions tried per one-shot task, advantages relative to the group (1 = critic)"
+        ),
+    )
     # Antithetic exploration (needs an even group_size): the second half of the batch
     # repeats the first half's tasks with the opposite noise (mean - std * eps), so
     # the two rewards of a pair differ by the action alone (no baseline error).
@@ -144,7 +186,13 @@ class PPOConfig:
     # "all": the actor reads the whole Eq. (2) state. "target": its first-layer weights on
     # q_cur, p_cur and d are held at zero, so by construction it maps p_tar alone to the
     # absolute joint target (the deployed layer 0 keeps its (K, n + 7) shape, with zeros).
-    actor_inputs: str = "all"
+    actor_inputs: str = field(
+        default="all",
+        metadata=cli(
+            "'target': the actor's weights on q_cur, p_cur, d are held at zero",
+            choices=("all", "target"),
+        ),
+    )
     # Start the actor and critic independent of q_cur, p_cur and d (first-layer weights on
     # those inputs zero); the absolute mapping needs only p_tar. Still trained.
     zero_init_nuisance: bool = True
@@ -157,11 +205,17 @@ class PPOConfig:
     # is a noisy sample. If ema_decay > 0, an exponential moving average of the actor's
     # weights (this decay per iteration, less in the first iterations: at iteration t
     # min(ema_decay, t / (t + 9))) is kept and checked on the held-out targets too.
-    ema_decay: float = 0.0
+    ema_decay: float = field(
+        default=0.0,
+        metadata=cli("per-iteration decay of the actor's weight average (0 = no average)"),
+    )
     # Return (and stop on) the actor with the best held-out success seen at any iteration
     # (the averaged one when ema_decay > 0) rather than the last one: early stopping on
     # a validation set; the pool's success rates are measured afterwards on other targets.
-    keep_best: bool = False
+    keep_best: bool = field(
+        default=False,
+        metadata=cli("return the actor with the best held-out check, not the last one"),
+    )
     # A warm-started actor meets a fresh critic, whose advantages are noise until it has
     # learnt the values: for this many first iterations only the critic is trained (the
     # actor and the adaptive learning rate stay as they are).

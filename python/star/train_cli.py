@@ -20,6 +20,9 @@ MAX_PARTITIONS = 1 << 16
 
 def add_train_parser(sub: argparse._SubParsersAction) -> None:
     from star.cli import HelpFormatter
+    from star.config_flags import add_config_flags
+    from star.envs import ReachConfig
+    from star.ppo import PPOConfig
 
     p = sub.add_parser(
         "train",
@@ -149,76 +152,8 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         "(default: rho + 0.01, capped at 1)",
     )
     r = p.add_argument_group("reach task and PPO (defaults: Table I + docs/training.md)")
-    r.add_argument("--alpha", type=float, default=None, help="reward decay 1/m (Eq. 4)")
-    r.add_argument(
-        "--alpha-adapt",
-        type=float,
-        default=None,
-        help="alpha = this / current median distance (0 = fixed alpha)",
-    )
-    r.add_argument(
-        "--alpha-stat",
-        choices=["median", "mean"],
-        default=None,
-        help="which one-shot distance statistic --alpha-adapt divides by",
-    )
-    r.add_argument(
-        "--actor-inputs",
-        choices=["all", "target"],
-        default=None,
-        help="'target': the actor's weights on q_cur, p_cur, d are held at zero",
-    )
-    r.add_argument(
-        "--group-size",
-        type=int,
-        default=None,
-        help="actions tried per one-shot task, advantages relative to the group (1 = critic)",
-    )
-    r.add_argument(
-        "--ema-decay",
-        type=float,
-        default=None,
-        help="per-iteration decay of the actor's weight average (0 = no average)",
-    )
-    r.add_argument(
-        "--keep-best",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="return the actor with the best held-out check, not the last one",
-    )
-    r.add_argument(
-        "--std-joint-ratio",
-        type=float,
-        default=None,
-        help="widest joint std / narrowest, set by each joint's effect on the end effector "
-        "(0 = the same std for every joint)",
-    )
-    r.add_argument(
-        "--hard-task-share",
-        type=float,
-        default=None,
-        help="share of training targets drawn in proportion to the actor's current error "
-        "on them (0 = all uniform; needs --actor-inputs target)",
-    )
-    r.add_argument(
-        "--hard-task-power",
-        type=float,
-        default=None,
-        help="those draws weight a target by its error to this power (1 = in proportion)",
-    )
-    r.add_argument(
-        "--bound-coef",
-        type=float,
-        default=None,
-        help="weight of the penalty on a policy mean outside the joint limits (0 = none)",
-    )
-    r.add_argument("--reward-c", type=float, default=None, help="reward on success c")
-    r.add_argument("--episode-steps", type=int, default=None, help="inferences per task")
-    r.add_argument("--batch-size", type=int, default=None)
-    r.add_argument("--num-steps", type=int, default=None)
-    r.add_argument("--lr", type=float, default=None)
-    r.add_argument("--target-kl", type=float, default=None, help="KL the adaptive lr aims at")
-    r.add_argument("--init-log-std", type=float, default=None)
+    add_config_flags(r, ReachConfig)
+    add_config_flags(r, PPOConfig)
     p.set_defaults(func=cmd_train)
 
 
@@ -260,6 +195,7 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
+    from star.config_flags import apply_config_flags
     from star.envs import ReachConfig
     from star.fk_trainer import FKConfig
     from star.ppo import PPOConfig
@@ -275,32 +211,8 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
         )
     reach: ReachConfig = default_reach_config(args.tau)
     ppo: PPOConfig = default_ppo_config()
-    for attr, val in (
-        ("alpha", args.alpha),
-        ("c", args.reward_c),
-        ("episode_steps", args.episode_steps),
-    ):
-        if val is not None:
-            setattr(reach, attr, val)
-    for attr, val in (
-        ("batch_size", args.batch_size),
-        ("num_steps", args.num_steps),
-        ("learning_rate", args.lr),
-        ("desired_kl", args.target_kl),
-        ("init_log_std", args.init_log_std),
-        ("alpha_adapt", args.alpha_adapt),
-        ("alpha_stat", args.alpha_stat),
-        ("actor_inputs", args.actor_inputs),
-        ("group_size", args.group_size),
-        ("ema_decay", args.ema_decay),
-        ("keep_best", args.keep_best),
-        ("std_joint_ratio", args.std_joint_ratio),
-        ("hard_task_share", args.hard_task_share),
-        ("hard_task_power", args.hard_task_power),
-        ("bound_coef", args.bound_coef),
-    ):
-        if val is not None:
-            setattr(ppo, attr, val)
+    apply_config_flags(args, reach)
+    apply_config_flags(args, ppo)
     stop = args.stop_success if args.stop_success is not None else min(1.0, args.rho + 0.01)
     ppo.max_seconds = args.max_seconds
     ppo.max_iterations = args.max_iterations
