@@ -117,5 +117,10 @@ def test_retrain_keeps_the_stored_actor_unless_the_new_one_scores_higher(tmp_pat
     assert after["file"] == before["file"] and (out / after["file"]).read_bytes() == data
     assert len(after["retrained"]) == 1
     assert after["retrained"][0]["success_rate"] <= before["success_rate"]
+    # a retrained seed trains in a fresh run folder (the stored one's holds finished
+    # checkpoints a resume would pick up)
+    train_pool(spec, 1024, "fp32", out, P=4, rho=0.5, transfer=transfer, retrain=[0])
+    assert (out / "train" / "partition_0000" / "retrain" / "fk" / "log.csv").is_file()
+    assert len(json.loads((out / "pool.json").read_text())["partitions"]["0"]["retrained"]) == 1
     with pytest.raises(ValueError, match="--retrain"):
         train_pool(spec, 1024, "fp32", out, P=4, rho=0.5, transfer=transfer, retrain=[7])

@@ -138,6 +138,38 @@ def test_same_seed_same_weights_and_resume(tmp_path):
         assert np.isfinite(float(rows[-1][key]))
 
 
+def test_a_warm_start_never_continues_another_starts_checkpoint(tmp_path):
+    """A folder holding a stopped run from another warm start (a partition trained
+    another way before) is set aside, not continued: the run equals a fresh one."""
+    cfg = PPOConfig(max_iterations=2, **TINY)
+    torch.set_num_threads(1)
+
+    def nudge(by):
+        def init(actor):
+            with torch.no_grad():
+                actor.net[-1].bias.add_(by)
+
+        return init
+
+    train_ppo(_env(cfg), 8, cfg, seed=3, run_dir=tmp_path / "d", init_actor=nudge(0.1),
+              progress=False)  # fmt: skip
+    again = train_ppo(_env(cfg), 8, cfg, seed=3, run_dir=tmp_path / "d", init_actor=nudge(0.2),
+                      progress=False)  # fmt: skip
+    fresh = train_ppo(_env(cfg), 8, cfg, seed=3, run_dir=tmp_path / "f", init_actor=nudge(0.2),
+                      progress=False)  # fmt: skip
+    assert (tmp_path / "d" / "checkpoint.superseded.pt").is_file()
+    assert (tmp_path / "d" / "log.superseded.csv").is_file()
+    assert again.iterations == fresh.iterations == 2
+    for (Wa, ba), (Wf, bf) in zip(again.layers, fresh.layers, strict=True):
+        np.testing.assert_array_equal(Wa, Wf)
+        np.testing.assert_array_equal(ba, bf)
+    # the same warm start continues its own checkpoint
+    cfg3 = PPOConfig(max_iterations=3, **TINY)
+    more = train_ppo(_env(cfg3), 8, cfg3, seed=3, run_dir=tmp_path / "f", init_actor=nudge(0.2),
+                     progress=False)  # fmt: skip
+    assert more.iterations == 3 and not (tmp_path / "f" / "checkpoint.superseded.pt").exists()
+
+
 def test_weight_average_and_best_actor_resume_exactly(tmp_path):
     torch.set_num_threads(1)
     # a learning rate far too high, so the held-out success jumps up and down

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import hashlib
 import math
 import os
 import time
@@ -413,6 +414,9 @@ class _Run:
     seconds_before: float = 0.0  # training time of earlier, resumed segments
     history: list[dict[str, float]] = field(default_factory=list)
     sens: torch.Tensor | None = None  # joint_sensitivity, for std_joint_ratio
+    # the warm start it was given (sha256 of its state; "" without one): a checkpoint
+    # continues this run only if it started from the same actor
+    start_sha256: str = ""
 
     def checks(self, actors: Sequence[nn.Module]) -> list[torch.Tensor]:
         """Held-out final distances (m) of each actor's policy mean."""
@@ -487,10 +491,12 @@ def _new_run(
     opt = torch.optim.Adam(groups, lr=cfg.learning_rate, eps=1e-5, foreach=True)
     ev_start, ev_tar = held_out_tasks(env, cfg.eval_targets, seed)
     best: dict[str, Any] = {"success": -1.0, "median": math.inf, "state": None}
+    start = hashlib.sha256(b"".join(t.numpy().tobytes() for t in actor.state_dict().values()))
     run = _Run(
         env, cfg, K, seed, actor, critic, ema, opt, params, uses_critic, relative,
         ev_start, ev_tar, best,
     )  # fmt: skip
+    run.start_sha256 = start.hexdigest() if init_actor is not None else ""
     if init_actor is not None and cfg.keep_best:
         # a warm start competes too, so fine-tuning never returns a worse actor than it got
         d0 = run.checks([actor])[0]
@@ -512,6 +518,9 @@ def _start(run: _Run, ckpt_path: Path | None, log_path: Path | None) -> torch.Te
                 csv.writer(f).writerow(LOG_FIELDS)
         return env.reset()
     ck = load_checkpoint(ckpt_path)
+    if not _continues(ck, run):
+        _set_aside(ckpt_path, log_path)
+        return _start(run, ckpt_path, log_path)
     try:
         run.actor.load_state_dict(ck["actor"])
         run.critic.load_state_dict(ck["critic"])
@@ -540,6 +549,40 @@ def _start(run: _Run, ckpt_path: Path | None, log_path: Path | None) -> torch.Te
     return env.obs()
 
 
+# PPOConfig fields a continued run may change: how long it runs and how often it saves.
+_CONTINUE_MAY_CHANGE = ("max_iterations", "max_seconds", "stop_success", "checkpoint_every")
+
+
+def _continues(ck: dict[str, Any], run: _Run) -> bool:
+    """Whether checkpoint ck is this run's, stopped. A run given no warm start continues
+    any checkpoint of its shape; a warm-started one only its own: the same starting actor
+    (checkpoints from before that was recorded: the same config but for the run length)."""
+    if not run.start_sha256:
+        return True
+    if "start_sha256" in ck:
+        return ck["start_sha256"] == run.start_sha256
+    mine, theirs = run.cfg.to_dict(), dict(ck.get("config") or {})
+    for k in _CONTINUE_MAY_CHANGE:
+        mine.pop(k, None)
+        theirs.pop(k, None)
+    return not theirs or theirs == mine
+
+
+def _set_aside(ckpt_path: Path, log_path: Path | None) -> None:
+    """Another run's checkpoint (say, a fine-tune the folder held before this partition
+    was trained another way): renamed, not deleted, and this run starts afresh."""
+    import sys
+
+    for path in (ckpt_path, log_path):
+        if path is not None and path.is_file():
+            os.replace(path, path.with_name(path.stem + ".superseded" + path.suffix))
+    print(
+        f"star: {ckpt_path} is another run's (another start or settings): kept as "
+        f"{ckpt_path.stem}.superseded{ckpt_path.suffix}, this run starts afresh",
+        file=sys.stderr,
+    )
+
+
 def _save_checkpoint(run: _Run, ckpt_path: Path | None, seconds: float) -> None:
     if ckpt_path is None:
         return
@@ -565,6 +608,7 @@ def _save_checkpoint(run: _Run, ckpt_path: Path | None, seconds: float) -> None:
             "config": run.cfg.to_dict(),
             "K": run.K,
             "seed": run.seed,
+            "start_sha256": run.start_sha256,
         },
         tmp,
     )

@@ -706,6 +706,7 @@ def _train_pool_locked(
     if any(not 0 <= i < P for i in wanted):
         raise ValueError(f"--only partitions must be in [0, {P}), got {only}")
     redo = _retrain_set(retrain, spec, robot, P) & set(pool.finished())
+    redo_all = set(redo)  # redo empties as the retrained partitions land
     wanted = sorted(set(wanted) | redo)
     t0 = time.monotonic()
     todo = [i for i in wanted if i not in pool.finished() or i in redo]
@@ -714,11 +715,16 @@ def _train_pool_locked(
 
     run_root = out / "train"
 
+    def run_dir(i: int) -> str:
+        # a retrain starts afresh (the stored partition's run folder holds its finished
+        # checkpoints) and resumes in its own folder if it is stopped
+        return str(run_root / f"partition_{i:04d}" / ("retrain" if i in redo_all else ""))
+
     def train_job(i: int) -> tuple[Any, tuple]:
         seed_spec = spec
         if transfer is not None and transfer.seed_trainer:
             seed_spec = replace(spec, trainer=transfer.seed_trainer)
-        return train_partition, (seed_spec, P, i, str(run_root / f"partition_{i:04d}"))
+        return train_partition, (seed_spec, P, i, run_dir(i))
 
     jobs: dict[int, tuple[list[int], Any]]
     if transfer is None or P == 1:
@@ -736,8 +742,8 @@ def _train_pool_locked(
 
         def transfer_job(i: int) -> tuple[Any, tuple]:
             sources = {j: pool.actor(j) for j in starts[i]}
-            run = str(run_root / f"partition_{i:04d}")
-            return transfer_partition, (spec, P, i, sources, rho, transfer.fine_tune_seconds, run)
+            args = (spec, P, i, sources, rho, transfer.fine_tune_seconds, run_dir(i))
+            return transfer_partition, args
 
         family = _family_sectors(spec, robot, P, transfer)
 
@@ -748,7 +754,7 @@ def _train_pool_locked(
                 fk=replace(spec.fk, max_steps=transfer.family_fk_steps),
                 ppo=replace(spec.ppo, max_seconds=transfer.fine_tune_seconds, stop_success=rho),
             )
-            return train_partition, (fam, P, i, str(run_root / f"partition_{i:04d}"))
+            return train_partition, (fam, P, i, run_dir(i))
 
         def job(i: int) -> Any:
             if i in family:
