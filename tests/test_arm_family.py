@@ -71,7 +71,7 @@ def test_env_holds_joint_1_to_the_window_and_rejects_bad_ones():
 
 
 def _tiny_spec(**kw):
-    from tests.test_transfer import _tiny_spec as spec
+    from test_transfer import _tiny_spec as spec
 
     s = spec()
     for k, v in kw.items():

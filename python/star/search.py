@@ -611,6 +611,12 @@ def _open_pool(
     return pool
 
 
+def _summary(rec: dict[str, Any]) -> dict[str, Any]:
+    """A partition's record as kept beside the one that replaced it (or that it beat):
+    without its file and the per-start candidate list, which would double pool.json."""
+    return {k: v for k, v in rec.items() if k not in ("file", "sha256", "candidates")}
+
+
 class _Store:
     """Stores each trained partition as it lands, with a progress line. A retrained
     partition (in `redo`) replaces the stored one only if it scores higher."""
@@ -623,7 +629,7 @@ class _Store:
         i = res.pop("partition")
         if i in self.redo:
             self.redo.discard(i)
-            old = {k: v for k, v in self.pool.info(i).items() if k not in ("file", "sha256")}
+            old = _summary(self.pool.info(i))
             if res["success_rate"] <= old["success_rate"]:
                 self._keep_stored(i, old, res)
                 return
@@ -634,7 +640,7 @@ class _Store:
 
     def _keep_stored(self, i: int, old: dict[str, Any], res: dict[str, Any]) -> None:
         res.pop("layers")
-        tries = [*old.get("retrained", []), res]
+        tries = [*old.get("retrained", []), _summary(res)]
         self.pool.meta["partitions"][str(i)]["retrained"] = tries
         self.pool.save_meta()
         self.stored.append(time.monotonic())
