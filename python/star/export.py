@@ -101,18 +101,11 @@ def _banner_lines(source: str | None, nets: Sequence[QuantizedNetwork], partitio
     return lines
 
 
-def render_header(
-    networks: QuantizedNetwork | Sequence[QuantizedNetwork],
-    *,
-    prefix: str = "star",
-    source: str | None = None,
-    partitions: int | None = None,
-    joint_limits: tuple[Sequence[float], Sequence[float]] | None = None,
-) -> str:
-    """The C99 header text for one network or a pool (see the module docstring).
-
-    joint_limits (lo, hi, rad, one per output): also emit {p}_joint_lo / _hi and
-    {p}_clip_joints(float *q), the clipping the runtime applies to an actor's output."""
+def _header_networks(
+    networks: QuantizedNetwork | Sequence[QuantizedNetwork], prefix: str, partitions: int | None
+) -> list[QuantizedNetwork]:
+    """The networks of a header, checked: int16, one shape of input and output, a C
+    prefix, one network per partition."""
     nets = [networks] if isinstance(networks, QuantizedNetwork) else list(networks)
     if not nets:
         raise ValueError("nothing to export: no networks")
@@ -140,7 +133,22 @@ def render_header(
                 f"a pool of P = {partitions} partitions needs {partitions} networks, "
                 f"got {len(nets)}"
             )
+    return nets
 
+
+def render_header(
+    networks: QuantizedNetwork | Sequence[QuantizedNetwork],
+    *,
+    prefix: str = "star",
+    source: str | None = None,
+    partitions: int | None = None,
+    joint_limits: tuple[Sequence[float], Sequence[float]] | None = None,
+) -> str:
+    """The C99 header text for one network or a pool (see the module docstring).
+
+    joint_limits (lo, hi, rad, one per output): also emit {p}_joint_lo / _hi and
+    {p}_clip_joints(float *q), the clipping the runtime applies to an actor's output."""
+    nets = _header_networks(networks, prefix, partitions)
     p, P = prefix.lower(), prefix.upper()
     guard = f"{P}_GENERATED_H_{hashlib.sha256(p.encode()).hexdigest()[:8].upper()}"
     max_width = max(max(n.layer_sizes) for n in nets)

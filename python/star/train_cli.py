@@ -18,6 +18,59 @@ import sys
 MAX_PARTITIONS = 1 << 16
 
 
+def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
+    """star train's flags of pool training by transfer and of the arm families."""
+    x = p.add_argument_group(
+        "transfer between partitions (sectors are turns of each other about joint 1)"
+    )
+    x.add_argument(
+        "--transfer",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="train seed partitions in full, start every other one from its trained "
+        "neighbours' turned actors and fine-tune it by PPO only while it is below --rho "
+        "(default; --no-transfer trains every partition from scratch)",
+    )
+    x.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="I",
+        help="seed partitions trained in full (default: 0, plus the sector where partition "
+        "0's turned actor scores worst if it is below --rho)",
+    )
+    x.add_argument(
+        "--seed-trainer",
+        choices=["ppo", "fk", "fk+ppo"],
+        default=None,
+        help="trainer of the seed partitions (default: --trainer); fk+ppo warms PPO up "
+        "with the FK trainer, which finds the arm's other configuration at the joint-1 "
+        "wrap far sooner",
+    )
+    x.add_argument(
+        "--fine-tune-seconds",
+        type=float,
+        default=120.0,
+        help="at most this long fine-tuning a transferred partition (0 = none)",
+    )
+    x.add_argument(
+        "--family-fk-steps",
+        type=int,
+        default=12_000,
+        help="a sector behind the base that joint 1 cannot point at trains from scratch "
+        "in one arm family's joint-1 window: this many FK steps, then PPO for at most "
+        "--fine-tune-seconds (0 = turn and fine-tune it like any other)",
+    )
+    x.add_argument(
+        "--no-arm-families",
+        dest="arm_families",
+        action="store_false",
+        help="train sectors behind the base over joint 1's whole range (mixes the arm's "
+        "two ways of reaching them; about 0.85 there against 0.96 with a window)",
+    )
+
+
 def add_train_parser(sub: argparse._SubParsersAction) -> None:
     from star.cli import HelpFormatter
     from star.config_flags import add_config_flags
@@ -91,55 +144,7 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--bank-size", type=int, default=200_000, help="training targets drawn per partition"
     )
-    x = p.add_argument_group(
-        "transfer between partitions (sectors are turns of each other about joint 1)"
-    )
-    x.add_argument(
-        "--transfer",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="train seed partitions in full, start every other one from its trained "
-        "neighbours' turned actors and fine-tune it by PPO only while it is below --rho "
-        "(default; --no-transfer trains every partition from scratch)",
-    )
-    x.add_argument(
-        "--seeds",
-        type=int,
-        nargs="+",
-        default=None,
-        metavar="I",
-        help="seed partitions trained in full (default: 0, plus the sector where partition "
-        "0's turned actor scores worst if it is below --rho)",
-    )
-    x.add_argument(
-        "--seed-trainer",
-        choices=["ppo", "fk", "fk+ppo"],
-        default=None,
-        help="trainer of the seed partitions (default: --trainer); fk+ppo warms PPO up "
-        "with the FK trainer, which finds the arm's other configuration at the joint-1 "
-        "wrap far sooner",
-    )
-    x.add_argument(
-        "--fine-tune-seconds",
-        type=float,
-        default=120.0,
-        help="at most this long fine-tuning a transferred partition (0 = none)",
-    )
-    x.add_argument(
-        "--family-fk-steps",
-        type=int,
-        default=12_000,
-        help="a sector behind the base that joint 1 cannot point at trains from scratch "
-        "in one arm family's joint-1 window: this many FK steps, then PPO for at most "
-        "--fine-tune-seconds (0 = turn and fine-tune it like any other)",
-    )
-    x.add_argument(
-        "--no-arm-families",
-        dest="arm_families",
-        action="store_false",
-        help="train sectors behind the base over joint 1's whole range (mixes the arm's "
-        "two ways of reaching them; about 0.85 there against 0.96 with a window)",
-    )
+    _add_transfer_flags(p)
     t = p.add_argument_group("training length (per partition; first limit reached stops)")
     t.add_argument("--max-seconds", type=float, default=600.0, help="wall seconds")
     t.add_argument("--max-iterations", type=int, default=100_000, help="PPO iterations")
