@@ -17,7 +17,9 @@ on a shared machine (timeit's convention); medians are printed beside.
 Backends: star._core.Int16Network.forward (float in, exact int16 arithmetic,
 float out), the same through Accelerator.infer (adds the emulator's report),
 star._core.Fp32Network.forward, torch (nn.Sequential, no_grad, float32, one
-thread, like the C++ core) and NumPy (float32 matmul + np.tanh).
+thread, like the C++ core), NumPy (float32 matmul + np.tanh) and, with the
+optional `bench` extra, onnxruntime (the same actor as Gemm + Tanh nodes, CPU
+provider, one thread); then the STAR / onnxruntime ratios.
 
 The integer multiply-add bound: star._core.mac_rate_probe measures the peak
 rate of the int16 multiply-add instruction the kernels use (vpdpwssd or
@@ -47,7 +49,7 @@ from star.quantize import quantize
 from star.sizing import actor_bytes, max_hidden_width
 
 DOF = 7
-SIZES = [("4 KB", 4 * 1024), ("16 KB", 16 * 1024), ("1 MB", 1024 * 1024)]
+SIZES = [("4 KB", 4 * 1024), ("16 KB", 16 * 1024), ("32 KB", 32 * 1024), ("1 MB", 1024 * 1024)]
 
 
 def cpu_name() -> str:
@@ -127,6 +129,42 @@ def torch_model(layers):
     return torch.nn.Sequential(*mods).eval()
 
 
+def onnx_runner(layers):
+    """onnxruntime (CPU provider, one thread, all graph optimisations) on the same actor
+    built as Gemm + Tanh nodes, or None without the optional `bench` extra."""
+    try:
+        import onnxruntime as ort
+        from onnx import TensorProto, helper, numpy_helper
+    except ImportError:
+        return None
+    nodes, inits, a = [], [], "x"
+    for li, (W, b) in enumerate(layers):
+        inits += [numpy_helper.from_array(W, f"W{li}"), numpy_helper.from_array(b, f"b{li}")]
+        nodes.append(helper.make_node("Gemm", [a, f"W{li}", f"b{li}"], [f"z{li}"], transB=1))
+        a = f"z{li}"
+        if li < len(layers) - 1:
+            nodes.append(helper.make_node("Tanh", [a], [f"h{li}"]))
+            a = f"h{li}"
+    graph = helper.make_graph(
+        nodes,
+        "actor",
+        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [None, layers[0][0].shape[1]])],
+        [helper.make_tensor_value_info(a, TensorProto.FLOAT, [None, layers[-1][0].shape[0]])],
+        inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    sess = ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
+    out = a
+
+    def run(x):
+        return sess.run([out], {"x": x})[0]
+
+    return run
+
+
 def numpy_forward(layers):
     Ws = [(W.T.copy(), b) for W, b in layers]
 
@@ -171,6 +209,9 @@ def measure_size(rng, budget: int, repeats: int) -> list[dict]:
         ("torch fp32", torch_call, torch.from_numpy(X[:1]), torch.from_numpy(X)),
         ("NumPy fp32", numpy_forward(layers), X[0], X),
     ]
+    ort_run = onnx_runner(layers)
+    if ort_run is not None:
+        backends.append(("onnxruntime fp32", ort_run, X[:1], X))
     out = []
     for name, fn, x1, XX in backends:
         t_best, t_med = per_call(fn, x1, calls, repeats)
@@ -254,6 +295,20 @@ def main(argv=None) -> int:
             f"{peak / 1e9:.0f} GMAC/s peak (goal: within 4x): "
             f"{'met' if peak / rate <= 4 else 'NOT met'}"
         )
+    if any(r["backend"] == "onnxruntime fp32" for r in res["16 KB"]):
+        print("\nSTAR / onnxruntime (CPU provider, 1 thread; > 1 = STAR faster; best repeats):")
+        for label, _ in SIZES:
+            o = get(label, "onnxruntime fp32")
+            cells = []
+            for backend in ("C++ fp32", "C++ int16"):
+                r = get(label, backend)
+                cells.append(
+                    f"{backend} batched {r['rate'][0] / o['rate'][0]:.2f}x, "
+                    f"single call {o['single'][0] / r['single'][0]:.1f}x"
+                )
+            print(f"- {label}: " + "; ".join(cells))
+    else:
+        print("\n(onnxruntime not installed: pip install -e '.[bench]' adds the comparison)")
     print(f"\nload average after: {loadavg()}")
     return 0
 
