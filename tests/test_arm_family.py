@@ -34,7 +34,8 @@ def test_drv90l_side_sectors_at_the_design_point():
     # the sectors up to 5 degrees past each joint-1 limit (+-170), 0.7 degrees wide
     assert len(ks) == 14
     for k in ks:
-        assert w[k].family == "side" and 0 < w[k].beyond_rad <= SIDE_REACH_RAD
+        assert 0 < w[k].beyond_rad <= SIDE_REACH_RAD
+        assert w[k].to_dict()["family"] == "side"
         assert w[k].lo == lo or w[k].hi == hi  # at a limit
         assert w[k].hi - w[k].lo == pytest.approx(math.radians(20))
     near_lo = [k for k in ks if w[k].lo == lo]

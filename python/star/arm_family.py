@@ -46,16 +46,16 @@ SIDE_WINDOW_RAD = math.radians(20.0)
 
 @dataclass(frozen=True)
 class Joint1Window:
-    """Joint-1 interval (rad) one arm family uses for a sector behind the base."""
+    """Joint-1 interval (rad) of the side family (joint 1 at its nearer limit, the wrist
+    reaching sideways) for a sector behind the base."""
 
-    family: str  # "side": joint 1 at its nearer limit, the wrist reaching sideways
     lo: float
     hi: float
     beyond_rad: float  # how far past the nearer limit the sector's deepest azimuth lies
 
     def to_dict(self) -> dict[str, float | str]:
         return {
-            "family": self.family,
+            "family": "side",
             "lo_rad": self.lo,
             "hi_rad": self.hi,
             "beyond_limit_rad": self.beyond_rad,
@@ -109,13 +109,13 @@ def joint1_window(
     deepest = float(_beyond(q, lo, hi).max())
     if deepest <= 0.0 or deepest > side_reach_rad:
         return None
-    mid = float(q[len(q) // 2])
-    nearer_hi = _beyond(np.array([mid]), hi, hi)[0] <= _beyond(np.array([mid]), lo, lo)[0]
-    w_lo, w_hi = (hi - SIDE_WINDOW_RAD, hi) if nearer_hi else (lo, lo + SIDE_WINDOW_RAD)
-    w = Joint1Window("side", max(lo, w_lo), min(hi, w_hi), deepest)
+    pointed = _nearest_in_range(q, lo, hi)
+    if np.abs(pointed - hi).min() <= np.abs(pointed - lo).min():
+        w = Joint1Window(max(lo, hi - SIDE_WINDOW_RAD), hi, deepest)
+    else:
+        w = Joint1Window(lo, min(hi, lo + SIDE_WINDOW_RAD), deepest)
     # A window must hold the whole sector's family; a wide sector that joint 1 can
     # partly point at mixes families anyway and trains over the whole range.
-    pointed = _nearest_in_range(q, lo, hi)
     return w if np.all((pointed >= w.lo) & (pointed <= w.hi)) else None
 
 

@@ -417,6 +417,7 @@ class _Run:
     # the warm start it was given (sha256 of its state; "" without one): a checkpoint
     # continues this run only if it started from the same actor
     start_sha256: str = ""
+    buffers: dict[str, torch.Tensor] = field(default_factory=dict)  # rollout storage
 
     def checks(self, actors: Sequence[nn.Module]) -> list[torch.Tensor]:
         """Held-out final distances (m) of each actor's policy mean."""
@@ -667,12 +668,15 @@ def _collect(run: _Run, next_obs: torch.Tensor) -> tuple[_Batch, torch.Tensor]:
     """Algorithm 2, lines 3-5: num_steps steps of every environment, with advantages."""
     cfg, env, actor, critic = run.cfg, run.env, run.actor, run.critic
     T, N, n = cfg.num_steps, env.num_envs, env.dof
-    obs_buf = torch.zeros(T, N, env.obs_dim)
-    act_buf = torch.zeros(T, N, n)
-    logp_buf = torch.zeros(T, N)
-    rew_buf = torch.zeros(T, N)
-    done_buf = torch.zeros(T, N)
-    val_buf = torch.zeros(T, N)
+    if not run.buffers:  # allocated once; every step overwrites its slice
+        run.buffers = {
+            "obs": torch.zeros(T, N, env.obs_dim),
+            "act": torch.zeros(T, N, n),
+            **{k: torch.zeros(T, N) for k in ("logp", "rew", "done", "val")},
+        }
+    bufs = run.buffers
+    obs_buf, act_buf, logp_buf = bufs["obs"], bufs["act"], bufs["logp"]
+    rew_buf, done_buf, val_buf = bufs["rew"], bufs["done"], bufs["val"]
     roll_d = []
     for t in range(T):
         obs_buf[t] = next_obs
@@ -789,9 +793,11 @@ def _average(run: _Run) -> None:
             pe.mul_(decay).add_(p, alpha=1.0 - decay)
 
 
-def _check(run: _Run, b: _Batch, stats: dict[str, float], seconds: float) -> dict[str, float]:
-    """The held-out check of the iterate (and the average), the best actor so far, and
-    this iteration's log row."""
+def _check(
+    run: _Run, b: _Batch, stats: dict[str, float], seconds: float
+) -> tuple[dict[str, float], float]:
+    """The held-out check of the iterate (and the average), the best actor so far: this
+    iteration's log row, and the success of the actor the run would return now."""
     env, cfg, actor, ema = run.env, run.cfg, run.actor, run.ema
     d_ev, *d_emas = run.checks([actor] if ema is None else [actor, ema])
     tau = env.cfg.tau
@@ -811,7 +817,7 @@ def _check(run: _Run, b: _Batch, stats: dict[str, float], seconds: float) -> dic
             "iteration": run.it,
             "state": copy.deepcopy(cand.state_dict()),
         }
-    return {
+    row = {
         "iteration": run.it,
         "seconds": round(seconds, 3),
         "samples": run.it * len(b.logp),
@@ -830,8 +836,8 @@ def _check(run: _Run, b: _Batch, stats: dict[str, float], seconds: float) -> dic
         "alpha": env.cfg.alpha,
         "ema_success": ema_success,
         "ema_median_distance": ema_med,
-        "_returned_success": cand_success,  # not logged: the stop rule reads it
     }
+    return row, cand_success
 
 
 def _returned(run: _Run) -> tuple[Actor, float, float, str]:
@@ -894,8 +900,7 @@ def train_ppo(
         stats = _update(run, batch)
         run.it += 1
         _average(run)
-        row = _check(run, batch, stats, elapsed())
-        returned_success = row.pop("_returned_success")
+        row, returned_success = _check(run, batch, stats, elapsed())
         run.history.append(row)
         if log_path is not None:
             with open(log_path, "a", newline="") as f:
