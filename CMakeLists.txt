@@ -102,7 +102,9 @@ if(STAR_BUILD_PYTHON)
       endif()
       set(_globs ${_d}/pool.json ${_d}/search.json ${_d}/MODEL.md
                  ${_d}/partition_[0-9][0-9][0-9][0-9].npz
-                 ${_d}/partition_[0-9][0-9][0-9][0-9].b.npz)
+                 ${_d}/partition_[0-9][0-9][0-9][0-9].b.npz
+                 ${_d}/partition_[0-9][0-9][0-9][0-9].inner.npz
+                 ${_d}/partition_[0-9][0-9][0-9][0-9].inner.b.npz)
     else()
       set(_globs ${_line})
     endif()

@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from star.arm_family import SIDE_REACH_RAD, _pointing_angle, joint1_window, wrap_sectors
+from star.arm_family import (
+    SIDE_REACH_RAD,
+    SPLIT_R_XY_M,
+    _pointing_angle,
+    joint1_window,
+    split_sectors,
+    wrap_sectors,
+)
 from star.robots import load_robot
 from star.task_space import azimuth, partition_of
 
@@ -125,3 +132,77 @@ def test_retrain_keeps_the_stored_actor_unless_the_new_one_scores_higher(tmp_pat
     assert len(json.loads((out / "pool.json").read_text())["partitions"]["0"]["retrained"]) == 1
     with pytest.raises(ValueError, match="--retrain"):
         train_pool(spec, 1024, "fp32", out, P=4, rho=0.5, transfer=transfer, retrain=[7])
+
+
+def test_the_sectors_straight_behind_get_an_inner_band():
+    robot = load_robot("drv90l")
+    lo, hi = (float(v[0]) for v in robot.joint_limits)
+    split, side = split_sectors(robot, 512), wrap_sectors(robot, 512)
+    # between the two runs of side sectors, every sector joint 1 cannot point at
+    assert sorted(split) == list(range(376, 392))
+    assert max(k for k in side if k < 376) == 375 and min(k for k in side if k > 391) == 392
+    for b in split.values():
+        assert b.r_xy_max == SPLIT_R_XY_M
+        assert b.window.lo == lo or b.window.hi == hi
+        assert b.window.beyond_rad > SIDE_REACH_RAD and b.window.nearest_rad > 0
+    assert split[376].window.lo == lo and split[391].window.hi == hi
+    # sectors joint 1 partly points at get none
+    assert split_sectors(robot, 16) == {} and split_sectors(load_robot("panda"), 8) == {}
+
+
+def test_an_inner_env_draws_its_targets_inside_the_band():
+    from star.actor import held_out_tasks
+    from star.envs import TorchReachEnv
+    from star.task_space import sample_targets
+
+    robot = load_robot("drv90l")
+    env = TorchReachEnv(robot, 512, 380, 4, bank_size=400, r_xy_max=SPLIT_R_XY_M)
+    _, held = held_out_tasks(env, 200, 0)
+    for xyz in (env.bank.xyz, held.double().numpy()):
+        assert (np.hypot(xyz[:, 0], xyz[:, 1]) < SPLIT_R_XY_M).all()
+        assert (partition_of(xyz, 512) == 380).all()
+    with pytest.raises(ValueError, match="r_xy_max"):
+        sample_targets(robot, 512, 380, 10, np.random.default_rng(0), r_xy_max=0.0)
+
+
+def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
+    from star.pool import WeightPool
+    from star.search import TransferSpec, train_pool
+    from star.task_space import sample_targets
+
+    robot = load_robot("panda")
+    P = 128
+    k = min(split_sectors(robot, P))
+    transfer = TransferSpec(seeds=[0, k], fine_tune_seconds=0.5, family_fk_steps=30)
+    out = tmp_path / "pool"
+    train_pool(_tiny_spec(), 1024, "fp32", out, P=P, rho=0.5, only=[0, k], transfer=transfer)
+    pool = WeightPool.load(out)
+    assert pool.finished_keys() == [0, k, P + k]
+    e = pool.info(P + k)
+    assert e["r_xy_max_m"] == SPLIT_R_XY_M and e["trainer"] == "fk+ppo"
+    assert e["joint1_window"]["family"] == "side"
+    assert "joint1_window" not in pool.info(k)  # the sector's own actor: the whole range
+    assert (out / "train" / f"partition_{k:04d}" / "inner" / "fk" / "log.csv").is_file()
+    # the selector sends the sector's near targets to the inner actor
+    tar, _ = sample_targets(robot, P, k, 300, np.random.default_rng(1))
+    near = np.hypot(tar[:, 0], tar[:, 1]) < SPLIT_R_XY_M
+    assert 0 < near.sum() < len(near)
+    assert np.array_equal(pool.select(tar), np.where(near, P + k, k))
+    # it retrains like a partition, by its key; other keys past P are refused
+    train_pool(
+        _tiny_spec(),
+        1024,
+        "fp32",
+        out,
+        P=P,
+        rho=0.5,
+        only=[0, k],
+        transfer=transfer,
+        retrain=[P + k],
+    )
+    again = WeightPool.load(out).info(P + k)
+    # kept (the try recorded beside it) or replaced (the old record kept inside)
+    assert len(again.get("retrained", [])) + ("replaced" in again) == 1
+    assert again["r_xy_max_m"] == SPLIT_R_XY_M
+    with pytest.raises(ValueError, match="inner actor"):
+        train_pool(_tiny_spec(), 1024, "fp32", out, P=P, rho=0.5, transfer=transfer, retrain=[P])

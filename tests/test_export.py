@@ -24,7 +24,8 @@ HARNESS = r"""
 /* usage: harness MODE IN OUT N [K]
  *   q: int16 rows -> int16 rows (network K, default 0)
  *   f: float rows -> float rows, 0 / -1 status per row in a trailing int32
- *   s: (x, y, z) doubles -> int32 partition (pool headers) */
+ *   s: (x, y, z) doubles -> int32 partition (pool headers)
+ *   n: (x, y, z) doubles -> int32 network (pool headers) */
 int main(int argc, char **argv) {
     FILE *fi, *fo;
     long n, r;
@@ -54,7 +55,8 @@ int main(int argc, char **argv) {
             double p[3];
             int32_t s;
             if (fread(p, sizeof p[0], 3, fi) != 3) return 4;
-            s = star_select_partition(p[0], p[1], p[2]);
+            s = argv[1][0] == 'n' ? star_select_network(p[0], p[1], p[2])
+                                  : star_select_partition(p[0], p[1], p[2]);
             fwrite(&s, sizeof s, 1, fo);
 #else
             return 6;
@@ -152,8 +154,43 @@ def test_pool_header_selector_and_networks(tmp_path):
         xyz[P : P + 4] = [[0, 0, 1], [0, 0, 0], [-0.0, -0.0, 1], [-1e-300, 1, 0]]
         sel = np.frombuffer(run(tmp_path, exe, "s", xyz, m), np.int32)
         assert np.array_equal(sel, _core.partition_of(xyz, P))
+        # without inner actors the network is the partition
+        net = np.frombuffer(run(tmp_path, exe, "n", xyz, m), np.int32)
+        assert np.array_equal(net, sel)
     # a header without a selector needs no libm
     assert "math.h" not in render_header(nets)
+
+
+@needs_cc
+def test_pool_header_selects_inner_actors_like_the_pool(tmp_path):
+    """Partitions 1 and 2 of 4 with inner actors: star_select_network sends their targets
+    nearer than the radius to the z axis to networks P + 0 and P + 1, as
+    WeightPool.select (to key P + i) does."""
+    rng = np.random.default_rng(6)
+    P, inner = 4, [(2, 0.35), (1, 0.2)]
+    nets = [make_net(rng, [14, 24, 7]) for _ in range(P + len(inner))]
+    with pytest.raises(ValueError, match="6 networks"):
+        render_header(nets[:5], partitions=P, inner=inner)
+    with pytest.raises(ValueError, match="distinct partitions"):
+        render_header(nets, partitions=P, inner=[(2, 0.35), (2, 0.2)])
+    text = render_header(nets, partitions=P, inner=inner)
+    exe = build(tmp_path, text, "c", libm=True)
+    m = 100000
+    xyz = rng.uniform(-0.6, 0.6, (m, 3))
+    u = rng.normal(size=(50, 2))
+    xyz[:50, :2] = 0.35 * u / np.hypot(u[:, :1], u[:, 1:])  # on the circle (to rounding)
+    xyz[50] = [np.nan, 0.1, 0.1]
+    part = _core.partition_of(np.nan_to_num(xyz), P).astype(np.int64)
+    part[50] = -1
+    r = np.hypot(xyz[:, 0], xyz[:, 1])
+    want = part.copy()
+    want[(part == 1) & (r < 0.2)] = P  # inner actors in partition order
+    want[(part == 2) & (r < 0.35)] = P + 1
+    got = np.frombuffer(run(tmp_path, exe, "n", xyz, m), np.int32)
+    assert np.array_equal(got, want)
+    assert got[50] == -1
+    k = np.frombuffer(run(tmp_path, exe, "q", np.zeros((1, 14), np.int16), 1, P + 1), np.int16)
+    assert np.array_equal(k, nets[P + 1].to_core().forward_q(np.zeros((1, 14), np.int16))[0])
 
 
 def test_header_contents():
@@ -276,8 +313,10 @@ def test_export_bad_prefix_or_header_is_one_line(tmp_path, capsys, extra, messag
 
 @needs_cc
 def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
-    """cpp/examples/pool_example.c on an exported pool prints the partition and the
-    clipped int16 joints star.PoolPolicy(..., "int16") predicts for the same input."""
+    """cpp/examples/pool_example.c on an exported pool prints the network and the
+    clipped int16 joints star.PoolPolicy(..., "int16") predicts for the same input;
+    partitions 1 and 3 have inner actors, which the header's selector picks as the
+    pool's does."""
     from pathlib import Path
 
     from conftest import new_pool
@@ -289,7 +328,7 @@ def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
     robot = load_robot("drv90l")
     pool = new_pool(tmp_path / "pool", robot, P=4, K=8, budget_bytes=8192)
     rng = np.random.default_rng(5)
-    for i in range(4):
+    for i in (0, 1, 2, 3, 4 + 1, 4 + 3):
         layers = [
             (
                 rng.normal(0, 1.5 / np.sqrt(a), (b, a)).astype(np.float32),
@@ -297,7 +336,7 @@ def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
             )
             for a, b in layer_sizes(robot.dof, 8)
         ]
-        pool.write_partition(i, layers, success_rate=0.0)
+        pool.write_partition(i, layers, success_rate=0.0, **({"r_xy_max_m": 0.4} if i > 3 else {}))
     assert (
         main(["export", "--pool", str(pool.path), "--header", str(tmp_path / "star_pool.h")]) == 0
     )
@@ -307,8 +346,8 @@ def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
     res = subprocess.run(cmd + [str(src), "-o", str(exe), "-lm"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     pol = PoolPolicy(pool, "int16")
-    hits = 0
-    for _ in range(12):
+    hits = inner = 0
+    for _ in range(24):
         tar = robot.fk(robot.sample_q(1, rng))[0]
         q_cur = robot.sample_q(1, rng)[0]
         args = [f"{v:.9g}" for v in (*tar, *q_cur)]
@@ -321,9 +360,12 @@ def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
         obs = observation(
             np.array(args[3:], dtype=np.float32)[None].astype(np.float64), t32[None], t32[None]
         )
-        want = robot.clip_q(pol._net(int(k))(obs.astype(np.float32).astype(np.float64)))[0]
-        assert int(k) == int(_core.partition_of(t32[None], 4)[0])
+        key = int(pool.select(t32))  # network 4 + j is the j-th inner actor: key 5, 7
+        assert int(k) == (key if key < 4 else {5: 4, 7: 5}[key])
+        inner += key >= 4
+        want = robot.clip_q(pol._net(key)(obs.astype(np.float32).astype(np.float64)))[0]
         lo, hi = robot.joint_limits
         np.testing.assert_allclose(np.array(q, dtype=np.float64), want, rtol=0, atol=1e-6)
         hits += bool(np.any(want == lo) or np.any(want == hi))
     assert hits > 0  # some outputs were clipped, so the clipping is exercised
+    assert 0 < inner < 24

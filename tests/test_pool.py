@@ -108,8 +108,10 @@ def test_rejects_wrong_shapes(tmp_path):
     bad = _layers(7, 6)
     with pytest.raises(PoolError, match="layer 0"):
         pool.write_partition(0, bad)
-    with pytest.raises(PoolError, match="partition index"):
-        pool.write_partition(4, _layers(7, 5))
+    with pytest.raises(PoolError, match="actor key must be in"):
+        pool.write_partition(8, _layers(7, 5))
+    with pytest.raises(PoolError, match="partition 0 must be stored before its inner actor"):
+        pool.write_partition(4, _layers(7, 5), r_xy_max_m=0.3)
 
 
 def _edit_meta(root, fn):
@@ -255,3 +257,43 @@ def test_killing_a_pool_writer_at_random_points_loses_nothing(tmp_path):
         left = {f.name for f in root.iterdir()} - named - {"pool.json"}
         assert not left, left
     assert seen > 0
+
+
+def test_an_inner_actor_is_stored_selected_and_survives_rewrites(tmp_path):
+    """A split sector's second actor (key P + i): its own file pair, picked by the
+    selector for the sector's targets nearer than its radius to the z axis."""
+    pool = _pool(tmp_path, load_robot("panda"))  # P = 4
+    for i in range(4):
+        pool.write_partition(i, _layers(7, 5, i), success_rate=0.5)
+    with pytest.raises(PoolError, match="r_xy_max_m"):
+        pool.write_partition(6, _layers(7, 5, 9), success_rate=0.9)
+    pool.write_partition(6, _layers(7, 5, 9), success_rate=0.9, r_xy_max_m=0.35)
+    assert pool.finished_keys() == [0, 1, 2, 3, 6] and pool.inner_radii() == {2: 0.35}
+    assert pool.info(6)["file"] == "partition_0002.inner.npz"
+    np.testing.assert_array_equal(pool.actor(6)[0][0], _layers(7, 5, 9)[0][0])
+    # rewriting the sector's own actor keeps the inner one; rewriting the inner one
+    # switches to its other name and removes the old file
+    pool.write_partition(2, _layers(7, 5, 3), success_rate=0.6)
+    assert pool.info(6)["success_rate"] == 0.9 and pool.info(2)["success_rate"] == 0.6
+    pool.write_partition(6, _layers(7, 5, 4), success_rate=0.95, r_xy_max_m=0.35)
+    assert pool.info(6)["file"] == "partition_0002.inner.b.npz"
+    assert not (pool.path / "partition_0002.inner.npz").exists()
+    # sector 2 of 4 spans azimuth [pi, 3 pi / 2) (phi = atan2(x, y))
+    u = np.array([np.sin(1.25 * np.pi), np.cos(1.25 * np.pi), 0.0])
+    z = np.array([0.0, 0.0, 0.4])
+    pts = np.array([0.2 * u + z, 0.6 * u + z, 0.349 * u, 0.351 * u, [0.2, 0.3, 0.1]])
+    assert pool.select(pts).tolist() == [6, 2, 6, 2, 0]
+    assert pool.select(pts[0]) == 6 and isinstance(pool.select(pts[0]), int)
+    # a stray inner file goes, the named one stays; reloading checks the record
+    (pool.path / "partition_0001.inner.npz").write_bytes(b"x")
+    assert pool.remove_strays() == ["partition_0001.inner.npz"]
+    reloaded = WeightPool.load(pool.path)
+    np.testing.assert_array_equal(reloaded.actor(6)[0][0], _layers(7, 5, 4)[0][0])
+    _edit_meta(pool.path, lambda m: m["partitions"]["2"]["inner"].pop("r_xy_max_m"))
+    with pytest.raises(PoolError, match="inner actor needs r_xy_max_m"):
+        WeightPool.load(pool.path)
+    _edit_meta(pool.path, lambda m: m["partitions"]["2"].update(inner={"file": "x.npz"}))
+    with pytest.raises(PoolError, match="inner actor must name its file"):
+        WeightPool.load(pool.path)
+    with pytest.raises(PoolError, match="an inner actor for partition 1 is not in pool"):
+        pool.info(5)

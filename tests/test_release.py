@@ -10,8 +10,13 @@ SOURCE_MODELS = Path(__file__).resolve().parents[1] / "models"
 #: The installed star/models must stay well under 16 MB (measured 14.6 MB with the
 #: 1 MiB memory-rich networks and the P = 16 Panda pool; the complete pools are 11 MB).
 MAX_INSTALLED_BYTES = 15_000_000
-# a rewritten partition switches between its two names (star.pool.partition_file)
-PARTITIONS = ("partition_[0-9][0-9][0-9][0-9].npz", "partition_[0-9][0-9][0-9][0-9].b.npz")
+# a rewritten partition switches between its two names, and so does an inner actor
+# (star.pool.partition_file)
+PARTITIONS = tuple(
+    f"partition_[0-9][0-9][0-9][0-9]{inner}{alt}.npz"
+    for inner in ("", ".inner")
+    for alt in ("", ".b")
+)
 POOL_FILES = ("pool.json", "search.json", "MODEL.md", *PARTITIONS)
 
 
@@ -67,7 +72,9 @@ def test_manifest_ships_every_file_its_pools_name():
     for f in pools:
         meta = json.loads((SOURCE_MODELS / f).read_text())
         folder = f.rsplit("/", 1)[0]
-        named = {f"{folder}/{e['file']}" for e in meta["partitions"].values()}
+        entries = [*meta["partitions"].values()]
+        entries += [e["inner"] for e in entries if "inner" in e]
+        named = {f"{folder}/{e['file']}" for e in entries}
         assert named <= ship, f"{folder}: {sorted(named - ship)[:3]} would not be installed"
         stray = {s for s in ship if s.startswith(folder + "/partition_")} - named
         assert not stray, f"{folder}: ships {sorted(stray)[:3]}, which pool.json does not name"

@@ -209,3 +209,17 @@ def test_replay_reproduces_the_run_and_recosts_it_under_another_spec(robot, pool
     cold = replay(ctrl.calls, make_accelerator(acc.spec), cold=True)
     assert cold.loads == 4 >= same.loads
     assert cold.bytes_loaded == 4 * _net_bytes(robot.dof, K, 4)
+
+
+def test_a_target_near_the_axis_of_a_split_sector_loads_its_inner_actor(robot, pool):
+    pool.write_partition(P + 1, _layers(robot.dof, K, 9), success_rate=0.0, r_xy_max_m=0.3)
+    ctrl, _ = _ctrl(robot, WeightPool.load(pool.path, robot), max_inferences=1)
+    tar, _ = _targets(robot, 1, 60)
+    near = np.hypot(tar[:, 0], tar[:, 1]) < 0.3
+    assert 0 < near.sum() < len(tar)
+    for t, n in zip(tar[:10], near[:10], strict=True):
+        ctrl.reach(t, q_start=robot.q_home)
+        net = ctrl.calls[-1][1]
+        assert net.key.split("/")[1] == ("p1.inner" if n else "p1")
+        want = pool.actor(P + 1 if n else 1)
+        assert np.array_equal(net.layers[0][0], want[0][0])

@@ -20,7 +20,11 @@ steps), 0.95-0.98 against 0.83-0.89 in physics over the pool's side sectors. So
 only the side family gets a window: the back family alone trained to 0.84-0.88 in
 physics where the mixed actors it would replace had 0.89-0.90 (sectors 376-384 of
 512). The sectors straight behind need both families, near targets by the side and
-far ones by the back, which one actor per sector cannot give. The window is a
+far ones by the back, which one actor per sector cannot give. So those sectors get a
+second actor for their near targets (`inner_band`): the side family, trained in its
+window on the targets with r_xy below SPLIT_R_XY_M, while the sector's own actor keeps
+the rest (the weight pool's selector picks by r_xy, star.pool.WeightPool.select). IK put
+the two families, split at r_xy 0.35 m, at 0.993-0.994 of such a sector. The window is a
 training constraint only; the deployed actor is clipped to the robot's limits.
 """
 
@@ -42,6 +46,10 @@ TWO_PI = 2.0 * math.pi
 SIDE_REACH_RAD = math.radians(5.0)
 # Window width (rad): the side family sits at the limit and reaches no further in.
 SIDE_WINDOW_RAD = math.radians(20.0)
+# Where a sector straight behind the base splits (m, distance from the base's z axis):
+# below it the side family reaches, above it the back family (DRV90L, 1,500 targets of
+# sectors 380 and 384 of 512: experiments/scripts/arm_families.py --split).
+SPLIT_R_XY_M = 0.35
 
 
 @dataclass(frozen=True)
@@ -52,6 +60,7 @@ class Joint1Window:
     lo: float
     hi: float
     beyond_rad: float  # how far past the nearer limit the sector's deepest azimuth lies
+    nearest_rad: float = 0.0  # and its shallowest (0: joint 1 points at part of it)
 
     def to_dict(self) -> dict[str, float | str]:
         return {
@@ -91,12 +100,10 @@ def _nearest_in_range(q: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return np.take_along_axis(cands, gaps.argmin(0)[None], 0)[0]
 
 
-def joint1_window(
-    robot: Robot, P: int, i: int, side_reach_rad: float = SIDE_REACH_RAD
-) -> Joint1Window | None:
-    """The side family's window for sector i of P, or None: where joint 1 can point
-    at the whole sector, or where the sector lies more than side_reach_rad beyond the
-    limit (the side family does not cover it; see the module docstring)."""
+def _side_window(robot: Robot, P: int, i: int) -> tuple[Joint1Window, np.ndarray] | None:
+    """The side family's window at sector i's nearer joint-1 limit, with the in-range
+    joint-1 angles nearest to pointing at the sector; None where joint 1 can point at
+    the whole sector."""
     from star.task_space import _joint1_is_base_yaw, sector_bounds
 
     if _joint1_is_base_yaw(robot) == 0.0:
@@ -106,14 +113,26 @@ def joint1_window(
         return None
     a, b = sector_bounds(i, P)
     q = _pointing_angle(robot, np.linspace(a, b, 33))
-    deepest = float(_beyond(q, lo, hi).max())
-    if deepest <= 0.0 or deepest > side_reach_rad:
+    gap = _beyond(q, lo, hi)
+    deepest, nearest = float(gap.max()), float(gap.min())
+    if deepest <= 0.0:
         return None
     pointed = _nearest_in_range(q, lo, hi)
     if np.abs(pointed - hi).min() <= np.abs(pointed - lo).min():
-        w = Joint1Window(max(lo, hi - SIDE_WINDOW_RAD), hi, deepest)
-    else:
-        w = Joint1Window(lo, min(hi, lo + SIDE_WINDOW_RAD), deepest)
+        return Joint1Window(max(lo, hi - SIDE_WINDOW_RAD), hi, deepest, nearest), pointed
+    return Joint1Window(lo, min(hi, lo + SIDE_WINDOW_RAD), deepest, nearest), pointed
+
+
+def joint1_window(
+    robot: Robot, P: int, i: int, side_reach_rad: float = SIDE_REACH_RAD
+) -> Joint1Window | None:
+    """The side family's window for sector i of P, or None: where joint 1 can point
+    at the whole sector, or where the sector lies more than side_reach_rad beyond the
+    limit (the side family does not cover it; see the module docstring)."""
+    side = _side_window(robot, P, i)
+    if side is None or side[0].beyond_rad > side_reach_rad:
+        return None
+    w, pointed = side
     # A window must hold the whole sector's family; a wide sector that joint 1 can
     # partly point at mixes families anyway and trains over the whole range.
     return w if np.all((pointed >= w.lo) & (pointed <= w.hi)) else None
@@ -131,4 +150,50 @@ def wrap_sectors(
     return out
 
 
-__all__ = ["Joint1Window", "SIDE_REACH_RAD", "joint1_window", "wrap_sectors"]
+@dataclass(frozen=True)
+class InnerBand:
+    """The near targets of a sector straight behind the base (r_xy below r_xy_max, m),
+    which get their own actor in the side family's joint-1 window."""
+
+    r_xy_max: float
+    window: Joint1Window
+
+    def to_dict(self) -> dict[str, object]:
+        return {"r_xy_max_m": self.r_xy_max, "joint1_window": self.window.to_dict()}
+
+
+def inner_band(
+    robot: Robot, P: int, i: int, side_reach_rad: float = SIDE_REACH_RAD
+) -> InnerBand | None:
+    """Sector i's inner band, or None: a sector wholly beyond the joint-1 limits and more
+    than side_reach_rad beyond them needs the side family near the base and the back
+    family further out (module docstring), so its near targets get a second actor. (A
+    wide sector that joint 1 can partly point at mixes families anyway.)"""
+    side = _side_window(robot, P, i)
+    if side is None or side[0].beyond_rad <= side_reach_rad or side[0].nearest_rad <= 0.0:
+        return None
+    return InnerBand(SPLIT_R_XY_M, side[0])
+
+
+def split_sectors(
+    robot: Robot, P: int, side_reach_rad: float = SIDE_REACH_RAD
+) -> dict[int, InnerBand]:
+    """Every sector of P with an inner band, with its band."""
+    out = {}
+    for i in range(P):
+        b = inner_band(robot, P, i, side_reach_rad)
+        if b is not None:
+            out[i] = b
+    return out
+
+
+__all__ = [
+    "InnerBand",
+    "Joint1Window",
+    "SIDE_REACH_RAD",
+    "SPLIT_R_XY_M",
+    "inner_band",
+    "joint1_window",
+    "split_sectors",
+    "wrap_sectors",
+]

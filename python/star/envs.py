@@ -104,11 +104,19 @@ class TargetBank:
     sampled with replacement. Evaluation uses a differently seeded draw.
     """
 
-    def __init__(self, robot: Robot, P: int, partition: int, size: int, seed: int) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        P: int,
+        partition: int,
+        size: int,
+        seed: int,
+        r_xy_max: float | None = None,
+    ) -> None:
         from star.task_space import sample_targets
 
         rng = np.random.default_rng([seed, partition, 7919])
-        self.xyz, self.q = sample_targets(robot, P, partition, size, rng)
+        self.xyz, self.q = sample_targets(robot, P, partition, size, rng, r_xy_max)
         # Optional prioritised draws (star.ppo.PPOConfig.hard_task_share), see
         # set_priority.
         self.priority: np.ndarray | None = None
@@ -187,6 +195,7 @@ class TorchReachEnv:
         max_step: float | None = None,
         starts: TargetBank | None = None,
         joint1_window: tuple[float, float] | None = None,
+        r_xy_max: float | None = None,
     ) -> None:
         import torch
 
@@ -214,7 +223,10 @@ class TorchReachEnv:
         self.dof = robot.dof
         self.obs_dim = obs_dim(robot.dof)
         self.rng = np.random.default_rng([seed, partition, 1])
-        self.bank = bank or TargetBank(robot, P, partition, bank_size, seed)
+        # an inner band's env (star.arm_family.inner_band) draws its targets nearer than
+        # r_xy_max (m) to the z axis, training and held-out checks alike
+        self.r_xy_max = r_xy_max
+        self.bank = bank or TargetBank(robot, P, partition, bank_size, seed, r_xy_max)
         lo, hi = robot.joint_limits
         self.lo = torch.tensor(lo, dtype=torch.float32)
         self.hi = torch.tensor(hi, dtype=torch.float32)

@@ -52,13 +52,15 @@ def evaluate_actor(
     seed: int = 2024,
     settle_seconds: float = 3.0,
     precision: str = "fp32",
+    r_xy_max: float | None = None,
 ) -> dict[str, Any]:
-    """Success and distances of one partition's actor on n_targets physics tasks (metres)."""
+    """Success and distances of one partition's actor on n_targets physics tasks (metres);
+    with r_xy_max (m), on the partition's inner band only."""
     from star.task_space import sample_targets
 
     act = policy(robot, layers, precision)
     rng = np.random.default_rng([seed, 99])
-    tar, _ = sample_targets(robot, P, partition, n_targets, rng)
+    tar, _ = sample_targets(robot, P, partition, n_targets, rng, r_xy_max)
     starts = robot.sample_q(n_targets, rng)
     res = run_tasks(robot, tar, starts, [act] * n_targets, max_inferences, tau, settle_seconds)
     return {"P": P, "partition": partition, "seed": seed, "precision": precision, **res}
@@ -79,11 +81,9 @@ def evaluate_pool(
     the actors deployed at `precision` ("fp32" or "int16").
 
     The whole-space evaluation draws targets from uniform joint configurations
-    and lets the weight selector (partition_of) pick each task's actor; it needs
+    and lets the weight selector (pool.select) pick each task's actor; it needs
     a complete pool.
     """
-    from star.task_space import partition_of
-
     head = {
         "robot": robot.name,
         "pool": str(pool.path),
@@ -113,7 +113,7 @@ def evaluate_pool(
         )
     rng = np.random.default_rng([seed, 98])
     tar = robot.fk(robot.sample_q(n_targets, rng))
-    part = np.asarray(partition_of(tar, pool.P))
+    part = np.asarray(pool.select(tar))
     starts = robot.sample_q(n_targets, rng)
     acts = {int(i): policy(robot, pool.actor(int(i)), precision) for i in np.unique(part)}
     res = run_tasks(

@@ -28,8 +28,13 @@ selector of paper III-D with the arithmetic of cpp/include/star/selector.hpp
 -1 for non-finite input). That one function calls atan2 and floor, so a pool
 header with a selector needs libm (link with -lm); it is the only libm use,
 and it agrees exactly with the C++ selector when both use the same libm
-(tested against star._core.partition_of). A header without a selector needs
-no libm at all.
+(tested against star._core.partition_of). With a selector it also emits
+``int star_select_network(double x, double y, double z)``, the network to load
+for a target: its partition k, or, for a partition with an inner actor (a split
+sector behind the base, star.arm_family.inner_band), network P + j when
+hypot(x, y) is below that actor's radius (j: the actor's place among the inner
+actors, by partition); it agrees with star.pool.WeightPool.select. A header
+without a selector needs no libm at all.
 """
 
 from __future__ import annotations
@@ -102,7 +107,10 @@ def _banner_lines(source: str | None, nets: Sequence[QuantizedNetwork], partitio
 
 
 def _header_networks(
-    networks: QuantizedNetwork | Sequence[QuantizedNetwork], prefix: str, partitions: int | None
+    networks: QuantizedNetwork | Sequence[QuantizedNetwork],
+    prefix: str,
+    partitions: int | None,
+    n_inner: int = 0,
 ) -> list[QuantizedNetwork]:
     """The networks of a header, checked: int16, one shape of input and output, a C
     prefix, one network per partition."""
@@ -128,9 +136,10 @@ def _header_networks(
     if partitions is not None:
         if partitions < 1:
             raise ValueError(f"partitions must be >= 1, got {partitions}")
-        if partitions != len(nets):
+        if partitions + n_inner != len(nets):
             raise ValueError(
-                f"a pool of P = {partitions} partitions needs {partitions} networks, "
+                f"a pool of P = {partitions} partitions and {n_inner} inner actors needs "
+                f"{partitions + n_inner} networks, "
                 f"got {len(nets)}"
             )
     return nets
@@ -143,12 +152,22 @@ def render_header(
     source: str | None = None,
     partitions: int | None = None,
     joint_limits: tuple[Sequence[float], Sequence[float]] | None = None,
+    inner: Sequence[tuple[int, float]] = (),
 ) -> str:
     """The C99 header text for one network or a pool (see the module docstring).
 
     joint_limits (lo, hi, rad, one per output): also emit {p}_joint_lo / _hi and
-    {p}_clip_joints(float *q), the clipping the runtime applies to an actor's output."""
-    nets = _header_networks(networks, prefix, partitions)
+    {p}_clip_joints(float *q), the clipping the runtime applies to an actor's output.
+    inner: (partition, r_xy_max in m) of each inner actor, by partition; their networks
+    follow the P partitions' in that order."""
+    inner = sorted((int(i), float(r)) for i, r in inner)
+    if inner and partitions is None:
+        raise ValueError("inner actors belong to a pool: give partitions=P too")
+    if any(not 0 <= i < (partitions or 0) or not r > 0 for i, r in inner) or len(
+        {i for i, _ in inner}
+    ) != len(inner):
+        raise ValueError(f"inner actors need distinct partitions in [0, P) and radii > 0: {inner}")
+    nets = _header_networks(networks, prefix, partitions, len(inner))
     p, P = prefix.lower(), prefix.upper()
     guard = f"{P}_GENERATED_H_{hashlib.sha256(p.encode()).hexdigest()[:8].upper()}"
     max_width = max(max(n.layer_sizes) for n in nets)
@@ -160,7 +179,7 @@ def render_header(
     )
     out.append(f"#ifndef {guard}\n#define {guard}\n\n#include <stdint.h>\n")
     if partitions is not None:
-        out.append("#include <math.h> /* atan2, floor: star_select_partition only */\n")
+        out.append("#include <math.h> /* atan2, floor, hypot: the selectors only */\n")
     out.append('\n#ifdef __cplusplus\nextern "C" {\n#endif\n\n')
 
     n0 = nets[0]
@@ -244,6 +263,7 @@ def render_header(
         out.append(_SINGLE.replace("@p@", p).replace("@P@", P))
     if partitions is not None:
         out.append(_SELECTOR.replace("@p@", p).replace("@P@", P))
+        out.append(_inner_block(p, P, inner))
     out.append('\n#ifdef __cplusplus\n} /* extern "C" */\n#endif\n\n')
     out.append(f"#endif /* {guard} */\n")
     return "".join(out)
@@ -369,6 +389,36 @@ static inline int @p@_select_partition(double x, double y, double z) {
 """
 
 
+def _inner_block(p: str, P: str, inner: Sequence[tuple[int, float]]) -> str:
+    """The inner actors' table and the network selector (see the module docstring)."""
+    n = len(inner)
+    parts = ", ".join(str(i) for i, _ in inner) or "0"
+    radii = ", ".join(repr(r) for _, r in inner) or "0.0"
+    return (
+        f"\n#define {P}_NUM_INNER {n}\n"
+        f"/* partitions with an inner actor (network {P}_NUM_PARTITIONS + j), and its radius "
+        "(m) */\n"
+        f"static const int32_t {p}_inner_partition[{max(n, 1)}] = {{{parts}}};\n"
+        f"static const double {p}_inner_r_xy[{max(n, 1)}] = {{{radii}}};\n"
+        + _NETWORK_SELECTOR.replace("@p@", p).replace("@P@", P)
+    )
+
+
+_NETWORK_SELECTOR = r"""
+/* The network to load for target (x, y, z) (m): its partition, or that partition's inner
+ * actor where hypot(x, y) < its radius; -1 for NaN / inf input. Needs libm (-lm). */
+static inline int @p@_select_network(double x, double y, double z) {
+    int k = @p@_select_partition(x, y, z), j;
+    if (k < 0) return -1;
+    for (j = 0; j < @P@_NUM_INNER; ++j) {
+        if (@p@_inner_partition[j] == k)
+            return hypot(x, y) < @p@_inner_r_xy[j] ? @P@_NUM_PARTITIONS + j : k;
+    }
+    return k;
+}
+"""
+
+
 def _limits_block(p: str, P: str, limits: tuple[Sequence[float], Sequence[float]], n: int) -> str:
     lo, hi = (np.asarray(v, dtype=np.float64) for v in limits)
     if lo.shape != (n,) or hi.shape != (n,) or not np.all(lo < hi):
@@ -484,9 +534,9 @@ def add_export_parser(sub: Any) -> None:
 
 def _pool_networks(
     pool_dir: str | os.PathLike, partition: int | None, calib: np.ndarray | None
-) -> tuple[list[QuantizedNetwork], int | None, str, Any]:
-    """The int16 networks of a weight pool (all partitions, or one), its P, a source
-    line and its robot."""
+) -> tuple[list[QuantizedNetwork], int | None, str, Any, list[tuple[int, float]]]:
+    """The int16 networks of a weight pool (all partitions and inner actors, or one), its
+    P, a source line, its robot and its inner actors (partition, r_xy_max m)."""
     from star.envs import calibration_observations
     from star.pool import WeightPool
     from star.robots import load_robot
@@ -500,15 +550,18 @@ def _pool_networks(
                 f"pool {pool_dir} has {len(pool.finished())} of {pool.P} partitions trained; "
                 "a pool header needs all of them (export one with --partition I)"
             )
-        indices, P = list(range(pool.P)), pool.P
+        indices, P = pool.finished_keys(), pool.P
     else:
         indices, P = [partition], None
     if calib is None:
         calib = calibration_observations(robot)
     nets = [quantize(pool.actor(i), calib) for i in indices]
     which = "all partitions" if partition is None else f"partition {partition}"
+    inner = sorted(pool.inner_radii().items()) if partition is None else []
+    if inner:
+        which += f" and {len(inner)} inner actors"
     source = f"weight pool {Path(pool_dir).name} ({robot.name}, P = {pool.P}, {which})"
-    return nets, P, source, robot
+    return nets, P, source, robot, inner
 
 
 def _header_path(header: str | os.PathLike) -> Path:
@@ -527,13 +580,16 @@ def run_export_command(args: Any) -> int:
             raise ValueError("--partitions comes from the pool; do not pass it with --pool")
         from star.catalog import resolve_pool
 
-        nets, P, source, robot = _pool_networks(resolve_pool(args.pool), args.partition, calib)
+        nets, P, source, robot, inner = _pool_networks(
+            resolve_pool(args.pool), args.partition, calib
+        )
         text = render_header(
             nets if len(nets) > 1 else nets[0],
             prefix=args.prefix,
             source=source,
             partitions=P,
             joint_limits=robot.joint_limits,
+            inner=inner,
         )
         header = _header_path(args.header)
         header.parent.mkdir(parents=True, exist_ok=True)

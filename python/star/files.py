@@ -56,7 +56,8 @@ def _finite(obj: Any) -> Any:
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> Path:
     """atomic_write_bytes of obj as indented JSON; a NaN or infinite number is written as
     null, never as the NaN / Infinity that strict JSON readers refuse."""
-    text = json.dumps(_finite(obj), indent=2, allow_nan=False)
+    # one space per level: the P = 512 pools' pool.json is 12% smaller than at two
+    text = json.dumps(_finite(obj), indent=1, allow_nan=False)
     return atomic_write_bytes(path, (text + "\n").encode())
 
 

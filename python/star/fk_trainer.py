@@ -94,7 +94,9 @@ def train_fk(
     from star.task_space import sample_targets
 
     ev_rng = np.random.default_rng([seed, 424242])  # the same held-out draw as PPO's
-    ev_xyz, _ = sample_targets(env.robot, env.P, env.partition, cfg.eval_targets, ev_rng)
+    ev_xyz, _ = sample_targets(
+        env.robot, env.P, env.partition, cfg.eval_targets, ev_rng, env.r_xy_max
+    )
     ev_tar = torch.as_tensor(ev_xyz, dtype=torch.float32)
     ev_start = torch.as_tensor(env.robot.sample_q(cfg.eval_targets, ev_rng), dtype=torch.float32)
     log_path = Path(run_dir) / "log.csv" if run_dir else None

@@ -7,11 +7,12 @@
 
 The input of every actor is the paper's Eq. (2) state [q_cur, p_cur, p_tar, d]
 (star.envs.observation); `predict` builds it from the current joints (default:
-the robot's home pose), picks the target's partition (star.task_space.
-partition_of), runs that partition's actor at fp32 (float64 reference
-arithmetic) or int16 (quantised, star._core's fixed-point core, as deployed) and
-clips the result to the joint limits. No physics: star.runtime.Controller runs
-the same actors with the PD servo in MuJoCo and the accelerator's accounting.
+the robot's home pose), picks the target's actor (the weight selector,
+WeightPool.select: its partition's, or that partition's inner actor), runs it at
+fp32 (float64 reference arithmetic) or int16 (quantised, star._core's fixed-point
+core, as deployed) and clips the result to the joint limits. No physics:
+star.runtime.Controller runs the same actors with the PD servo in MuJoCo and the
+accelerator's accounting.
 """
 
 from __future__ import annotations
@@ -48,17 +49,18 @@ class PoolPolicy:
     def load(cls, name_or_dir: str | os.PathLike, precision: str = "fp32") -> PoolPolicy:
         return cls(load_pool(name_or_dir), precision)
 
-    def _net(self, i: int) -> Callable[[np.ndarray], np.ndarray]:
+    def _net(self, key: int) -> Callable[[np.ndarray], np.ndarray]:
         from star.evaluate import policy
         from star.runtime import MissingPartitionError
 
-        if i not in self._nets:
+        if key not in self._nets:
+            i = key % self.pool.P
             if str(i) not in self.pool.meta["partitions"]:
                 raise MissingPartitionError(
                     f"partition {i} of {self.pool.P} is not trained in pool {self.pool.path}"
                 )
-            self._nets[i] = policy(self.robot, self.pool.actor(i), self.precision)
-        return self._nets[i]
+            self._nets[key] = policy(self.robot, self.pool.actor(key), self.precision)
+        return self._nets[key]
 
     def _targets(self, xyz: Any) -> tuple[np.ndarray, bool]:
         a = np.asarray(xyz, dtype=np.float64)
@@ -73,14 +75,13 @@ class PoolPolicy:
         (N, 3) -> (N, dof). q_cur: the current joints ((dof,) or (N, dof); default the
         home pose); actors trained on p_tar alone ignore it."""
         from star.envs import observation
-        from star.task_space import partition_of
 
         tar, single = self._targets(xyz)
         n, dof = len(tar), self.robot.dof
         q0 = self.robot.q_home if q_cur is None else np.asarray(q_cur, dtype=np.float64)
         q0 = np.broadcast_to(q0, (n, dof)).astype(np.float64)
         obs = observation(q0, self.robot.fk(q0), tar)
-        part = np.atleast_1d(partition_of(tar, self.pool.P))
+        part = np.atleast_1d(self.pool.select(tar))
         out = np.empty((n, dof))
         for i in np.unique(part):
             rows = part == i

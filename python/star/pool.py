@@ -5,6 +5,7 @@ Layout of a pool folder::
     pool.json              metadata (below), written atomically
     partition_0000.npz     actor of partition 0: arrays W0, b0, ..., W4, b4
     partition_0001.npz     ...
+    partition_0383.inner.npz   the second actor of a split sector (below)
 
 Each .npz holds float32 arrays only (loaded with allow_pickle=False): W_l of
 shape (out, in) and b_l of shape (out,), so layer l computes
@@ -18,7 +19,12 @@ pool.json: format/version, robot, dof, model file name and its sha256,
 task-space bounds, P, K, precision, budget in bytes, layer sizes, trainer
 name, training config, seed, command line, creation time, and for each
 finished partition its file, the file's sha256, its measured success rate and
-training time. Loading checks all of it: a pool made for another robot or a
+training time. A sector straight behind the base may carry a second actor for its
+near targets (star.arm_family.inner_band): its entry then holds ``inner`` with that
+actor's file, sha256, records and ``r_xy_max_m``; the selector (WeightPool.select)
+sends a target of the sector nearer than r_xy_max_m to the z axis to it. Actors are
+addressed by key: sector i's own actor is key i, its inner actor key P + i. Loading
+checks all of it: a pool made for another robot or a
 different model file, or a partition file that is missing, truncated or
 altered, is an error (PoolError) that says what is wrong.
 
@@ -62,11 +68,11 @@ class PoolError(ValueError):
     """A weight pool is missing, inconsistent, corrupted, or made for another robot."""
 
 
-def partition_file(i: int, alt: bool = False) -> str:
-    """The file name of partition i: one of two, so that a partition is rewritten under
-    the name not in use and pool.json switches to it last (a kill in between leaves the
-    old pair intact)."""
-    return f"partition_{i:04d}{'.b' if alt else ''}.npz"
+def partition_file(i: int, alt: bool = False, inner: bool = False) -> str:
+    """The file name of partition i (of its inner actor with `inner`): one of two, so that
+    a partition is rewritten under the name not in use and pool.json switches to it last
+    (a kill in between leaves the old pair intact)."""
+    return f"partition_{i:04d}{'.inner' if inner else ''}{'.b' if alt else ''}.npz"
 
 
 def check_layers(layers: Sequence[tuple[np.ndarray, np.ndarray]], dof: int, K: int) -> Layers:
@@ -122,7 +128,7 @@ def layers_forward(layers: Layers, obs: np.ndarray) -> np.ndarray:
 MAX_PARTITION_BYTES = 64 << 20
 MAX_META_BYTES = 64 << 20
 _SHA256 = re.compile(r"[0-9a-f]{64}")
-_PARTITION_NAME = re.compile(r"partition_[0-9]{4,}(\.b)?\.npz")
+_PARTITION_NAME = re.compile(r"partition_[0-9]{4,}(\.inner)?(\.b)?\.npz")
 
 
 def _read_meta(meta_path: Path) -> dict[str, Any]:
@@ -160,15 +166,27 @@ def _read_meta(meta_path: Path) -> dict[str, Any]:
     for k, e in parts.items():
         if not (k.isdigit() and str(int(k)) == k and int(k) < meta["P"]):
             raise PoolError(f"{meta_path}: partition key {k!r} is not an index in [0, P)")
-        names = (partition_file(int(k)), partition_file(int(k), alt=True))
-        if not isinstance(e, dict) or e.get("file") not in names:
-            raise PoolError(
-                f"{meta_path}: partition {k} must name its file {names[0]!r} or {names[1]!r}, "
-                f"got {e.get('file') if isinstance(e, dict) else e!r}"
-            )
-        if not isinstance(e.get("sha256"), str) or not _SHA256.fullmatch(e["sha256"]):
-            raise PoolError(f"{meta_path}: partition {k} has no valid sha256")
+        _check_entry(meta_path, f"partition {k}", e, int(k), inner=False)
+        if isinstance(e, dict) and "inner" in e:
+            _check_entry(meta_path, f"partition {k}'s inner actor", e["inner"], int(k), True)
+            r = e["inner"].get("r_xy_max_m")
+            if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < 1e3:
+                raise PoolError(
+                    f"{meta_path}: partition {k}'s inner actor needs r_xy_max_m, a radius in "
+                    f"metres > 0, got {r!r}"
+                )
     return meta
+
+
+def _check_entry(meta_path: Path, what: str, e: Any, i: int, inner: bool) -> None:
+    names = (partition_file(i, inner=inner), partition_file(i, alt=True, inner=inner))
+    if not isinstance(e, dict) or e.get("file") not in names:
+        raise PoolError(
+            f"{meta_path}: {what} must name its file {names[0]!r} or {names[1]!r}, "
+            f"got {e.get('file') if isinstance(e, dict) else e!r}"
+        )
+    if not isinstance(e.get("sha256"), str) or not _SHA256.fullmatch(e["sha256"]):
+        raise PoolError(f"{meta_path}: {what} has no valid sha256")
 
 
 def _read_partition_file(fpath: Path) -> bytes:
@@ -253,19 +271,30 @@ class WeightPool:
         atomic_write_json(self.path / META_FILE, self.meta)
 
     def write_partition(
-        self, i: int, layers: Sequence[tuple[np.ndarray, np.ndarray]], **info: Any
+        self, key: int, layers: Sequence[tuple[np.ndarray, np.ndarray]], **info: Any
     ) -> None:
-        """Store partition i's actor (atomically) and record `info` (success_rate, ...)."""
-        if not 0 <= i < self.P:
-            raise PoolError(f"partition index must be in [0, {self.P}), got {i}")
+        """Store the actor of key (partition i, or P + i for its inner actor, whose `info`
+        must hold r_xy_max_m) atomically and record `info` (success_rate, ...)."""
+        if not 0 <= key < 2 * self.P:
+            raise PoolError(f"actor key must be in [0, {2 * self.P}), got {key}")
+        i, inner = key % self.P, key >= self.P
+        parts = self.meta["partitions"]
+        if inner and str(i) not in parts:
+            raise PoolError(f"partition {i} must be stored before its inner actor")
+        if inner and not (isinstance(info.get("r_xy_max_m"), float) and info["r_xy_max_m"] > 0):
+            raise PoolError(f"the inner actor of partition {i} needs r_xy_max_m > 0 (metres)")
         layers = check_layers(layers, self.dof, self.K)
         data = layers_npz(layers)
-        old = self.meta["partitions"].get(str(i), {}).get("file")
-        name = partition_file(i, alt=old == partition_file(i))
+        stored = parts.get(str(i), {})
+        old = (stored.get("inner", {}) if inner else stored).get("file")
+        name = partition_file(i, alt=old == partition_file(i, inner=inner), inner=inner)
         atomic_write_bytes(self.path / name, data)
         entry = {"file": name, "sha256": hashlib.sha256(data).hexdigest()}
         entry.update(info)
-        self.meta["partitions"][str(i)] = entry
+        if inner:
+            parts[str(i)] = {**stored, "inner": entry}
+        else:
+            parts[str(i)] = {**entry, **({"inner": stored["inner"]} if "inner" in stored else {})}
         self.save_meta()  # the switch: until here pool.json names the old, intact file
         if old is not None and old != name:
             (self.path / old).unlink(missing_ok=True)
@@ -274,6 +303,7 @@ class WeightPool:
         """Delete what a killed writer may have left: temporary files and partition files
         pool.json does not name. Call it only while holding the pool's folder lock."""
         named = {e["file"] for e in self.meta["partitions"].values()}
+        named |= {e["inner"]["file"] for e in self.meta["partitions"].values() if "inner" in e}
         gone = []
         for f in self.path.iterdir():
             stray_tmp = f.name.startswith(".") and f.name.endswith(".tmp")
@@ -342,21 +372,57 @@ class WeightPool:
         """Indices of the partitions stored so far, ascending."""
         return sorted(int(k) for k in self.meta["partitions"])
 
+    def finished_keys(self) -> list[int]:
+        """Keys of the actors stored so far: the partitions, then P + i for each inner
+        actor, ascending."""
+        parts = self.meta["partitions"]
+        return self.finished() + sorted(self.P + int(k) for k, e in parts.items() if "inner" in e)
+
     def is_complete(self) -> bool:
         return len(self.meta["partitions"]) == self.P
 
-    def info(self, i: int) -> dict[str, Any]:
-        try:
-            return self.meta["partitions"][str(i)]
-        except KeyError:
-            raise PoolError(
-                f"partition {i} is not in pool {self.path} (finished: {self.finished()[:10]}"
-                f"{'...' if len(self.finished()) > 10 else ''})"
-            ) from None
+    def inner_radii(self) -> dict[int, float]:
+        """Partition -> r_xy_max_m (m) of every partition with an inner actor."""
+        parts = self.meta["partitions"]
+        return {int(k): float(e["inner"]["r_xy_max_m"]) for k, e in parts.items() if "inner" in e}
 
-    def actor(self, i: int) -> Layers:
-        """Partition i's actor as [(W (out, in) float32, b (out,) float32)] x 5."""
-        entry = self.info(i)
+    def select(self, xyz: np.ndarray | list | tuple) -> np.ndarray | int:
+        """The weight selector: the actor key of each target (metres), its azimuth
+        sector i (star.task_space.partition_of), or P + i where sector i has an inner
+        actor and the target lies nearer than its r_xy_max_m to the z axis. An int for
+        one point, else an int64 array."""
+        from star.task_space import partition_of
+
+        part = partition_of(xyz, self.P)
+        radii = self.inner_radii()
+        if not radii:
+            return part
+        pts = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        parts = np.atleast_1d(np.asarray(part, dtype=np.int64))
+        cut = np.full(len(parts), -np.inf)
+        for i, r in radii.items():
+            cut[parts == i] = r
+        keys = parts + self.P * (np.hypot(pts[:, 0], pts[:, 1]) < cut)
+        return int(keys[0]) if np.ndim(part) == 0 else keys
+
+    def info(self, key: int) -> dict[str, Any]:
+        """The record of key's actor (partition i, or P + i for its inner actor)."""
+        i = key % self.P if 0 <= key < 2 * self.P else key
+        e = self.meta["partitions"].get(str(i))
+        if key >= self.P and e is not None:
+            e = e.get("inner")
+        if e is None:
+            what = f"partition {i}" if key < self.P else f"an inner actor for partition {i}"
+            raise PoolError(
+                f"{what} is not in pool {self.path} (finished: {self.finished()[:10]}"
+                f"{'...' if len(self.finished()) > 10 else ''})"
+            )
+        return e
+
+    def actor(self, key: int) -> Layers:
+        """The actor of key (partition i, or P + i for its inner actor) as
+        [(W (out, in) float32, b (out,) float32)] x 5."""
+        entry = self.info(key)
         fpath = self.path / entry["file"]
         data = _read_partition_file(fpath)
         if hashlib.sha256(data).hexdigest() != entry["sha256"]:

@@ -38,7 +38,8 @@ class ProgressBar:
             return
         self.last = now
         elapsed = now - self.t0
-        frac = min(1.0, max(it / max(1, self.total), elapsed / self.max_seconds))
+        by_clock = elapsed / self.max_seconds if self.max_seconds > 0 else 1.0
+        frac = min(1.0, max(it / max(1, self.total), by_clock))
         bar = "#" * int(20 * frac) + "-" * (20 - int(20 * frac))
         # time left to the nearer of the two limits (a stop on success comes sooner)
         eta = f", at most {clock(elapsed * (1 - frac) / frac)} left" if 0 < frac < 1 else ""

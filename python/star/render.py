@@ -91,7 +91,6 @@ def reach_frames(
 
     from star.envs import observation
     from star.pool import layers_forward
-    from star.task_space import partition_of
 
     targets = np.atleast_2d(np.asarray(targets, dtype=np.float64))
     data = robot.new_data(q_start)
@@ -102,7 +101,7 @@ def reach_frames(
         for tar in targets:
             q = np.asarray(data.qpos[: robot.dof], dtype=np.float64)
             obs = observation(q[None], robot.ee_pos(data)[None], tar[None])
-            q_tar = robot.clip_q(layers_forward(pool.actor(int(partition_of(tar, pool.P))), obs)[0])
+            q_tar = robot.clip_q(layers_forward(pool.actor(int(pool.select(tar))), obs)[0])
             robot.command(data, q_tar)
             for _ in range(max(1, round(seconds_per_target * fps))):
                 for _ in range(steps_per_frame):

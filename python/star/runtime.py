@@ -389,7 +389,8 @@ class Controller:
         precision: str | None = None,
         **kw: Any,
     ) -> Controller:
-        """STAR: the weight selector picks the target's partition; absolute mapping.
+        """STAR: the weight selector (pool.select) picks the target's actor; absolute
+        mapping.
 
         precision: deploy the pool's float actors at "fp32" or "int16" (default:
         the pool's own precision). A target whose partition is not in a partial
@@ -403,15 +404,17 @@ class Controller:
 
         def chooser(target: np.ndarray, current: np.ndarray) -> tuple[Network, int]:
             i = int(partition_of(target, P))
-            net = cache.get(i)
+            if str(i) not in pool.meta["partitions"]:
+                raise MissingPartitionError(
+                    f"partition {i} of {P} is not trained in pool {pool.path} "
+                    f"({len(pool.finished())} of {P} finished)"
+                )
+            key = int(pool.select(target))
+            net = cache.get(key)
             if net is None:
-                if str(i) not in pool.meta["partitions"]:
-                    raise MissingPartitionError(
-                        f"partition {i} of {P} is not trained in pool {pool.path} "
-                        f"({len(pool.finished())} of {P} finished)"
-                    )
-                net = cache[i] = Network(
-                    key=f"{pool.path.name}/p{i}/{prec}", layers=pool.actor(i), precision=prec
+                name = f"p{i}" if key < P else f"p{i}.inner"
+                net = cache[key] = Network(
+                    key=f"{pool.path.name}/{name}/{prec}", layers=pool.actor(key), precision=prec
                 )
             return net, i
 

@@ -121,27 +121,41 @@ def default_ppo_config() -> PPOConfig:
     )
 
 
-def family_window(spec: TrainSpec, robot: Any, P: int, i: int) -> Any:
-    """The joint-1 window partition i trains in (star.arm_family), or None."""
+def family_window(spec: TrainSpec, robot: Any, P: int, key: int) -> Any:
+    """The joint-1 window the actor of key (partition i, or P + i: its inner actor)
+    trains in (star.arm_family), or None."""
     from star.arm_family import joint1_window
 
-    return joint1_window(robot, P, i) if spec.arm_families else None
+    if key >= P:
+        return _inner(robot, P, key).window
+    return joint1_window(robot, P, key) if spec.arm_families else None
 
 
-def _env(spec: TrainSpec, robot: Any, P: int, i: int, num_envs: int, group: int) -> Any:
+def _inner(robot: Any, P: int, key: int) -> Any:
+    """The inner band of actor key P + i (star.arm_family.inner_band)."""
+    from star.arm_family import inner_band
+
+    band = inner_band(robot, P, key - P)
+    if band is None:
+        raise ValueError(f"partition {key - P} of {P} has no inner band (star.arm_family)")
+    return band
+
+
+def _env(spec: TrainSpec, robot: Any, P: int, key: int, num_envs: int, group: int) -> Any:
     from star.envs import TorchReachEnv
 
-    w = family_window(spec, robot, P, i)
+    w = family_window(spec, robot, P, key)
     return TorchReachEnv(
         robot,
         P,
-        i,
+        key % P,
         num_envs,
         spec.reach,
         seed=spec.seed,
         bank_size=spec.bank_size,
         group=group,
         joint1_window=None if w is None else (w.lo, w.hi),
+        r_xy_max=_inner(robot, P, key).r_xy_max if key >= P else None,
     )
 
 
@@ -151,7 +165,8 @@ def ppo_env(spec: TrainSpec, robot: Any, P: int, i: int) -> Any:
 
 
 def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dict[str, Any]:
-    """Train partition i of P and evaluate it in physics. Returns layers + measurements.
+    """Train the actor of key i (partition i of P, or i - P's inner actor on its inner
+    band) and evaluate it in physics. Returns layers + measurements.
 
     Runs in a worker process too, so it takes and returns plain data.
     """
@@ -176,7 +191,7 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
             spec.fk,
             seed=spec.seed,
             run_dir=_sub(run_dir, "fk"),
-            progress=f"partition {i}, FK:",
+            progress=f"{_what(i, P)}, FK:",
         )
         layers = fk_res.layers
         extra["fk_seconds"] = fk_res.seconds
@@ -209,7 +224,7 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
             seed=spec.seed,
             run_dir=_sub(run_dir, "ppo"),
             init_actor=warm,
-            progress=f"partition {i}, PPO:",
+            progress=f"{_what(i, P)}, PPO:",
         )
         layers = res.layers
         extra["ppo_iterations"] = res.iterations
@@ -228,21 +243,25 @@ def _measured(
     train_s: float,
     extra: dict[str, Any],
 ) -> dict[str, Any]:
-    """A trained partition's result: its layers and its success in MuJoCo physics."""
+    """A trained actor's result (key i: partition i, or P + i for its inner actor, then
+    on its inner band): its layers and its success in MuJoCo physics."""
     from star.evaluate import evaluate_actor
 
+    band = {"r_xy_max_m": _inner(robot, P, i).r_xy_max} if i >= P else {}
     ev = evaluate_actor(
         robot,
         layers,
         P,
-        i,
+        i % P,
         n_targets=spec.eval_targets,
         max_inferences=spec.max_inferences,
         tau=spec.reach.tau,
         seed=spec.seed + 1,
+        r_xy_max=band.get("r_xy_max_m"),
     )
     return {
         "partition": i,
+        **band,
         "layers": [(np.asarray(W), np.asarray(b)) for W, b in layers],
         "train_seconds": train_s,
         "success_rate": ev["success"],
@@ -617,6 +636,10 @@ def _summary(rec: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in rec.items() if k not in ("file", "sha256", "candidates")}
 
 
+def _what(key: int, P: int) -> str:
+    return f"partition {key}" if key < P else f"partition {key - P}'s inner actor"
+
+
 class _Store:
     """Stores each trained partition as it lands, with a progress line. A retrained
     partition (in `redo`) replaces the stored one only if it scores higher."""
@@ -641,12 +664,12 @@ class _Store:
     def _keep_stored(self, i: int, old: dict[str, Any], res: dict[str, Any]) -> None:
         res.pop("layers")
         tries = [*old.get("retrained", []), _summary(res)]
-        self.pool.meta["partitions"][str(i)]["retrained"] = tries
+        self.pool.info(i)["retrained"] = tries  # the stored record itself
         self.pool.save_meta()
         self.stored.append(time.monotonic())
         print(
-            f"star train: partition {i} retrained to {res['success_rate']:.3f}, not above "
-            f"the stored {old['success_rate']:.3f}: kept the stored one",
+            f"star train: {_what(i, self.pool.P)} retrained to {res['success_rate']:.3f}, "
+            f"not above the stored {old['success_rate']:.3f}: kept the stored one",
             file=sys.stderr,
         )
 
@@ -667,7 +690,8 @@ class _Store:
                 f"{res['ppo_iterations']} PPO iterations)"
             )
         print(
-            f"star train: partition {i} stored ({len(self.pool.finished())}/{self.pool.P}), "
+            f"star train: {_what(i, self.pool.P)} stored "
+            f"({len(self.pool.finished())}/{self.pool.P}), "
             f"success {res['success_rate']:.3f}, {res['train_seconds']:.0f}s{how}"
             + (pace if left > 0 else ""),
             file=sys.stderr,
@@ -711,11 +735,14 @@ def _train_pool_locked(
     wanted = range(P) if only is None else sorted(set(only))
     if any(not 0 <= i < P for i in wanted):
         raise ValueError(f"--only partitions must be in [0, {P}), got {only}")
-    redo = _retrain_set(retrain, spec, robot, P) & set(pool.finished())
+    # the inner actors of the split sectors behind the base (star.arm_family), keys P + i
+    inner = {P + i for i in _split_sectors(spec, robot, P, transfer)}
+    wanted = sorted(set(wanted) | {k for k in inner if k - P in wanted})
+    redo = _retrain_set(retrain, spec, robot, P) & set(pool.finished_keys())
     redo_all = set(redo)  # redo empties as the retrained partitions land
     wanted = sorted(set(wanted) | redo)
     t0 = time.monotonic()
-    todo = [i for i in wanted if i not in pool.finished() or i in redo]
+    todo = [i for i in wanted if i not in pool.finished_keys() or i in redo]
     _announce(spec, len(todo), workers, transfer)
     store = _Store(pool, t0, len(todo), redo)
 
@@ -724,7 +751,8 @@ def _train_pool_locked(
     def run_dir(i: int) -> str:
         # a retrain starts afresh (the stored partition's run folder holds its finished
         # checkpoints) and resumes in its own folder if it is stopped
-        return str(run_root / f"partition_{i:04d}" / ("retrain" if i in redo_all else ""))
+        where = run_root / f"partition_{i % P:04d}" / ("inner" if i >= P else "")
+        return str(where / ("retrain" if i in redo_all else ""))
 
     def train_job(i: int) -> tuple[Any, tuple]:
         seed_spec = spec
@@ -734,7 +762,7 @@ def _train_pool_locked(
 
     jobs: dict[int, tuple[list[int], Any]]
     if transfer is None or P == 1:
-        jobs = {i: ([], train_job) for i in wanted}
+        jobs = {i: ([i - P] if i >= P else [], train_job) for i in wanted}
     else:
         if "transfer" not in pool.meta:
             pool.meta["transfer"] = {"requested": transfer.to_dict(), "seeds": None}
@@ -763,11 +791,15 @@ def _train_pool_locked(
             return train_partition, (fam, P, i, run_dir(i))
 
         def job(i: int) -> Any:
-            if i in family:
+            if i in family or i >= P:
                 return family_job
             return train_job if i in seeds else transfer_job
 
-        jobs = {i: ([] if i in family else starts.get(i, []), job(i)) for i in wanted}
+        def deps(i: int) -> list[int]:
+            # an inner actor is stored beside its partition's, so after it
+            return [i - P] if i >= P else ([] if i in family else starts.get(i, []))
+
+        jobs = {i: (deps(i), job(i)) for i in wanted}
     _run_jobs(pool, jobs, workers, store, redo)
     runs = pool.meta.setdefault("train_wall_seconds_runs", [])
     runs.append(time.monotonic() - t0)
@@ -784,14 +816,30 @@ def _retrain_set(retrain: list[int] | str | None, spec: TrainSpec, robot: Any, P
     if retrain is None:
         return set()
     if retrain == "families":
-        from star.arm_family import wrap_sectors
+        from star.arm_family import split_sectors, wrap_sectors
 
         if not spec.arm_families:
             raise ValueError("--retrain families needs the arm families (drop --no-arm-families)")
-        return set(wrap_sectors(robot, P))
-    if isinstance(retrain, str) or any(not 0 <= int(i) < P for i in retrain):
-        raise ValueError(f"--retrain takes partitions in [0, {P}) or 'families', got {retrain}")
+        return set(wrap_sectors(robot, P)) | {P + i for i in split_sectors(robot, P)}
+    from star.arm_family import split_sectors
+
+    inner = {P + i for i in split_sectors(robot, P)} if spec.arm_families else set()
+    if isinstance(retrain, str) or any(not 0 <= int(i) < P and i not in inner for i in retrain):
+        raise ValueError(
+            f"--retrain takes partitions in [0, {P}), P + i for partition i's inner actor "
+            f"({sorted(inner)[:3] or 'none at this P'}...) or 'families', got {retrain}"
+        )
     return {int(i) for i in retrain}
+
+
+def _split_sectors(spec: TrainSpec, robot: Any, P: int, transfer: TransferSpec | None) -> set[int]:
+    """Sectors whose near targets get an inner actor (star.arm_family.inner_band): with
+    the arm families on, in a transfer run that trains families."""
+    from star.arm_family import split_sectors
+
+    if transfer is None or not spec.arm_families or transfer.family_fk_steps <= 0 or P == 1:
+        return set()
+    return set(split_sectors(robot, P))
 
 
 def _family_sectors(spec: TrainSpec, robot: Any, P: int, transfer: TransferSpec) -> set[int]:
@@ -920,9 +968,10 @@ def _run_jobs(
     empties as they land), each once its dependencies are stored (in this process, or
     in `workers` processes with one torch thread each)."""
     redo = set() if redo is None else redo
-    pending = {i: job for i, job in jobs.items() if i not in set(pool.finished()) or i in redo}
+    have = set(pool.finished_keys())
+    pending = {i: job for i, job in jobs.items() if i not in have or i in redo}
     for i, (deps, _) in pending.items():
-        missing = [d for d in deps if d not in pending and d not in set(pool.finished())]
+        missing = [d for d in deps if d not in pending and d not in have]
         if missing:
             raise ValueError(
                 f"partition {i} starts from partition(s) {missing}, which are neither trained "
@@ -930,7 +979,7 @@ def _run_jobs(
             )
 
     def ready() -> list[int]:
-        done = set(pool.finished()) - redo
+        done = set(pool.finished_keys()) - redo
         return sorted(i for i, (deps, _) in pending.items() if all(d in done for d in deps))
 
     if workers <= 1:

@@ -265,9 +265,16 @@ def _joint1_is_base_yaw(robot: Robot) -> float:
 
 
 def sample_targets(
-    robot: Robot, P: int, i: int, n: int, rng: np.random.Generator
+    robot: Robot,
+    P: int,
+    i: int,
+    n: int,
+    rng: np.random.Generator,
+    r_xy_max: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """n reachable targets (metres) in sector i of P, with joint configurations reaching them.
+    With r_xy_max (m), only targets nearer than it to the z axis (a sector's inner band,
+    star.arm_family.inner_band): the same distribution, cut there.
 
     Distribution: joints 2..n uniform inside their limits; the azimuth uniform
     inside the sector, obtained by turning joint 1 (the base yaw, about the z
@@ -284,6 +291,8 @@ def sample_targets(
         raise ValueError(f"partition index must be in [0, {P}), got {i}")
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
+    if r_xy_max is not None and not r_xy_max > 0:
+        raise ValueError(f"r_xy_max must be > 0 m, got {r_xy_max}")
     lo, hi = robot.joint_limits
     phi_lo, phi_hi = sector_bounds(i, P)
     sign = _joint1_is_base_yaw(robot)
@@ -316,6 +325,8 @@ def sample_targets(
             continue
         xyz = robot.fk(q)
         keep = np.asarray(partition_of(xyz, P)) == i
+        if r_xy_max is not None:
+            keep &= np.hypot(xyz[:, 0], xyz[:, 1]) < r_xy_max
         out_xyz.append(xyz[keep])
         out_q.append(q[keep])
         have += int(keep.sum())
