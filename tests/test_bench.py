@@ -240,3 +240,25 @@ def test_stdout_is_a_compact_report_that_fits_120_columns(setup):
     fig7 = text.split("Fig. 7 (fp32)", 1)[1].splitlines()[1]
     assert len(fig7.split()) <= 10  # the compact columns; results.md has all of them
     assert "compute_uj" in (out / "results.md").read_text()
+
+
+def test_quick_bench_ik_table_has_each_solver_with_and_without_restarts(setup):
+    _, out = setup
+    rows = {r["method"]: r for r in csv.DictReader(open(out / "drv90l_ik.csv"))}
+    want = [
+        "numerical IK (DLS, mj_jacSite, 0 restarts)",
+        "numerical IK (DLS, mj_jacSite, 3 restarts)",
+    ]
+    try:
+        import pinocchio
+
+        want += [f"Pinocchio {pinocchio.__version__} (DLS on its FK, {n} restarts)" for n in (0, 3)]
+    except ImportError:
+        pass
+    assert [m for m in rows if m != "STAR host-side inference (this CPU)"] == want
+    for m in want:
+        r = rows[m]
+        assert 0 <= float(r["success_5mm"]) <= 1
+        assert 0 < float(r["median_ms"]) <= float(r["ms_per_task"]) * 3
+    # restarts only start where the first descent missed: never a lower success
+    assert float(rows[want[1]]["success_5mm"]) >= float(rows[want[0]]["success_5mm"])

@@ -16,9 +16,11 @@ For each robot it prints Markdown tables and writes CSV + PNG files to --out:
 * Fig. 9  total storage and success rate against the per-network size, fp32
   and int16, from what was trained (shipped pools and their search records);
   sizes with nothing trained say so.
-* Numerical IK (damped least squares on mj_jacSite, host CPU) on the same
-  targets as Fig. 7: success at tau, time per solve, memory, beside STAR's
-  host-side inference time.
+* Numerical IK (damped least squares on mj_jacSite, and the same iteration on
+  Pinocchio's kinematics where the optional pin package is installed; host CPU,
+  with and without 3 random restarts) on the same targets as Fig. 7: success
+  at tau checked with the same FK, median and mean time per solve, memory,
+  beside STAR's host-side inference time.
 * The headline ratios (Memory-rich / STAR: time, energy, runtime memory) and
   their sweep over SPI speed and MAC latency (re-costed by replaying the
   recorded accelerator calls, no new physics).
@@ -667,20 +669,32 @@ def run_ik(
     star_traces: list | None,
     star_bytes: int | None = None,
 ) -> list[dict]:
-    from star.ik import benchmark
+    from star.ik import DLSSolver, PinocchioSolver, benchmark
 
     _log(f"{inp.robot.name}: numerical IK on the Fig. 7 targets")
-    res = benchmark(inp.robot, targets, starts, restarts=3)
-    rows = [
-        {
-            "method": "numerical IK (DLS, mj_jacSite, host CPU)",
-            "success_5mm": res["success_kinematic"],
-            "success_after_servo": res.get("success_physics"),
-            "ms_per_task": res["mean_solve_s"] * 1e3,
-            "memory_bytes": res["memory_bytes"],
-            "note": f"{res['mean_iterations']:.0f} iterations mean, 3 random restarts",
-        }
-    ]
+    solvers: list[tuple[str, type[DLSSolver]]] = [("numerical IK (DLS, mj_jacSite", DLSSolver)]
+    try:
+        import pinocchio
+
+        solvers.append((f"Pinocchio {pinocchio.__version__} (DLS on its FK", PinocchioSolver))
+    except ImportError:
+        _log("  (no Pinocchio row: pip install pin)")
+    rows = []
+    for label, cls in solvers:
+        for restarts in (0, 3):
+            res = benchmark(inp.robot, targets, starts, cls, restarts=restarts)
+            rows.append(
+                {
+                    "method": f"{label}, {restarts} restarts)",
+                    "success_5mm": res["success_kinematic"],
+                    "success_after_servo": res.get("success_physics"),
+                    "median_ms": res["median_solve_s"] * 1e3,
+                    "ms_per_task": res["mean_solve_s"] * 1e3,
+                    "memory_bytes": res["memory_bytes"],
+                    "note": f"{res['mean_iterations']:.0f} iterations mean; median error "
+                    f"{res['median_distance_m'] * 1e3:.3f} mm",
+                }
+            )
     if star_traces:
         s = summarize(star_traces)
         rows.append(
@@ -688,6 +702,7 @@ def run_ik(
                 "method": "STAR host-side inference (this CPU)",
                 "success_5mm": s["success_rate"],
                 "success_after_servo": s["success_rate"],
+                "median_ms": float(np.median([t.host_infer_s for t in star_traces])) * 1e3,
                 "ms_per_task": s["host_infer_s"] * 1e3 / s["tasks"],
                 "memory_bytes": star_bytes,
                 "note": f"{s['inferences'] / s['tasks']:.1f} inferences per task; "
@@ -877,6 +892,7 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> Ro
                 "method",
                 "success_5mm",
                 "success_after_servo",
+                "median_ms",
                 "ms_per_task",
                 "memory_bytes",
             ]

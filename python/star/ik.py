@@ -12,6 +12,11 @@ STAR's task is. The solver's working memory is MuJoCo's: the compiled
 MjModel (``model.nbuffer``) and one MjData (``data.nbuffer + data.narena``),
 reported by :func:`solver_memory_bytes` (model buffer + data buffer + the
 arena actually used).
+
+:class:`PinocchioSolver` runs the same iteration with Pinocchio's kinematics
+(the optional ``pin`` package, ``pip install "star[bench]"``), which reads the
+robot's MJCF itself: the same algorithm on a real robotics library's FK and
+Jacobian, for star-bench's IK table.
 """
 
 from __future__ import annotations
@@ -60,11 +65,18 @@ class DLSSolver:
         self.jacp = np.zeros((3, m.nv))
         self.lo, self.hi = robot.joint_limits
 
+    name = "DLS, mj_jacSite"
+
     def _pos(self, q: np.ndarray) -> np.ndarray:
         self.data.qpos[self.qadr] = q
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_comPos(self.model, self.data)
         return self.data.site_xpos[self.site].copy()
+
+    def _jac(self) -> np.ndarray:
+        """The positional Jacobian (3, dof) at the q of the last _pos call."""
+        mujoco.mj_jacSite(self.model, self.data, self.jacp, None, self.site)
+        return self.jacp[:, self.vadr]
 
     def _descend(
         self, q: np.ndarray, tar: np.ndarray, budget: int
@@ -75,8 +87,7 @@ class DLSSolver:
         e = tar - p
         err = float(np.linalg.norm(e))
         while err > self.tol and it < budget:
-            mujoco.mj_jacSite(self.model, self.data, self.jacp, None, self.site)
-            J = self.jacp[:, self.vadr]
+            J = self._jac()
             dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(3), e)
             m = float(np.max(np.abs(dq)))
             if m > self.max_step:
@@ -111,6 +122,44 @@ class DLSSolver:
         )
 
 
+class PinocchioSolver(DLSSolver):
+    """DLSSolver's iteration on Pinocchio's FK and frame Jacobian (the model built from
+    the robot's MJCF by pinocchio.buildModelFromMJCF; the end-effector site is a frame
+    of the same name). Needs the optional ``pin`` package."""
+
+    name = "DLS, Pinocchio"
+
+    def __init__(self, robot: Any, **kw: Any) -> None:
+        super().__init__(robot, **kw)
+        try:
+            import pinocchio as pin
+        except ImportError:
+            raise ImportError(
+                "PinocchioSolver needs the pin package: pip install pin (or star[bench])"
+            ) from None
+        self.pin = pin
+        self.pmodel = pin.buildModelFromMJCF(str(robot.model_path))
+        self.pdata = self.pmodel.createData()
+        names = [self.pmodel.names[j] for j in range(1, self.pmodel.njoints)]
+        if names != list(robot.joint_names) or self.pmodel.nq != robot.dof:
+            raise ValueError(f"Pinocchio's joints {names} are not {robot.name}'s")
+        if not self.pmodel.existFrame(robot.ee_site):
+            raise ValueError(f"Pinocchio's model of {robot.name} has no frame {robot.ee_site}")
+        self.frame = self.pmodel.getFrameId(robot.ee_site)
+        self._q = np.zeros(robot.dof)
+
+    def _pos(self, q: np.ndarray) -> np.ndarray:
+        pin = self.pin
+        self._q = q
+        pin.forwardKinematics(self.pmodel, self.pdata, q)
+        return pin.updateFramePlacement(self.pmodel, self.pdata, self.frame).translation.copy()
+
+    def _jac(self) -> np.ndarray:
+        pin = self.pin
+        frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        return pin.computeFrameJacobian(self.pmodel, self.pdata, self._q, self.frame, frame)[:3]
+
+
 def solver_memory_bytes(solver: DLSSolver) -> int:
     """Bytes the solver needs: the MjModel buffer, the MjData buffer, and the part of
     MjData's arena actually used so far (``maxuse_arena``; MuJoCo reserves far more)."""
@@ -118,27 +167,38 @@ def solver_memory_bytes(solver: DLSSolver) -> int:
     return int(solver.model.nbuffer) + int(d.nbuffer) + int(d.maxuse_arena)
 
 
-def benchmark(robot: Any, targets: np.ndarray, starts: np.ndarray, **kw: Any) -> dict[str, Any]:
-    """Solve every (start, target); success at tau, time per solve, memory.
+def benchmark(
+    robot: Any,
+    targets: np.ndarray,
+    starts: np.ndarray,
+    solver_cls: type[DLSSolver] = DLSSolver,
+    **kw: Any,
+) -> dict[str, Any]:
+    """Solve every (start, target) with solver_cls; success at tau, time per solve, memory
+    (MuJoCo's, for DLSSolver; None for another library's solver).
 
-    Success is kinematic (FK of the solution); with ``physics=True`` (default)
-    the PD servo also settles on each solution in MuJoCo and the physical
-    distance is scored too.
+    Success is kinematic, checked with the robot's own FK (star.robots.Robot.fk) for
+    every solver; with ``physics=True`` (default) the PD servo also settles on each
+    solution in MuJoCo and the physical distance is scored too.
     """
     physics = kw.pop("physics", True)
-    solver = DLSSolver(robot, **kw)
+    solver = solver_cls(robot, **kw)
     res = [solver.solve(t, s) for t, s in zip(targets, starts, strict=True)]
+    q = np.array([r.q for r in res]).reshape(len(res), robot.dof)
+    dist = np.linalg.norm(robot.fk(q) - np.asarray(targets).reshape(-1, 3), axis=1)
     out = {
-        "solver": "damped least squares on mj_jacSite",
+        "solver": solver.name,
         "damping": solver.damping,
         "max_iters": solver.max_iters,
         "restarts": solver.restarts,
         "tasks": len(res),
-        "success_kinematic": float(np.mean([r.success for r in res])),
+        "success_kinematic": float(np.mean(dist <= solver.tau)),
+        "median_distance_m": float(np.median(dist)),
         "mean_iterations": float(np.mean([r.iterations for r in res])),
         "mean_solve_s": float(np.mean([r.seconds for r in res])),
         "median_solve_s": float(np.median([r.seconds for r in res])),
-        "memory_bytes": solver_memory_bytes(solver),
+        "max_solve_s": float(np.max([r.seconds for r in res])),
+        "memory_bytes": solver_memory_bytes(solver) if solver_cls is DLSSolver else None,
     }
     if physics:
         ok = []
