@@ -256,10 +256,10 @@ def load_inputs(
         pools = find_pools(robot_name)
     inp = Inputs(robot, pools)
     for slot in ("memrich", "rel-p0of32", "abs-p0of32"):
-        kinds = (slot,)
+        kinds: tuple[str, ...] = (slot,)
         if slot != "abs-p0of32":
             kinds = {"ppo": (f"{slot}-ppo", slot), "fk": (slot,)}[relative]
-        found = [(k, p) for k in kinds if (p := find_baseline(robot_name, k, baselines_dir))]
+        found = [(k, f) for k in kinds if (f := find_baseline(robot_name, k, baselines_dir))]
         if not found:
             inp.notes.append(
                 f"baseline {robot_name}-{kinds[0]} not found (train it: python -m "
@@ -450,7 +450,7 @@ def run_fig7(
     # STAR at the heuristic's P and network sizes, accounting only: the design-point
     # run's inferences, each charged to the network of its target's partition at P.
     star_row = next((r for r in rows if r["method"] == "STAR"), None)
-    if star_row is not None and star_ctrl is not None:
+    if star_row is not None and star_ctrl is not None and pool is not None:
         from star.runtime import Network
         from star.sizing import layer_sizes, max_hidden_width
         from star.task_space import partition_of
@@ -492,6 +492,16 @@ def run_fig7(
     return rows, ctx
 
 
+def _fixed_network(net: Any) -> Any:
+    """A Controller chooser that always picks `net` (partition 0)."""
+    return lambda target, current: (net, 0)
+
+
+def _nearest_size(sizes: list[int], nbytes: int) -> int:
+    """The size (bytes) nearest to nbytes on a log scale."""
+    return min(sizes, key=lambda z: abs(math.log2(z / nbytes)))
+
+
 def run_fig8(
     inp: Inputs, spec: Any, per_partition: int, parts: list[int], seed: int, prec: str = "fp32"
 ) -> list[dict]:
@@ -500,7 +510,7 @@ def run_fig8(
     from star.task_space import fit_task_space, sample_targets
 
     robot = inp.robot
-    out = []
+    out: list[dict] = []
     have = [k for k in ("abs-p0of32", "rel-p0of32") if k in inp.baselines]
     if not have:
         return out
@@ -511,7 +521,7 @@ def run_fig8(
             net = Network(f"abs-p0of{FIG8_P}", layers, prec)
             ctrls["absolute (STAR)"] = Controller(
                 robot,
-                lambda t, c, n=net: (n, 0),
+                _fixed_network(net),
                 FIG8_P,
                 accelerator=make_accelerator(spec),
                 max_inferences=15,
@@ -596,7 +606,7 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
     while s >= min_bytes:
         sizes.append(s)
         s //= 2
-    rows: dict[tuple[int, str], dict] = {}
+    rows: dict[tuple, dict] = {}
     for size in sizes:
         for prec in ("fp32", "int16"):
             rows[(size, prec)] = {
@@ -610,7 +620,7 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
     # Search records (partition 0 of each tried P, evaluated in physics by `star train`):
     # the smallest accepted P per size, else the largest P tried (not accepted).
     for r in _search_records(inp.pools):
-        key = (int(r.get("budget_bytes", 0)), r.get("precision"))
+        key = (int(r.get("budget_bytes", 0)), str(r.get("precision")))
         if r.get("robot") != robot.name or key not in rows:
             continue
         row = rows[key]
@@ -634,7 +644,7 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
     for pool in inp.pools:
         for prec in [p for p in ("fp32", "int16") if getattr(spec, f"supports_{p}")]:
             nb = actor_bytes(pool.dof, pool.K, prec)
-            size = min(sizes, key=lambda z, nb=nb: abs(math.log2(z / nb)))
+            size = _nearest_size(sizes, nb)
             _log(f"{robot.name} fig9: {pool.path.name} as {prec} ({n_tasks} tasks)")
             tar, starts = fig7_tasks(robot, pool, n_tasks, seed + 9)
             ctrl = Controller.from_pool(
@@ -644,13 +654,13 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
             done = len(pool.finished())
             state = "complete" if done == pool.P else f"{done}/{pool.P} trained"
             quant = "" if prec == pool.precision else f", quantised from {pool.precision}"
-            key: tuple = (size, prec)
+            slot: tuple = (size, prec)
             # a second pool at this size, or a size the search records already fill:
             # a row of its own, so neither hides the other
-            if rows[key].get("_pool") or rows[key]["P"] is not None:
-                key = (size, prec, pool.path.name)
-                rows[key] = {"size_bytes": size, "precision": prec}
-            rows[key].update(
+            if rows[slot].get("_pool") or rows[slot]["P"] is not None:
+                slot = (size, prec, pool.path.name)
+                rows[slot] = {"size_bytes": size, "precision": prec}
+            rows[slot].update(
                 _pool=True,
                 P=pool.P,
                 total_bytes=pool.P * nb,
@@ -768,21 +778,63 @@ class RobotReport:
     provenance: list[str]
 
 
-def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> RobotReport:
-    from star import plots
+@dataclass
+class Section:
+    """Part of a robot's report: Markdown lines (results.md) and compact stdout lines."""
+
+    md: list[str] = field(default_factory=list)
+    short: list[str] = field(default_factory=list)
+
+    def __iadd__(self, other: Section) -> Section:
+        self.md += other.md
+        self.short += other.short
+        return self
+
+
+FIG7_COLS = [
+    "method",
+    "P",
+    "net_bytes",
+    "accel_ms",
+    "load_ms",
+    "compute_ms",
+    "act_ms",
+    "energy_uj",
+    "load_uj",
+    "compute_uj",
+    "act_uj",
+    "loads",
+    "MB_loaded",
+    "inferences",
+    "success",
+    "median_mm",
+    "motion_s",
+    "time_vs_STAR",
+    "energy_vs_STAR",
+    "memory_vs_STAR",
+    "fit_accel_ms",
+    "fit_energy_uj",
+    "fit_loads",
+]
+IK_COLS = [
+    "method",
+    "success_5mm",
+    "success_after_servo",
+    "median_ms",
+    "ms_per_task",
+    "memory_bytes",
+]
+
+
+def provenance(inp: Inputs, args: argparse.Namespace, spec: Any) -> list[str]:
+    """Where every input of a robot's bench came from (the end of its report)."""
     from star.baselines import memory_rich_shape
 
-    inp = load_inputs(name, args.pool, args.baselines, args.relative_trainer)
-    md = [f"## {name}", ""]
-    short: list[str] = []  # stdout: compact tables (the full ones are in md and the CSVs)
-    prov: list[str] = []  # where every input came from: the end of the report
-    tag = f" [spec `{spec.name}`, backend `{BACKEND}`]"
-    prov.append(
+    prov = [
         f"- hardware spec: `{spec.name}` ({getattr(args, 'spec_source', '?')}); accelerator "
         f"backend: `{BACKEND}`; {spec_summary(spec)}"
-    )
-    for p in inp.pools:
-        prov.append(f"- pool: {pool_label(p)}")
+    ]
+    prov += [f"- pool: {pool_label(p)}" for p in inp.pools]
     for _, meta in inp.baselines.values():
         prov.append(
             f"- baseline `{meta['kind']}`: {meta['path']} (K={meta['K']}, {meta['mapping']}, "
@@ -808,194 +860,202 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> Ro
             f"{meta.get('seconds', 0):.0f} s training, {meta.get('heuristic_success', 0):.3f} "
             f"kinematic success when switching at P={P}; made by: `{meta['command']}`)"
         )
-    headline = {}
-    for prec in args.precision:
-        rows7, ctx = run_fig7(inp, prec, spec, args.tasks, args.seed, tuple(args.heuristic_p))
-        if not rows7:
+    return prov + [f"- note: {n}" for n in inp.notes]
+
+
+def fig7_section(
+    name: str,
+    prec: str,
+    rows7: list[dict],
+    ctx: dict,
+    args: argparse.Namespace,
+    spec: Any,
+    out: Path,
+) -> Section:
+    """Fig. 7's table (ratios to STAR added to rows7), CSV and plot."""
+    from star import plots
+
+    star = next((r for r in rows7 if r["method"] == "STAR"), None)
+    for r in rows7:
+        r["time_vs_STAR"] = r["accel_ms"] / star["accel_ms"] if star else None
+        r["energy_vs_STAR"] = r["energy_uj"] / star["energy_uj"] if star else None
+        r["memory_vs_STAR"] = r["net_bytes"] / star["net_bytes"] if star else None
+    sec = Section([f"### Fig. 7 ({prec}): {args.tasks} tasks in sequence{_tag(spec)}", ""])
+    if ctx["pool"] is not None:
+        sec.md.append(f"STAR pool: {pool_label(ctx['pool'])}, {ctx['pool_note']}.")
+        if not ctx["pool"].is_complete():
+            sec.md.append("Targets drawn only from the trained partitions.")
+    sec.md += ["", md_table(rows7, FIG7_COLS), "", FIG7_LEGEND, ""]
+    sec.short += [
+        f"Fig. 7 ({prec}), {args.tasks} tasks in sequence:",
+        text_table(rows7, FIG7_SHORT),
+        "",
+    ]
+    clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows7]
+    write_csv(out / f"{name}_fig7_{prec}.csv", clean)
+    title = f"{name} {prec}: {args.tasks} tasks, spec {spec.name}"
+    plots.plot_fig7(clean, out / f"{name}_fig7_{prec}.png", title)
+    return sec
+
+
+def headline_rows(prec: str, rows7: list[dict]) -> dict[str, dict[str, float]]:
+    """Memory-rich / STAR (and / STAR with a cold SRAM per task) for one precision."""
+    star = next((r for r in rows7 if r["method"] == "STAR"), None)
+    cold = next((r for r in rows7 if r["method"] == "STAR (cold SRAM per task)"), None)
+    out = {}
+    for r in rows7:
+        if star is None or not r["method"].startswith("Memory-rich"):
             continue
-        star = next((r for r in rows7 if r["method"] == "STAR"), None)
-        for r in rows7:
-            r["time_vs_STAR"] = r["accel_ms"] / star["accel_ms"] if star else None
-            r["energy_vs_STAR"] = r["energy_uj"] / star["energy_uj"] if star else None
-            r["memory_vs_STAR"] = r["net_bytes"] / star["net_bytes"] if star else None
-        cols = [
-            "method",
-            "P",
-            "net_bytes",
-            "accel_ms",
-            "load_ms",
-            "compute_ms",
-            "act_ms",
-            "energy_uj",
-            "load_uj",
-            "compute_uj",
-            "act_uj",
-            "loads",
-            "MB_loaded",
-            "inferences",
-            "success",
-            "median_mm",
-            "motion_s",
-            "time_vs_STAR",
-            "energy_vs_STAR",
-            "memory_vs_STAR",
-            "fit_accel_ms",
-            "fit_energy_uj",
-            "fit_loads",
-        ]
-        md += [f"### Fig. 7 ({prec}): {args.tasks} tasks in sequence{tag}", ""]
-        if ctx["pool"] is not None:
-            md.append(f"STAR pool: {pool_label(ctx['pool'])}, {ctx['pool_note']}.")
-            if not ctx["pool"].is_complete():
-                md.append("Targets drawn only from the trained partitions.")
-        md += ["", md_table(rows7, cols), "", FIG7_LEGEND, ""]
-        short += [
-            f"Fig. 7 ({prec}), {args.tasks} tasks in sequence:",
-            text_table(rows7, FIG7_SHORT),
+        for ref, label in ((star, "STAR"), (cold, "STAR cold")):
+            if ref is not None:
+                out[f"{prec}, {r['method']} / {label}"] = {
+                    "time": r["accel_ms"] / ref["accel_ms"],
+                    "energy": r["energy_uj"] / ref["energy_uj"],
+                    "memory": r["memory_vs_STAR"],
+                    "success_mr": r["success"],
+                    "success_star": star["success"],
+                }
+    return out
+
+
+def ik_and_sweep_section(
+    name: str, prec: str, inp: Inputs, rows7: list[dict], ctx: dict, spec: Any, out: Path
+) -> Section:
+    """The IK table on Fig. 7's targets and the headline ratios' SPI / MAC sweep."""
+    from star import plots
+
+    star = next((r for r in rows7 if r["method"] == "STAR"), None)
+    tag = _tag(spec)
+    ik_rows = run_ik(
+        inp,
+        ctx["targets"],
+        ctx["starts"],
+        ctx.get("star_traces"),
+        star["net_bytes"] if star else None,
+    )
+    sec = Section(
+        [
+            f"### Numerical IK vs STAR on the same targets{tag}",
+            "",
+            md_table(ik_rows, list(ik_rows[0])),
+            "",
+        ],
+        ["Numerical IK vs STAR, same targets:", text_table(ik_rows, IK_COLS), ""],
+    )
+    write_csv(out / f"{name}_ik.csv", ik_rows)
+    sweep = run_sweep(rows7, spec)
+    if sweep:
+        sec.md += [
+            f"### Headline ratio sweep ({prec}; Memory-rich / STAR, replayed){tag}",
+            "",
+            md_table(sweep, list(sweep[0])),
             "",
         ]
-        clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows7]
-        write_csv(out / f"{name}_fig7_{prec}.csv", clean)
-        plots.plot_fig7(
-            clean,
-            out / f"{name}_fig7_{prec}.png",
-            f"{name} {prec}: {args.tasks} tasks, spec {spec.name}",
-        )
-        cold = next((r for r in rows7 if r["method"] == "STAR (cold SRAM per task)"), None)
-        for r in rows7:
-            if star and r["method"].startswith("Memory-rich"):
-                for ref, label in ((star, "STAR"), (cold, "STAR cold")):
-                    if ref is None:
-                        continue
-                    headline[f"{prec}, {r['method']} / {label}"] = {
-                        "time": r["accel_ms"] / ref["accel_ms"],
-                        "energy": r["energy_uj"] / ref["energy_uj"],
-                        "memory": r["memory_vs_STAR"],
-                        "success_mr": r["success"],
-                        "success_star": star["success"],
-                    }
-        if prec == args.precision[0]:
-            ik_rows = run_ik(
-                inp,
-                ctx["targets"],
-                ctx["starts"],
-                ctx.get("star_traces"),
-                star["net_bytes"] if star else None,
-            )
-            md += [
-                f"### Numerical IK vs STAR on the same targets{tag}",
-                "",
-                md_table(ik_rows, list(ik_rows[0])),
-                "",
-            ]
-            ik_cols = [
-                "method",
-                "success_5mm",
-                "success_after_servo",
-                "median_ms",
-                "ms_per_task",
-                "memory_bytes",
-            ]
-            short += ["Numerical IK vs STAR, same targets:", text_table(ik_rows, ik_cols), ""]
-            write_csv(out / f"{name}_ik.csv", ik_rows)
-            sweep = run_sweep(rows7, spec)
-            if sweep:
-                md += [
-                    f"### Headline ratio sweep ({prec}; Memory-rich / STAR, replayed){tag}",
-                    "",
-                    md_table(sweep, list(sweep[0])),
-                    "",
-                ]
-                write_csv(out / f"{name}_sweep.csv", sweep)
-                sw = ["spi_ns", "mac_ns", "time_ratio", "energy_ratio"]
-                sw += ["time_ratio_fit", "energy_ratio_fit"]
-                short += [
-                    f"Memory-rich / STAR as SPI and MAC latency vary ({prec}, replayed):",
-                    text_table(sweep, sw),
-                    "",
-                ]
-                plots.plot_sweep(sweep, out / f"{name}_sweep.png", f"{name} {prec}")
-    if headline:
-        md += [
-            f"### Headline: Memory-rich / STAR{tag}",
-            "",
-            md_table(
-                [
-                    {
-                        "run": p,
-                        "time x": h["time"],
-                        "energy x": h["energy"],
-                        "runtime memory x": h["memory"],
-                        "success STAR": h["success_star"],
-                        "success Memory-rich": h["success_mr"],
-                    }
-                    for p, h in headline.items()
-                ]
-                + [
-                    {
-                        "run": "paper (DRV90L, best case)",
-                        "time x": 8.09,
-                        "energy x": 10.93,
-                        "runtime memory x": 128.0,
-                    }
-                ],
-                [
-                    "run",
-                    "time x",
-                    "energy x",
-                    "runtime memory x",
-                    "success STAR",
-                    "success Memory-rich",
-                ],
-            ),
+        write_csv(out / f"{name}_sweep.csv", sweep)
+        sw = [
+            "spi_ns",
+            "mac_ns",
+            "time_ratio",
+            "energy_ratio",
+            "time_ratio_fit",
+            "energy_ratio_fit",
+        ]
+        sec.short += [
+            f"Memory-rich / STAR as SPI and MAC latency vary ({prec}, replayed):",
+            text_table(sweep, sw),
             "",
         ]
-        write_csv(out / f"{name}_headline.csv", [{"run": p, **h} for p, h in headline.items()])
+        plots.plot_sweep(sweep, out / f"{name}_sweep.png", f"{name} {prec}")
+    return sec
+
+
+def headline_section(
+    name: str, headline: dict[str, dict[str, float]], spec: Any, out: Path
+) -> Section:
+    """The headline table (Memory-rich / STAR for every run, and the paper's best case)."""
+    rows: list[dict[str, Any]] = [
+        {
+            "run": p,
+            "time x": h["time"],
+            "energy x": h["energy"],
+            "runtime memory x": h["memory"],
+            "success STAR": h["success_star"],
+            "success Memory-rich": h["success_mr"],
+        }
+        for p, h in headline.items()
+    ]
+    rows.append(
+        {
+            "run": "paper (DRV90L, best case)",
+            "time x": 8.09,
+            "energy x": 10.93,
+            "runtime memory x": 128.0,
+        }
+    )
+    cols = ["run", "time x", "energy x", "runtime memory x", "success STAR", "success Memory-rich"]
+    write_csv(out / f"{name}_headline.csv", [{"run": p, **h} for p, h in headline.items()])
+    return Section([f"### Headline: Memory-rich / STAR{_tag(spec)}", "", md_table(rows, cols), ""])
+
+
+def fig8_section(name: str, inp: Inputs, args: argparse.Namespace, spec: Any, out: Path) -> Section:
+    """Fig. 8: success against the partition the arm starts in (targets in partition 0)."""
+    from star import plots
+
     parts = list(range(FIG8_P)) if not args.quick else [0, 8, 16, 31]
     rows8 = run_fig8(inp, spec, args.fig8_tasks, parts, args.seed, args.precision[0])
-    if rows8:
-        md += [
-            f"### Fig. 8: success vs initial partition (P = {FIG8_P}, targets in 0){tag}",
+    if not rows8:
+        return Section()
+    nets = "; ".join(
+        f"{k} {inp.baselines[k][1]['path']} (K={inp.baselines[k][1]['K']})"
+        for k in ("abs-p0of32", "rel-p0of32")
+        if k in inp.baselines
+    )
+    summ = fig8_summary(rows8)
+    sec = Section(
+        [
+            f"### Fig. 8: success vs initial partition (P = {FIG8_P}, targets in 0){_tag(spec)}",
             "",
-            "Networks: "
-            + "; ".join(
-                f"{k} {inp.baselines[k][1]['path']} (K={inp.baselines[k][1]['K']})"
-                for k in ("abs-p0of32", "rel-p0of32")
-                if k in inp.baselines
-            )
-            + ". Absolute: up to 15 inferences; relative: up to 50 steps.",
+            f"Networks: {nets}. Absolute: up to 15 inferences; relative: up to 50 steps.",
             "",
             md_table(rows8, list(rows8[0])),
             "",
-        ]
-        write_csv(out / f"{name}_fig8.csv", rows8)
-        summ = fig8_summary(rows8)
-        md += [
             "Mean success by circular distance of the initial partition from partition 0:",
             "",
             md_table(summ, list(summ[0])),
             "",
-        ]
-        write_csv(out / f"{name}_fig8_summary.csv", summ)
-        short += [
+        ],
+        [
             f"Fig. 8, success by distance of the start partition from partition 0 (P = {FIG8_P}):",
             text_table(summ, list(summ[0])),
             "",
-        ]
-        series = {
-            k.replace("success ", ""): [r[k] for r in rows8]
-            for k in rows8[0]
-            if k.startswith("success ")
-        }
-        plots.plot_fig8(parts, series, out / f"{name}_fig8.png", f"{name}: trained in partition 0")
+        ],
+    )
+    write_csv(out / f"{name}_fig8.csv", rows8)
+    write_csv(out / f"{name}_fig8_summary.csv", summ)
+    series = {
+        k.replace("success ", ""): [r[k] for r in rows8]
+        for k in rows8[0]
+        if k.startswith("success ")
+    }
+    plots.plot_fig8(parts, series, out / f"{name}_fig8.png", f"{name}: trained in partition 0")
+    return sec
+
+
+def fig9_section(name: str, inp: Inputs, args: argparse.Namespace, spec: Any, out: Path) -> Section:
+    """Fig. 9: total storage and success against the per-network size."""
+    from star import plots
+
     min_b = min(DESIGN_BYTES.get(name, {"int16": 4096}).values())
     rows9 = run_fig9(inp, spec, args.fig9_tasks, args.seed, min_b)
-    md += [
-        f"### Fig. 9: total storage and success vs per-network size{tag}",
-        "",
-        md_table(rows9, ["size_bytes", "precision", "P", "total_bytes", "success", "source"]),
-        "",
-    ]
+    f9 = ["size_bytes", "precision", "P", "total_bytes", "success", "source"]
+    sec = Section(
+        [
+            f"### Fig. 9: total storage and success vs per-network size{_tag(spec)}",
+            "",
+            md_table(rows9, f9),
+            "",
+        ]
+    )
     write_csv(out / f"{name}_fig9.csv", rows9)
     plots.plot_fig9(rows9, out / f"{name}_fig9.png", f"{name}: storage trade-off")
     brief = [
@@ -1004,11 +1064,35 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> Ro
         if r.get("P") is not None
     ]
     if brief:
-        f9 = ["size_bytes", "precision", "P", "total_bytes", "success", "source"]
-        short += ["Fig. 9, storage trade-off (trained sizes only):", text_table(brief, f9), ""]
-    prov += [f"- note: {n}" for n in inp.notes]
-    md += [f"### Provenance ({name})", "", *prov, ""]
-    return RobotReport(name, "\n".join(md), short, prov)
+        sec.short += ["Fig. 9, storage trade-off (trained sizes only):", text_table(brief, f9), ""]
+    return sec
+
+
+def _tag(spec: Any) -> str:
+    return f" [spec `{spec.name}`, backend `{BACKEND}`]"
+
+
+def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> RobotReport:
+    """One robot's whole bench: Fig. 7 per precision (with the IK table and the sweep for
+    the first), the headline, Fig. 8, Fig. 9 and the provenance."""
+    inp = load_inputs(name, args.pool, args.baselines, args.relative_trainer)
+    rep = Section([f"## {name}", ""])
+    headline: dict[str, dict[str, float]] = {}
+    for prec in args.precision:
+        rows7, ctx = run_fig7(inp, prec, spec, args.tasks, args.seed, tuple(args.heuristic_p))
+        if not rows7:
+            continue
+        rep += fig7_section(name, prec, rows7, ctx, args, spec, out)
+        headline.update(headline_rows(prec, rows7))
+        if prec == args.precision[0]:
+            rep += ik_and_sweep_section(name, prec, inp, rows7, ctx, spec, out)
+    if headline:
+        rep += headline_section(name, headline, spec, out)
+    rep += fig8_section(name, inp, args, spec, out)
+    rep += fig9_section(name, inp, args, spec, out)
+    prov = provenance(inp, args, spec)
+    rep.md += [f"### Provenance ({name})", "", *prov, ""]
+    return RobotReport(name, "\n".join(rep.md), rep.short, prov)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -221,33 +221,7 @@ def render_header(
         f"}} {p}_network_t;\n\n"
     )
 
-    for k, n in enumerate(nets):
-        fmts = n.formats()
-        out.append(f"/* network {k} */\n")
-        for li, ((W, b), f) in enumerate(zip(n.layers, fmts, strict=True)):
-            out.append(
-                f"#define {P}_N{k}_L{li}_SHIFT {f.shift} /* Q{15 - f.in_frac}.{f.in_frac} x "
-                f"Q{15 - f.weight_frac}.{f.weight_frac} -> Q{15 - f.out_frac}.{f.out_frac} */\n"
-            )
-            out.append(
-                f"#define {P}_N{k}_L{li}_BIAS_SHIFT {f.bias_shift} "
-                f"/* bias Q{15 - f.bias_frac}.{f.bias_frac} */\n"
-            )
-            out.append(_c_array(f"{p}_n{k}_w{li}", W))
-            out.append(_c_array(f"{p}_n{k}_b{li}", b))
-        out.append(f"static const {p}_layer_t {p}_n{k}_layers[{len(n.layers)}] = {{\n")
-        last = len(n.layers) - 1
-        for li, (W, _b) in enumerate(n.layers):
-            out.append(
-                f"    {{{p}_n{k}_w{li}, {p}_n{k}_b{li}, {W.shape[1]}, {W.shape[0]}, "
-                f"{P}_N{k}_L{li}_SHIFT, {P}_N{k}_L{li}_BIAS_SHIFT, {0 if li == last else 1}}},\n"
-            )
-        out.append("};\n\n")
-    out.append(f"static const {p}_network_t {p}_networks[{P}_NUM_NETWORKS] = {{\n")
-    for k, n in enumerate(nets):
-        out.append(f"    {{{p}_n{k}_layers, {len(n.layers)}, {n.input_frac}, {n.output_frac}}},\n")
-    out.append("};\n\n")
-
+    out.append(_networks_block(p, P, nets))
     out.append(
         "/* tanh table: Q0.15 samples of tanh on [0, 8] every 1/64 (docs/fixed_point.md) */\n"
     )
@@ -387,6 +361,38 @@ static inline int @p@_select_partition(double x, double y, double z) {
     return (int)k;
 }
 """
+
+
+def _networks_block(p: str, P: str, nets: Sequence[QuantizedNetwork]) -> str:
+    """Every network's weight arrays, shifts and layer table, and the network table."""
+    out: list[str] = []
+    for k, n in enumerate(nets):
+        fmts = n.formats()
+        out.append(f"/* network {k} */\n")
+        for li, ((W, b), f) in enumerate(zip(n.layers, fmts, strict=True)):
+            out.append(
+                f"#define {P}_N{k}_L{li}_SHIFT {f.shift} /* Q{15 - f.in_frac}.{f.in_frac} x "
+                f"Q{15 - f.weight_frac}.{f.weight_frac} -> Q{15 - f.out_frac}.{f.out_frac} */\n"
+            )
+            out.append(
+                f"#define {P}_N{k}_L{li}_BIAS_SHIFT {f.bias_shift} "
+                f"/* bias Q{15 - f.bias_frac}.{f.bias_frac} */\n"
+            )
+            out.append(_c_array(f"{p}_n{k}_w{li}", W))
+            out.append(_c_array(f"{p}_n{k}_b{li}", b))
+        out.append(f"static const {p}_layer_t {p}_n{k}_layers[{len(n.layers)}] = {{\n")
+        last = len(n.layers) - 1
+        for li, (W, _b) in enumerate(n.layers):
+            out.append(
+                f"    {{{p}_n{k}_w{li}, {p}_n{k}_b{li}, {W.shape[1]}, {W.shape[0]}, "
+                f"{P}_N{k}_L{li}_SHIFT, {P}_N{k}_L{li}_BIAS_SHIFT, {0 if li == last else 1}}},\n"
+            )
+        out.append("};\n\n")
+    out.append(f"static const {p}_network_t {p}_networks[{P}_NUM_NETWORKS] = {{\n")
+    for k, n in enumerate(nets):
+        out.append(f"    {{{p}_n{k}_layers, {len(n.layers)}, {n.input_frac}, {n.output_frac}}},\n")
+    out.append("};\n\n")
+    return "".join(out)
 
 
 def _inner_block(p: str, P: str, inner: Sequence[tuple[int, float]]) -> str:
