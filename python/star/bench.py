@@ -663,7 +663,7 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
             rows[slot].update(
                 _pool=True,
                 P=pool.P,
-                total_bytes=pool.P * nb,
+                total_bytes=(pool.P + len(pool.inner_radii())) * nb,  # + inner actors
                 actor_bytes=nb,
                 K=pool.K,
                 success=float(np.mean([t.success for t in tr])),

@@ -77,8 +77,9 @@ def evaluate_pool(
     settle_seconds: float = 3.0,
     precision: str = "fp32",
 ) -> dict[str, Any]:
-    """Evaluate one partition of `pool`, or (partition None) the whole task space, with
-    the actors deployed at `precision` ("fp32" or "int16").
+    """Evaluate one partition's actor of `pool` (on its sector; a key P + i: partition i's
+    inner actor, on its inner band), or (partition None) the whole task space, with the
+    actors deployed at `precision` ("fp32" or "int16").
 
     The whole-space evaluation draws targets from uniform joint configurations
     and lets the weight selector (pool.select) pick each task's actor; it needs
@@ -91,20 +92,23 @@ def evaluate_pool(
         "trainer": pool.meta.get("trainer"),
     }
     if partition is not None:
+        band = pool.info(partition)["r_xy_max_m"] if partition >= pool.P else None
         return {
             **head,
             **evaluate_actor(
                 robot,
                 pool.actor(partition),
                 pool.P,
-                partition,
+                partition % pool.P,
                 n_targets,
                 max_inferences,
                 tau,
                 seed,
                 settle_seconds,
                 precision,
+                r_xy_max=band,
             ),
+            **({"inner_actor_of": partition - pool.P} if band is not None else {}),
         }
     if not pool.is_complete():
         raise ValueError(

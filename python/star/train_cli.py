@@ -176,7 +176,8 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
         "--partition",
         type=int,
         default=None,
-        help="evaluate one partition (default: the whole task space)",
+        help="evaluate one partition's actor on its sector, or with P + I partition I's "
+        "inner actor on its inner band (default: the whole task space)",
     )
     p.add_argument("--targets", type=int, default=2000, help="tasks, one target each")
     p.add_argument("--max-inferences", type=int, default=15, help="inferences per task, at most")
@@ -407,6 +408,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(json.dumps(res, indent=2))
     else:
         where = "whole task space" if args.partition is None else f"partition {args.partition}"
+        if "inner_actor_of" in res:
+            where = f"partition {res['inner_actor_of']}'s inner actor, on its inner band"
         print(
             f"{robot.name} pool {args.pool} (P={pool.P}, K={pool.K}), {where}, "
             f"{res['targets']} tasks in MuJoCo physics, tau = {1000 * args.tau:g} mm, "
