@@ -632,8 +632,9 @@ def _open_pool(
 
 def _summary(rec: dict[str, Any]) -> dict[str, Any]:
     """A partition's record as kept beside the one that replaced it (or that it beat):
-    without its file and the per-start candidate list, which would double pool.json."""
-    return {k: v for k, v in rec.items() if k not in ("file", "sha256", "candidates")}
+    without its file, the per-start candidate list, which would double pool.json, and its
+    inner actor's record, which stays where it is."""
+    return {k: v for k, v in rec.items() if k not in ("file", "sha256", "candidates", "inner")}
 
 
 def _what(key: int, P: int) -> str:
