@@ -1,57 +1,5 @@
-"""The paper's two baselines (IV-B) and the relative-mapping networks they run.
-
-*Memory-rich*: one network for the whole task space, trained the way the
-DRL reaching works the paper cites do it: a *relative* mapping (the network
-outputs a joint change from the current state, applied for many steps per
-task). The paper's is up to 1 MB. It does not fit the SRAM, so the emulator
-streams it through the SRAM on every inference.
-
-*Heuristic*: P small networks with a relative mapping. The network used at
-each step is the one of the partition the end effector is currently in
-(Fig. 2b): a task whose start and target lie in different partitions moves
-through the partitions in between and loads each one's network on entering it.
-
-What is trained here, and what is charged (say it wherever a number is shown):
-
-* ``memrich-ppo`` (what star-bench uses): the memory-rich network trained as
-  the DRL reaching works do it, by PPO (``star.ppo.train_ppo`` on a
-  ``TorchReachEnv`` with the relative mapping): episodes of up to
-  RELATIVE_STEPS joint changes of at most RELATIVE_MAX_STEP rad per joint, from
-  a start anywhere to a target anywhere, reward Eq. (4) per step, a critic
-  and GAE (``relative_ppo_config``). The shipped ones have the full 1 MiB
-  shape (``memory_rich_shape``, K = 291), started from a K = 128 network
-  widened without changing its function (``--init-from``); a network given a
-  smaller --hidden is still charged for the 1 MiB shape and is then an
-  *accuracy stand-in*.
-* ``memrich``: an older relative network of width 128 trained by gradient
-  descent through the differentiable FK, unrolled over ``unroll`` small steps
-  (``train_relative``). Kept for comparison; star-bench falls back to it only
-  when there is no ``memrich-ppo``.
-* The heuristic's networks (``heuristic-ppo``): for each P, partition 0's relative
-  network, of the heuristic's size at P (``heuristic_width``), trained by PPO as
-  above with starts in partition 0 of P and targets anywhere (where the task may
-  take the arm); partition i's network is that one turned into sector i by
-  star.transfer (a joint change needs no output shift), so all P are the
-  heuristic's own networks and one file per width is stored. Where several P share
-  a width (P >= 32 Panda, P >= 128 DRV90L) the network trained at the smallest of
-  them serves all (its turned start region covers their partitions); the wider
-  ones start from the next narrower network, widened (``--init-from``). The
-  heuristic's motion and its loads both come from these networks.
-* For Fig. 8, a relative network is trained with starts and targets both in
-  partition 0 of 32 (the conventional set-up): ``rel-p0of32-ppo`` by PPO as
-  above (star-bench's choice), ``rel-p0of32`` through the FK. Beside it, an
-  absolute (STAR) actor for the same partition trained with
-  ``star.fk_trainer`` (starts anywhere, as STAR trains).
-
-Weights live in models/baselines/<name>.npz, a star.network_file (W0, b0,
-..., float32, no pickle) whose JSON meta holds the kind, mapping, K,
-max_step, the training config, the command that produced it, the training
-time and the measured kinematic success. Produce them with::
-
-    python -m star.baselines --robot panda --kind memrich-ppo --out models/baselines
-
-(the exact commands of the shipped files are in models/baselines/README.md).
-"""
+"""Training the baselines' relative networks (through the FK or by PPO) and the
+``python -m star.baselines`` command line (see star.baselines)."""
 
 from __future__ import annotations
 
@@ -67,10 +15,15 @@ from typing import Any
 
 import numpy as np
 
+from star.baselines.controllers import (
+    RELATIVE_MAX_STEP,
+    RELATIVE_STEPS,
+    heuristic_width,
+    kinematic_rollout,
+)
+from star.baselines.storage import load_network, save_network
 from star.layers import Layers
-from star.runtime import RELATIVE, Controller, Network
 
-MEMORY_RICH_BYTES = 1024 * 1024  # the paper's "up to 1 MB" network (read as 1 MiB)
 KINDS = (
     "memrich",
     "memrich-ppo",
@@ -79,17 +32,6 @@ KINDS = (
     "abs-p0of32",
     "heuristic-ppo",
 )
-RELATIVE_MAX_STEP = 0.25  # rad, the largest joint change per inference of every relative net
-RELATIVE_STEPS = 50  # inferences per task of every relative net, in training and at run time
-
-
-def baselines_dir() -> Path:
-    from star.paths import models_dir
-
-    return models_dir() / "baselines"
-
-
-# --------------------------------------------------------------------------- training
 
 
 @dataclass
@@ -284,63 +226,6 @@ def whole_space_check(
     }
 
 
-def kinematic_rollout(
-    robot: Any,
-    layers: Layers,
-    max_step: float,
-    q0: np.ndarray,
-    tar: np.ndarray,
-    steps: int,
-    tau: float = 0.005,
-    partitions: int = 1,
-) -> np.ndarray:
-    """Final distances (m) of a relative network run kinematically for up to `steps`.
-
-    partitions > 1: the heuristic's switching; `layers` is the network of partition 0
-    and each step runs the network of the partition the end effector is in
-    (`partition_network`)."""
-    from star import _core
-    from star.envs import observation
-    from star.task_space import partition_of
-
-    lo, hi = robot.joint_limits
-    nets: dict[int, Any] = {}
-
-    def net(i: int) -> Any:  # the float32 arithmetic the runtime deploys
-        if i not in nets:
-            nets[i] = _core.Fp32Network(partition_network(robot, layers, i, partitions))
-        return nets[i]
-
-    q = np.array(q0, dtype=np.float64)
-    p = robot.fk(q)
-    d = np.linalg.norm(p - tar, axis=1)
-    for _ in range(steps):
-        act = np.flatnonzero(d > tau)
-        if act.size == 0:
-            break
-        part = np.zeros(act.size, np.int64) if partitions == 1 else partition_of(p[act], partitions)
-        for i in np.unique(part):
-            rows = act[part == i]
-            obs = observation(q[rows], p[rows], tar[rows]).astype(np.float32)
-            dq = net(int(i)).forward(obs)
-            q[rows] = np.clip(q[rows] + np.clip(dq, -max_step, max_step), lo, hi)
-        p[act] = robot.fk(q[act])
-        d[act] = np.linalg.norm(p[act] - tar[act], axis=1)
-    return d
-
-
-def partition_network(robot: Any, layers: Layers, i: int, P: int) -> Layers:
-    """The heuristic's relative network of partition i of P: the partition-0 network
-    turned into sector i (star.transfer; a joint change needs no output shift). Valid
-    where `layers` was trained with starts in partition 0 of P' <= P, P' dividing P
-    (the turned start region then covers partition i)."""
-    if P == 1 or i == 0:
-        return layers
-    from star.transfer import turn_actor
-
-    return turn_actor(robot, layers, 0, i, P, relative=True)
-
-
 def heuristic_check(
     robot: Any, layers: Layers, max_step: float, P: int, n: int = 2048, seed: int = 777
 ) -> dict[str, float]:
@@ -354,208 +239,6 @@ def heuristic_check(
         "heuristic_success": float(np.mean(d <= 0.005)),
         "heuristic_median_distance_m": float(np.median(d)),
     }
-
-
-# --------------------------------------------------------------------------- storage
-
-
-def save_network(path: Path, layers: Layers, meta: dict[str, Any]) -> None:
-    """Store a baseline network as one star.network_file .npz (meta inside), atomically."""
-    from star.network_file import save_network as save_file
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_file(path.with_suffix(".npz"), list(layers), meta)
-
-
-def load_network(path: str | Path) -> tuple[Layers, dict[str, Any]]:
-    """(layers, meta) of a stored baseline network; path with or without .npz.
-
-    A missing, truncated or corrupted file raises star.network_file.NetworkFileError.
-    """
-    from star.network_file import load_network as load_file
-
-    p = Path(path)
-    net = load_file(p if p.suffix == ".npz" else p.with_suffix(".npz"))
-    if net.precision != "fp32":
-        raise ValueError(f"baseline network {p} must be fp32, found {net.precision}")
-    return [(W, b) for W, b in net.layers], dict(net.meta)
-
-
-def find_baseline(robot: str, kind: str, folder: str | Path | None = None) -> Path | None:
-    p = Path(folder) if folder is not None else baselines_dir()
-    cand = p / f"{robot}-{kind}"
-    return cand if cand.with_suffix(".npz").is_file() else None
-
-
-# --------------------------------------------------------------------------- controllers
-
-
-def memory_rich_shape(
-    dof: int, precision: str, budget: int = MEMORY_RICH_BYTES
-) -> list[tuple[int, int]]:
-    """Layer sizes of the largest 4 x [K] tanh network within `budget` bytes."""
-    from star.sizing import layer_sizes, max_hidden_width
-
-    return layer_sizes(dof, max_hidden_width(budget, dof, precision))
-
-
-def heuristic_bytes(P: int, floor_bytes: int, total: int = MEMORY_RICH_BYTES) -> int:
-    """Per-network budget of the heuristic at P partitions: total / P, never below
-    `floor_bytes` (STAR's per-actor size at the design point), so the sizes fall
-    from total / 8 to the floor as P grows (paper IV-B: 128 KB -> 8 KB, DRV90L)."""
-    return max(total // int(P), int(floor_bytes))
-
-
-def memory_rich_controller(
-    robot: Any,
-    layers: Layers,
-    meta: dict[str, Any],
-    precision: str = "fp32",
-    accelerator: Any = None,
-    budget: int = MEMORY_RICH_BYTES,
-    max_inferences: int = RELATIVE_STEPS,
-    **kw: Any,
-) -> Controller:
-    """One relative network for every step; charged as the full `budget`-byte network."""
-    shape = memory_rich_shape(robot.dof, precision, budget)
-    net = Network(
-        key=f"memrich/{precision}",
-        layers=layers,
-        precision=precision,
-        mapping=RELATIVE,
-        accounting_sizes=shape,
-        max_step=float(meta["max_step"]),
-        note=(
-            "accuracy and accounting from the same network"
-            if int(meta["K"]) == shape[1][0]
-            else f"accuracy from a K={meta['K']} stand-in; accounting for K={shape[1][0]}"
-        ),
-    )
-
-    def chooser(target: np.ndarray, current: np.ndarray) -> tuple[Network, int]:
-        return net, 0
-
-    return Controller(
-        robot,
-        chooser,
-        kw.pop("P", 1),
-        accelerator=accelerator,
-        max_inferences=max_inferences,
-        name="memory-rich",
-        **kw,
-    )
-
-
-def heuristic_controller(
-    robot: Any,
-    layers: Layers,
-    meta: dict[str, Any],
-    P: int,
-    precision: str = "fp32",
-    accelerator: Any = None,
-    max_inferences: int = RELATIVE_STEPS,
-    **kw: Any,
-) -> Controller:
-    """P relative networks, its own: the current partition's drives each step (Fig. 2b).
-
-    `layers` is the stored partition-0 network (``--kind heuristic-ppo``, trained at
-    meta["partitions"], which must divide P); partition i's is it turned into sector i
-    (``partition_network``), loaded over SPI each time the end effector enters i.
-    """
-    from star.task_space import partition_of
-
-    trained_at = int(meta.get("partitions", 0))
-    if trained_at < 1 or P % trained_at:
-        raise ValueError(
-            f"a heuristic network trained at P = {trained_at} cannot serve P = {P} "
-            "(its turned start region covers a partition only where its P divides P)"
-        )
-    nets: dict[int, Network] = {}
-
-    def chooser(target: np.ndarray, current: np.ndarray) -> tuple[Network, int]:
-        i = int(partition_of(current, P))
-        net = nets.get(i)
-        if net is None:
-            net = nets[i] = Network(
-                key=f"heuristic-P{P}/p{i}/{precision}",
-                layers=partition_network(robot, layers, i, P),
-                precision=precision,
-                mapping=RELATIVE,
-                max_step=float(meta["max_step"]),
-            )
-        return net, i
-
-    return Controller(
-        robot,
-        chooser,
-        P,
-        accelerator=accelerator,
-        max_inferences=max_inferences,
-        name=f"heuristic-P{P}",
-        **kw,
-    )
-
-
-def find_heuristic_networks(robot: str, folder: str | Path | None = None) -> dict[int, Path]:
-    """Stored heuristic networks (``<robot>-heuristic-P<P>.npz``) by the P they were
-    trained at."""
-    import re
-
-    p = Path(folder) if folder is not None else baselines_dir()
-    out = {}
-    for f in sorted(p.glob(f"{robot}-heuristic-P*.npz")):
-        m = re.fullmatch(rf"{re.escape(robot)}-heuristic-P(\d+)\.npz", f.name)
-        if m:
-            out[int(m.group(1))] = f
-    return out
-
-
-def pick_heuristic_network(
-    robot: Any, nets: dict[int, tuple[Layers, dict[str, Any]]], P: int
-) -> int | None:
-    """Which stored network (by its trained P) serves the heuristic at P: one of the
-    heuristic's width at P whose P divides P, the largest such (the narrowest start
-    region that still covers a partition); None when there is none."""
-    K = heuristic_width(robot, P)
-    fits = [Pt for Pt, (_, m) in nets.items() if P % Pt == 0 and int(m["K"]) == K]
-    return max(fits) if fits else None
-
-
-def relative_controller(
-    robot: Any,
-    layers: Layers,
-    meta: dict[str, Any],
-    P: int,
-    precision: str = "fp32",
-    accelerator: Any = None,
-    max_inferences: int = RELATIVE_STEPS,
-    **kw: Any,
-) -> Controller:
-    """A single relative network charged at its own size (Fig. 8's relative mapping)."""
-    net = Network(
-        key=f"relative/{precision}",
-        layers=layers,
-        precision=precision,
-        mapping=RELATIVE,
-        max_step=float(meta["max_step"]),
-    )
-
-    def chooser(target: np.ndarray, current: np.ndarray) -> tuple[Network, int]:
-        return net, 0
-
-    return Controller(
-        robot,
-        chooser,
-        P,
-        accelerator=accelerator,
-        max_inferences=max_inferences,
-        name="relative",
-        **kw,
-    )
-
-
-# --------------------------------------------------------------------------- CLI
 
 
 def _claim_run_dir(run_dir: str | None, ident: dict[str, Any]) -> None:
@@ -690,15 +373,6 @@ def _train_kind(
     raise ValueError(f"unknown kind {kind!r}; known: {KINDS}")
 
 
-def heuristic_width(robot: Any, P: int, precision: str = "fp32") -> int:
-    """K of the heuristic's networks at P partitions (heuristic_bytes with STAR's
-    design-point size as the floor)."""
-    from star.sizing import DESIGN_BYTES, max_hidden_width
-
-    floor = DESIGN_BYTES.get(robot.name, {}).get(precision, 0)
-    return max_hidden_width(heuristic_bytes(P, floor), robot.dof, precision)
-
-
 def _warm_start(robot: Any, path: str | None) -> tuple[Any, dict[str, Any]]:
     """(init_actor for train_ppo, what to record) from a stored relative network, widened
     (star.transfer.widen_layers) when the new network is wider; (None, {}) without one."""
@@ -819,7 +493,3 @@ def main(argv: list[str] | None = None) -> int:
     save_network(out, layers, meta)
     print(json.dumps({k: v for k, v in meta.items() if k != "history"}, indent=1))
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
