@@ -219,3 +219,18 @@ def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path):
     assert res["partition"] == 380 and res["inner_actor_of"] == 380
     with pytest.raises(Exception, match="inner actor for partition 381"):
         evaluate_pool(pool, robot, 512 + 381, n_targets=3)
+
+
+def test_a_retrain_is_judged_on_the_larger_kinematic_check_where_both_have_one():
+    from star.search import _scores_higher
+
+    old = {"success_rate": 0.992, "kinematic_success_after": 0.9910}
+    # the same 250-task physics score, a higher check on the 4,096 held-out tasks: better
+    assert _scores_higher({"success_rate": 0.992, "kinematic_success_after": 0.9950}, old)
+    # a lucky physics draw does not beat a lower kinematic check
+    assert not _scores_higher({"success_rate": 1.0, "kinematic_success_after": 0.9900}, old)
+    # a tie on the check: physics decides; without a check on both: physics alone
+    assert _scores_higher({"success_rate": 0.996, "kinematic_success_after": 0.9910}, old)
+    assert not _scores_higher({"success_rate": 0.992, "kinematic_success_after": 0.9910}, old)
+    assert _scores_higher({"success_rate": 0.996}, old)
+    assert not _scores_higher({"success_rate": 0.99, "ppo_kinematic_success": 1.0}, old)

@@ -641,9 +641,23 @@ def _what(key: int, P: int) -> str:
     return f"partition {key}" if key < P else f"partition {key - P}'s inner actor"
 
 
+def _scores_higher(new: dict[str, Any], old: dict[str, Any]) -> bool:
+    """Whether a retrained partition beats the stored one. Turned actors carry a kinematic
+    check on the same held-out tasks (`kinematic_success_after`, PPOConfig.eval_targets of
+    them, 4,096 by default, against the physics check's --eval-targets, 250 in the
+    complete pools' commands); where both records have one it decides and physics breaks
+    a tie, else physics decides. (With 250 physics tasks, two actors near 0.99 tie or
+    swap by chance: a re-turn from a better seed kept the old actors.)"""
+    kn, ko = new.get("kinematic_success_after"), old.get("kinematic_success_after")
+    if kn is not None and ko is not None and kn != ko:
+        return kn > ko
+    return new["success_rate"] > old["success_rate"]
+
+
 class _Store:
     """Stores each trained partition as it lands, with a progress line. A retrained
-    partition (in `redo`) replaces the stored one only if it scores higher."""
+    partition (in `redo`) replaces the stored one only if it scores higher
+    (_scores_higher)."""
 
     def __init__(self, pool: WeightPool, t0: float, n_todo: int, redo: set[int]) -> None:
         self.pool, self.t0, self.n_todo, self.redo = pool, t0, n_todo, redo
@@ -654,7 +668,7 @@ class _Store:
         if i in self.redo:
             self.redo.discard(i)
             old = _summary(self.pool.info(i))
-            if res["success_rate"] <= old["success_rate"]:
+            if not _scores_higher(res, old):
                 self._keep_stored(i, old, res)
                 return
             res["replaced"] = old
@@ -668,9 +682,15 @@ class _Store:
         self.pool.info(i)["retrained"] = tries  # the stored record itself
         self.pool.save_meta()
         self.stored.append(time.monotonic())
+        kin = ""
+        if "kinematic_success_after" in res and "kinematic_success_after" in old:
+            kin = (
+                f" (kinematic {res['kinematic_success_after']:.4f} against "
+                f"{old['kinematic_success_after']:.4f})"
+            )
         print(
             f"star train: {_what(i, self.pool.P)} retrained to {res['success_rate']:.3f}, "
-            f"not above the stored {old['success_rate']:.3f}: kept the stored one",
+            f"not above the stored {old['success_rate']:.3f}{kin}: kept the stored one",
             file=sys.stderr,
         )
 
