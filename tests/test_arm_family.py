@@ -234,3 +234,22 @@ def test_a_retrain_is_judged_on_the_larger_kinematic_check_where_both_have_one()
     assert not _scores_higher({"success_rate": 0.992, "kinematic_success_after": 0.9910}, old)
     assert _scores_higher({"success_rate": 0.996}, old)
     assert not _scores_higher({"success_rate": 0.99, "ppo_kinematic_success": 1.0}, old)
+
+
+def test_a_kept_record_holds_one_level_of_history():
+    from star.search import _summary
+
+    rec = {
+        "file": "partition_0001.npz",
+        "sha256": "0" * 64,
+        "success_rate": 0.99,
+        "candidates": [{"partition": 0}],
+        "inner": {"file": "partition_0001.inner.npz"},
+        "replaced": {"success_rate": 0.98, "replaced": {"success_rate": 0.97}},
+        "retrained": [{"success_rate": 0.985}],
+        "start_from": {"partition": 0, "joint1_shift_rad": -0.06135923151542565},
+    }
+    assert _summary(rec) == {
+        "success_rate": 0.99,
+        "start_from": {"partition": 0, "joint1_shift_rad": -0.0613592},
+    }

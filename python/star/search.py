@@ -632,9 +632,24 @@ def _open_pool(
 
 def _summary(rec: dict[str, Any]) -> dict[str, Any]:
     """A partition's record as kept beside the one that replaced it (or that it beat):
-    without its file, the per-start candidate list, which would double pool.json, and its
-    inner actor's record, which stays where it is."""
-    return {k: v for k, v in rec.items() if k not in ("file", "sha256", "candidates", "inner")}
+    without its file, the per-start candidate list, which would double pool.json, its
+    inner actor's record, which stays where it is, and its own history (the records it
+    replaced or beat), so one level is kept: nested, the P = 512 pool's histories had
+    grown to a third of its pool.json."""
+    drop = ("file", "sha256", "candidates", "inner", "replaced", "retrained")
+    return {k: _short(v) for k, v in rec.items() if k not in drop}
+
+
+def _short(v: Any) -> Any:
+    """v with its floats to 6 significant digits (a kept record's measurements; their
+    noise is far larger), recursively through dicts and lists."""
+    if isinstance(v, float):
+        return float(f"{v:.6g}")
+    if isinstance(v, dict):
+        return {k: _short(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_short(x) for x in v]
+    return v
 
 
 def _what(key: int, P: int) -> str:
@@ -678,7 +693,7 @@ class _Store:
 
     def _keep_stored(self, i: int, old: dict[str, Any], res: dict[str, Any]) -> None:
         res.pop("layers")
-        tries = [*old.get("retrained", []), _summary(res)]
+        tries = [*self.pool.info(i).get("retrained", []), _summary(res)]
         self.pool.info(i)["retrained"] = tries  # the stored record itself
         self.pool.save_meta()
         self.stored.append(time.monotonic())
