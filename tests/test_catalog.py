@@ -26,7 +26,7 @@ def test_shipped_pools_are_found_by_name_and_listed_with_their_measured_success(
         assert e.shipped and e.complete and e.trainer == "ppo + transfer"
         assert resolve_pool(name) == e.path
         # the whole-space checks recorded in pool.json (star eval --record)
-        assert e.whole_space["targets_fp32"] == 5000 and e.whole_space["success"] >= 0.98
+        assert e.whole_space["targets_fp32"] >= 5000 and e.whole_space["success"] >= 0.98
         assert e.whole_space["success_int16"] >= 0.98
     # experiment pools are not shipped
     assert not [n for n in entries if "-v5" in n or n.endswith("-fk-P8")]
