@@ -208,17 +208,27 @@ def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
         train_pool(_tiny_spec(), 1024, "fp32", out, P=P, rho=0.5, transfer=transfer, retrain=[P])
 
 
-def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path):
+def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path, monkeypatch):
+    import star.evaluate
     from conftest import new_pool, random_actor
-    from star.evaluate import evaluate_pool
 
     robot = load_robot("drv90l")
     pool = new_pool(tmp_path / "pool", robot, P=512, K=4, partitions=[380])
     pool.write_partition(512 + 380, random_actor(robot.dof, 4, 1, 0.1), r_xy_max_m=0.35)
-    res = evaluate_pool(pool, robot, 512 + 380, n_targets=3, max_inferences=1)
+    seen = []
+    run = star.evaluate.run_tasks
+
+    def spy(robot, tar, *rest):
+        seen.append(tar)
+        return run(robot, tar, *rest)
+
+    monkeypatch.setattr(star.evaluate, "run_tasks", spy)
+    res = star.evaluate.evaluate_pool(pool, robot, 512 + 380, n_targets=20, max_inferences=1)
     assert res["partition"] == 380 and res["inner_actor_of"] == 380
+    assert (np.hypot(seen[0][:, 0], seen[0][:, 1]) < 0.35).all()
+    assert (partition_of(seen[0], 512) == 380).all()
     with pytest.raises(Exception, match="inner actor for partition 381"):
-        evaluate_pool(pool, robot, 512 + 381, n_targets=3)
+        star.evaluate.evaluate_pool(pool, robot, 512 + 381, n_targets=3)
 
 
 def test_a_retrain_is_judged_on_the_larger_kinematic_check_where_both_have_one():

@@ -142,12 +142,8 @@ def wrap_sectors(
     robot: Robot, P: int, side_reach_rad: float = SIDE_REACH_RAD
 ) -> dict[int, Joint1Window]:
     """Every sector of P that trains in a family window, with its window."""
-    out = {}
-    for i in range(P):
-        w = joint1_window(robot, P, i, side_reach_rad)
-        if w is not None:
-            out[i] = w
-    return out
+    windows = {i: joint1_window(robot, P, i, side_reach_rad) for i in range(P)}
+    return {i: w for i, w in windows.items() if w is not None}
 
 
 @dataclass(frozen=True)
@@ -157,9 +153,6 @@ class InnerBand:
 
     r_xy_max: float
     window: Joint1Window
-
-    def to_dict(self) -> dict[str, object]:
-        return {"r_xy_max_m": self.r_xy_max, "joint1_window": self.window.to_dict()}
 
 
 def inner_band(
@@ -179,12 +172,8 @@ def split_sectors(
     robot: Robot, P: int, side_reach_rad: float = SIDE_REACH_RAD
 ) -> dict[int, InnerBand]:
     """Every sector of P with an inner band, with its band."""
-    out = {}
-    for i in range(P):
-        b = inner_band(robot, P, i, side_reach_rad)
-        if b is not None:
-            out[i] = b
-    return out
+    bands = {i: inner_band(robot, P, i, side_reach_rad) for i in range(P)}
+    return {i: b for i, b in bands.items() if b is not None}
 
 
 __all__ = [

@@ -217,6 +217,7 @@ class WeightPool:
     def __init__(self, path: str | os.PathLike, meta: dict[str, Any]) -> None:
         self.path = Path(path)
         self.meta = meta
+        self._radii: dict[int, float] | None = None  # inner_radii, kept until a write
 
     # ---- creation / writing (single writer) --------------------------------------------
     @classmethod
@@ -296,6 +297,7 @@ class WeightPool:
         else:
             parts[str(i)] = {**entry, **({"inner": stored["inner"]} if "inner" in stored else {})}
         self.save_meta()  # the switch: until here pool.json names the old, intact file
+        self._radii = None
         if old is not None and old != name:
             (self.path / old).unlink(missing_ok=True)
 
@@ -382,9 +384,14 @@ class WeightPool:
         return len(self.meta["partitions"]) == self.P
 
     def inner_radii(self) -> dict[int, float]:
-        """Partition -> r_xy_max_m (m) of every partition with an inner actor."""
-        parts = self.meta["partitions"]
-        return {int(k): float(e["inner"]["r_xy_max_m"]) for k, e in parts.items() if "inner" in e}
+        """Partition -> r_xy_max_m (m) of every partition with an inner actor (read once:
+        the selector asks on every inference)."""
+        if self._radii is None:
+            parts = self.meta["partitions"]
+            self._radii = {
+                int(k): float(e["inner"]["r_xy_max_m"]) for k, e in parts.items() if "inner" in e
+            }
+        return dict(self._radii)
 
     def select(self, xyz: np.ndarray | list | tuple) -> np.ndarray | int:
         """The weight selector: the actor key of each target (metres), its azimuth

@@ -3,7 +3,7 @@
 For a target (x, y, z), metres:
 
 1. validate it against the fitted spherical task space (UnreachableTargetError);
-2. pick the network (STAR: the weight selector on the *target*, ``partition_of``);
+2. pick the network (STAR: the weight selector on the *target*, ``WeightPool.select``);
 3. load it into the emulated accelerator's SRAM unless it is already resident;
 4. infer on the Eq. (2) observation (``star.envs.observation``), fp32 or int16;
 5. drive the PD position servo in MuJoCo physics until the arm settles
@@ -396,20 +396,20 @@ class Controller:
         the pool's own precision). A target whose partition is not in a partial
         pool raises MissingPartitionError.
         """
-        from star.task_space import SphericalBounds, partition_of
+        from star.task_space import SphericalBounds
 
         prec = precision or pool.precision
         P = pool.P
         cache: dict[int, Network] = {}
 
         def chooser(target: np.ndarray, current: np.ndarray) -> tuple[Network, int]:
-            i = int(partition_of(target, P))
+            key = int(pool.select(target))
+            i = key % P
             if str(i) not in pool.meta["partitions"]:
                 raise MissingPartitionError(
                     f"partition {i} of {P} is not trained in pool {pool.path} "
                     f"({len(pool.finished())} of {P} finished)"
                 )
-            key = int(pool.select(target))
             net = cache.get(key)
             if net is None:
                 name = f"p{i}" if key < P else f"p{i}.inner"
