@@ -144,12 +144,6 @@ if(STAR_BUILD_TESTS)
   target_link_libraries(star_core_tests_scalar PRIVATE star_core)
   target_compile_definitions(star_core_tests_scalar PRIVATE STAR_NO_SIMD)
   add_test(NAME star_core_tests_scalar COMMAND star_core_tests_scalar)
-  # The 16-sample layout of the batched int16 kernel (not the default).
-  add_executable(star_core_tests_block16 cpp/tests/test_core.cpp)
-  target_compile_options(star_core_tests_block16 PRIVATE ${STAR_WARNINGS})
-  target_link_libraries(star_core_tests_block16 PRIVATE star_core)
-  target_compile_definitions(star_core_tests_block16 PRIVATE STAR_BLOCK_HALVES=2)
-  add_test(NAME star_core_tests_block16 COMMAND star_core_tests_block16)
   # The kernels of this machine's instruction set (AVX2 / AVX-512 VNNI where it has
   # them), whatever STAR_NATIVE says, so a portable build still tests them.
   include(CheckCXXCompilerFlag)

@@ -312,6 +312,25 @@ static void test_int16_validation() {
   CHECK(throws_with([&] { star::Int16Mlp n(two, 10, 10); }, "does not match the previous layer"));
 }
 
+// The AVX2 kernel's tanh against std::tanh in double.
+static void test_tanh_ps() {
+#if defined(STAR_HAVE_AVX2_KERNELS)
+  if (!star::cpu_has_avx2()) return;
+  std::vector<float> x;
+  for (int i = -200000; i <= 200000; ++i) x.push_back(static_cast<float>(i) * 1e-4f);
+  for (float v : {1e-30f, -1e-30f, 1e-8f, 0.0625f, -0.0625f, 0.06249f, 30.0f, -1e30f, 0.0f})
+    x.push_back(v);
+  std::vector<float> y(x.size());
+  star::detail::avx2::tanh_f32(x.data(), x.size(), y.data());
+  double worst = 0.0;
+  for (std::size_t i = 0; i < x.size(); ++i)
+    worst = std::max(worst, std::fabs(double(y[i]) - std::tanh(double(x[i]))));
+  std::printf("tanh_ps: max |error| vs tanh = %.3e over %zu inputs\n", worst, x.size());
+  CHECK(worst < 1e-6);
+  CHECK(y[x.size() - 1] == 0.0f);
+#endif
+}
+
 static void test_fp32() {
   std::mt19937 rng(5);
   std::normal_distribution<float> nd(0.0f, 0.4f);
@@ -601,6 +620,15 @@ int main() {
   test_int16_kernels();
   test_int16_validation();
   test_fp32();
+  test_tanh_ps();
+  if (star::cpu_has_avx2()) {  // the portable kernels, which other CPUs run
+    star::set_avx2_allowed(false);
+    std::printf("star_core_tests: again with kernel = %s\n", star::simd_kernel_name());
+    test_quantize_input();
+    test_int16_kernels();
+    test_fp32();
+    star::set_avx2_allowed(true);
+  }
   test_spec_validation();
   test_emulator_costs();
   test_emulator_residency();

@@ -30,6 +30,7 @@
 #include <vector>
 
 #include "star/fixed_point.hpp"
+#include "star/fp32_kernels.hpp"
 #include "star/int16_kernels.hpp"
 #include "star/tanh_lut.hpp"
 
@@ -99,7 +100,7 @@ class Workspace {
   }
   std::vector<std::int16_t> i16_[7];
   std::vector<std::int64_t> i64_[1];
-  std::vector<float> f32_[2];
+  std::vector<float> f32_[3];
 };
 
 // Shape bookkeeping shared by both precisions.
@@ -214,19 +215,20 @@ class Fp32Mlp {
     return L;
   }
 
-  // x: n rows of input_dim floats; y: n rows of output_dim floats. Rows are
-  // processed in blocks with a matrix-matrix product. On a non-finite input,
-  // returns Status::non_finite_input and sets *bad_row (if given); y is then
-  // unspecified.
+  // x: n rows of input_dim floats; y: n rows of output_dim floats. Batches of
+  // 4 or more rows use the 8-sample AVX2 kernel where the CPU runs it, other
+  // calls blocks of rows with Eigen's matrix-matrix product. On a non-finite
+  // input, returns Status::non_finite_input and sets *bad_row (if given); y is
+  // then unspecified.
   Status forward(const float* x, std::size_t n, float* y, Workspace& ws,
                  std::size_t* bad_row = nullptr) const noexcept {
     const std::size_t nin = std::size_t(input_dim());
-    for (std::size_t i = 0; i < n * nin; ++i) {
-      if (!std::isfinite(x[i])) {
-        if (bad_row) *bad_row = i / nin;
-        return Status::non_finite_input;
-      }
+    const std::size_t bad = first_non_finite(x, n * nin);
+    if (bad < n * nin) {
+      if (bad_row) *bad_row = bad / nin;
+      return Status::non_finite_input;
     }
+    if (n >= 4 && forward_blocks(x, n, y, ws)) return Status::ok;
     constexpr std::size_t kBlock = 64;
     const std::size_t width = std::size_t(shape_.max_width());
     float* buf[2] = {ws.f32(0, width * kBlock), ws.f32(1, width * kBlock)};
@@ -254,6 +256,47 @@ class Fp32Mlp {
 
  private:
   using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+  static std::size_t first_non_finite(const float* x, std::size_t n) noexcept {
+#if defined(STAR_HAVE_AVX2_KERNELS)
+    if (use_avx2()) return detail::avx2::first_non_finite(x, n);
+#endif
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!std::isfinite(x[i])) return i;
+    }
+    return n;
+  }
+
+  // forward with the AVX2 block kernel; false (nothing done) where it does not run.
+  bool forward_blocks(const float* x, std::size_t n, float* y, Workspace& ws) const noexcept {
+#if defined(STAR_HAVE_AVX2_KERNELS)
+    if (!use_avx2()) return false;
+    constexpr int B = detail::avx2::kFp32Block;
+    const std::size_t width = std::size_t(B) * std::size_t(shape_.max_width());
+    float* blk[2] = {ws.f32(0, width), ws.f32(1, width)};
+    const int nin = input_dim();
+    const int nout = output_dim();
+    float* ytmp = ws.f32(2, std::size_t(B) * std::size_t(nout));
+    for (std::size_t r0 = 0; r0 < n; r0 += B) {
+      const int m = static_cast<int>(std::min<std::size_t>(B, n - r0));
+      detail::avx2::fill_block_f32(x + r0 * std::size_t(nin), m, nin, blk[0]);
+      for (std::size_t l = 0; l < W_.size(); ++l) {
+        const LayerShape& s = shape_.layers()[l];
+        const bool last = (l + 1 == W_.size());
+        detail::avx2::f32_layer_block(W_[l].data(), b_[l].data(), s.in, s.out, s.tanh, blk[l % 2],
+                                      last ? nullptr : blk[1 - l % 2], ytmp, nout);
+      }
+      std::copy_n(ytmp, std::size_t(m) * std::size_t(nout), y + r0 * std::size_t(nout));
+    }
+    return true;
+#else
+    (void)x;
+    (void)n;
+    (void)y;
+    (void)ws;
+    return false;
+#endif
+  }
 
   static std::vector<LayerShape> shapes_of(const std::vector<Fp32Layer>& layers) {
     std::vector<LayerShape> s;
@@ -409,19 +452,14 @@ class Int16Mlp {
 
   // The integer network: n rows of int16 input (input_frac) -> n rows of
   // int16 output (output_frac). Every int16 input is valid. Batches of 4 or
-  // more rows use the 8-sample block kernel where the build has it.
+  // more rows use the 8-sample block kernel where the CPU runs it.
   void forward_q(const std::int16_t* xq, std::size_t n, std::int16_t* yq,
                  Workspace& ws) const noexcept {
-    if (detail::kHaveBlockKernel && n >= std::size_t(detail::kBlock) / 2) {
-      forward_q_blocks(xq, n, yq, ws);
-      return;
-    }
+    if (n >= std::size_t(detail::kBlock) / 2 && forward_q_blocks(xq, n, yq, ws)) return;
     // Room for every layer's 2 * pairs inputs and 8 * groups accumulators.
     const std::size_t width = std::size_t(shape_.max_width()) + 8;
     std::int16_t* xbuf = ws.i16(0, width);
     std::int16_t* buf[2] = {ws.i16(1, width), ws.i16(2, width)};
-    std::int16_t* xl = ws.i16(3, width);
-    std::int16_t* xh = ws.i16(4, width);
     std::int64_t* acc = ws.i64(0, width);
     const std::size_t nin = std::size_t(input_dim());
     const std::size_t nout = std::size_t(output_dim());
@@ -433,7 +471,7 @@ class Int16Mlp {
         const Packed& P = packed_[l];
         const LayerShape& s = shape_.layers()[l];
         std::int16_t* dst = (l + 1 == packed_.size()) ? yq + r * nout : buf[l % 2];
-        detail::layer_single(P.weight, cur, xl, xh, acc, P.bias_acc.data(), P.shift, s.tanh, dst);
+        detail::layer_single(P.weight, cur, acc, P.bias_acc.data(), P.shift, s.tanh, dst);
         cur = dst;
       }
     }
@@ -505,39 +543,36 @@ class Int16Mlp {
     }
   }
 
-  void forward_q_blocks(const std::int16_t* xq, std::size_t n, std::int16_t* yq,
+  // forward_q with the AVX2 block kernel; false (nothing done) where it does not run.
+  bool forward_q_blocks(const std::int16_t* xq, std::size_t n, std::int16_t* yq,
                         Workspace& ws) const noexcept {
-#if defined(STAR_SIMD_AVX2)
+#if defined(STAR_HAVE_AVX2_KERNELS)
+    if (!use_avx2()) return false;
     constexpr int B = detail::kBlock;
-    const std::size_t blk =
-        std::size_t(16 * detail::kHalves) * std::size_t(detail::num_pairs(shape_.max_width()));
-    std::int16_t* lo[2] = {ws.i16(0, blk), ws.i16(2, blk)};
-    std::int16_t* hi[2] = {ws.i16(1, blk), ws.i16(3, blk)};
+    const std::size_t blk = std::size_t(16) * std::size_t(detail::num_pairs(shape_.max_width()));
+    std::int16_t* cur[2] = {ws.i16(0, blk), ws.i16(1, blk)};
     const int nin = input_dim();
     const int nout = output_dim();
-    std::int16_t* ytmp = ws.i16(4, std::size_t(B) * std::size_t(nout));
+    std::int16_t* ytmp = ws.i16(2, std::size_t(B) * std::size_t(nout));
     for (std::size_t r0 = 0; r0 < n; r0 += B) {
       const int m = static_cast<int>(std::min<std::size_t>(B, n - r0));
-      detail::fill_block(xq + r0 * std::size_t(nin), m, nin, lo[0], hi[0]);
+      detail::avx2::fill_block(xq + r0 * std::size_t(nin), m, nin, cur[0]);
       for (std::size_t l = 0; l < packed_.size(); ++l) {
         const Packed& P = packed_[l];
-        const LayerShape& sh = shape_.layers()[l];
-        const int cur = int(l % 2), nxt = 1 - cur;
-        if (l + 1 == packed_.size()) {
-          detail::layer_block(P.weight, lo[cur], hi[cur], P.bias_acc.data(), P.shift, false,
-                              nullptr, nullptr, ytmp, nout);
-        } else {
-          detail::layer_block(P.weight, lo[cur], hi[cur], P.bias_acc.data(), P.shift, sh.tanh,
-                              lo[nxt], hi[nxt], nullptr, 0);
-        }
+        const detail::avx2::BlockLayer L{&P.weight, P.bias_acc.data(), P.shift,
+                                         shape_.layers()[l].tanh};
+        const bool last = (l + 1 == packed_.size());
+        detail::avx2::layer_block(L, cur[l % 2], last ? nullptr : cur[1 - l % 2], ytmp, nout);
       }
       std::copy_n(ytmp, std::size_t(m) * std::size_t(nout), yq + r0 * std::size_t(nout));
     }
+    return true;
 #else
     (void)xq;
     (void)n;
     (void)yq;
     (void)ws;
+    return false;
 #endif
   }
 

@@ -1,0 +1,170 @@
+// Batched kernel of the float32 network (used by star/mlp.hpp), AVX2 + FMA,
+// chosen when the program runs (star/simd.hpp).
+//
+// Sixteen samples at a time, one per float lane of two vectors: a block
+// stores feature f of the 16 samples at elements 16 f .. 16 f + 15, so two
+// loads give every sample's feature and two FMAs with the broadcast weight
+// W[o][f] add its product to each sample's sum. Activations stay in the block from layer to layer
+// and weights are read once per block. tanh is computed here (tanh_ps), not by Eigen, with an
+// absolute error below 1e-6 (tested); the results therefore differ from the portable (Eigen) path
+// in the last bits, well inside the 1e-4 the fp32 network's tests allow against a float64
+// reference.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <cstring>
+
+#include "star/simd.hpp"
+
+#if defined(STAR_HAVE_AVX2_KERNELS)
+STAR_AVX2_BEGIN
+namespace star::detail::avx2 {
+
+inline constexpr int kFp32Block = 16;
+
+// tanh(x) = -sign(x) m / (m + 2), m = expm1(-2 |x|), |x| clamped to 9
+// (tanh(9) rounds to 1 in float). expm1(y): y = n ln2 + r with |r| <= ln2 / 2,
+// e^r - 1 = q(r) by its Taylor series to r^7 / 7! (relative error < 1e-8
+// there), then 2^n q + (2^n - 1); computing e^r - 1 rather than e^r keeps
+// the small-|x| results accurate (no cancellation in 1 - e^y).
+inline __m256 tanh_ps(__m256 x) noexcept {
+  const __m256 sign = _mm256_set1_ps(-0.0f);
+  const __m256 a = _mm256_min_ps(_mm256_andnot_ps(sign, x), _mm256_set1_ps(9.0f));
+  const __m256 y = _mm256_mul_ps(a, _mm256_set1_ps(-2.0f));
+  const __m256 n = _mm256_round_ps(_mm256_mul_ps(y, _mm256_set1_ps(1.44269504088896341f)),
+                                   _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
+  // ln2 in two parts (the first exact in float with few bits) keeps y - n ln2 exact.
+  __m256 r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693145751953125f), y);
+  r = _mm256_fnmadd_ps(n, _mm256_set1_ps(1.428606820309417232e-06f), r);
+  __m256 p = _mm256_set1_ps(1.0f / 5040.0f);
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 720.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 120.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 24.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 6.0f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(0.5f));
+  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f));
+  const __m256 q = _mm256_mul_ps(p, r);  // e^r - 1
+  const __m256 two_n = _mm256_castsi256_ps(
+      _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23));
+  const __m256 m = _mm256_fmadd_ps(two_n, q, _mm256_sub_ps(two_n, _mm256_set1_ps(1.0f)));
+  const __m256 t = _mm256_div_ps(m, _mm256_add_ps(m, _mm256_set1_ps(2.0f)));  // <= 0
+  return _mm256_or_ps(_mm256_andnot_ps(sign, t), _mm256_and_ps(sign, x));
+}
+
+// y[i] = tanh_ps(x[i]) for i < n (the tests' view of tanh_ps).
+inline void tanh_f32(const float* x, std::size_t n, float* y) noexcept {
+  std::size_t i = 0;
+  for (; i + 8 <= n; i += 8) _mm256_storeu_ps(y + i, tanh_ps(_mm256_loadu_ps(x + i)));
+  alignas(32) float t[8] = {};
+  for (std::size_t k = 0; i + k < n; ++k) t[k] = x[i + k];
+  _mm256_store_ps(t, tanh_ps(_mm256_load_ps(t)));
+  for (std::size_t k = 0; i + k < n; ++k) y[i + k] = t[k];
+}
+
+// Index of the first element of x[0..n) that is NaN or inf, or n.
+inline std::size_t first_non_finite(const float* x, std::size_t n) noexcept {
+  const __m256i exp_mask = _mm256_set1_epi32(0x7F800000);
+  std::size_t i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256i v =
+        _mm256_and_si256(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(x + i)), exp_mask);
+    if (!_mm256_testz_si256(_mm256_cmpeq_epi32(v, exp_mask), _mm256_set1_epi32(-1))) break;
+  }
+  for (; i < n; ++i) {
+    std::uint32_t bits;
+    std::memcpy(&bits, x + i, sizeof bits);
+    if ((bits & 0x7F800000u) == 0x7F800000u) return i;
+  }
+  return n;
+}
+
+// Block from m <= 16 rows of nin floats (rows past m become zeros): feature
+// f of sample s at element 16 f + s.
+inline void fill_block_f32(const float* x, int m, int nin, float* blk) noexcept {
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  STAR_UNROLL
+  for (int h = 0; h < 2; ++h) {
+    const __m256i s = _mm256_add_epi32(lane, _mm256_set1_epi32(8 * h));
+    const __m256i idx = _mm256_mullo_epi32(s, _mm256_set1_epi32(nin));
+    const __m256 live = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(m), s));
+    for (int f = 0; f < nin; ++f)
+      _mm256_storeu_ps(blk + 16 * f + 8 * h,
+                       _mm256_mask_i32gather_ps(_mm256_setzero_ps(), x + f, idx, live, 4));
+  }
+}
+
+// Rows o..o+R-1 of layer (W row-major out x in, b) for a block, before the
+// activation: into the next block (nblk) or, for the last layer, into
+// y[s * ystride + o + r]. R rows x 2 vectors of 8 samples: 2 R accumulators.
+template <int R>
+inline void f32_rows(const float* W, const float* b, int in, int o, const float* blk, float* nblk,
+                     float* y, int ystride) noexcept {
+  const float* w[R];
+  __m256 lo[R], hi[R];
+  STAR_UNROLL
+  for (int r = 0; r < R; ++r) {
+    w[r] = W + std::size_t(o + r) * std::size_t(in);
+    lo[r] = hi[r] = _mm256_broadcast_ss(b + o + r);
+  }
+  for (int f = 0; f < in; ++f) {
+    const __m256 x0 = _mm256_loadu_ps(blk + 16 * f);
+    const __m256 x1 = _mm256_loadu_ps(blk + 16 * f + 8);
+    STAR_UNROLL
+    for (int r = 0; r < R; ++r) {
+      const __m256 wv = _mm256_broadcast_ss(w[r] + f);
+      lo[r] = _mm256_fmadd_ps(wv, x0, lo[r]);
+      hi[r] = _mm256_fmadd_ps(wv, x1, hi[r]);
+    }
+  }
+  if (nblk != nullptr) {
+    STAR_UNROLL
+    for (int r = 0; r < R; ++r) {
+      _mm256_storeu_ps(nblk + 16 * (o + r), lo[r]);
+      _mm256_storeu_ps(nblk + 16 * (o + r) + 8, hi[r]);
+    }
+    return;
+  }
+  alignas(32) float v[R][16];
+  STAR_UNROLL
+  for (int r = 0; r < R; ++r) {
+    _mm256_store_ps(v[r], lo[r]);
+    _mm256_store_ps(v[r] + 8, hi[r]);
+  }
+  for (int s = 0; s < 16; ++s) {
+    for (int r = 0; r < R; ++r)
+      y[std::size_t(s) * std::size_t(ystride) + std::size_t(o + r)] = v[r][s];
+  }
+}
+
+// Rows per call: 12 accumulators, 2 inputs and a weight in the 16 registers.
+inline constexpr int kFp32Rows = 6;
+
+template <int R>
+inline void f32_tail(const float* W, const float* b, int in, int o, int left, const float* blk,
+                     float* nblk, float* y, int ystride) noexcept {
+  if constexpr (R > 0) {
+    if (left == R) {
+      f32_rows<R>(W, b, in, o, blk, nblk, y, ystride);
+    } else {
+      f32_tail<R - 1>(W, b, in, o, left, blk, nblk, y, ystride);
+    }
+  }
+}
+
+// One layer for the 16 samples of a block.
+inline void f32_layer_block(const float* W, const float* b, int in, int out, bool tanh,
+                            const float* blk, float* nblk, float* y, int ystride) noexcept {
+  int o = 0;
+  for (; o + kFp32Rows <= out; o += kFp32Rows)
+    f32_rows<kFp32Rows>(W, b, in, o, blk, nblk, y, ystride);
+  f32_tail<kFp32Rows - 1>(W, b, in, o, out - o, blk, nblk, y, ystride);
+  if (tanh && nblk != nullptr) {
+    for (int k = 0; k < 2 * out; ++k)
+      _mm256_storeu_ps(nblk + 8 * k, tanh_ps(_mm256_loadu_ps(nblk + 8 * k)));
+  }
+}
+
+}  // namespace star::detail::avx2
+STAR_AVX2_END
+#endif
