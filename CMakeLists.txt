@@ -88,7 +88,8 @@ endif()
 if(STAR_BUILD_PYTHON)
   find_package(pybind11 CONFIG REQUIRED)
   pybind11_add_module(_core MODULE cpp/bindings/star_core.cpp)
-  target_link_libraries(_core PRIVATE star_core)
+  find_package(Threads REQUIRED)  # star/parallel.hpp: forward(x, threads=)
+  target_link_libraries(_core PRIVATE star_core Threads::Threads)
   install(TARGETS _core DESTINATION star)
   # star/models holds only what models/MANIFEST names (release artefacts), never a
   # whole folder: logs, checkpoints and a maintainer's local pools stay out.

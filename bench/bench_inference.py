@@ -9,24 +9,28 @@ on one set of random weights per size:
 
 - single call: one (14,) float32 observation per Python call, seconds per call
   (the mean over a loop of calls; best and median over repeats);
-- batched: one call on N observations, inferences per second (best, median).
+- batched: one call on N observations, inferences per second (best, median),
+  on one thread and, for the C++ core and onnxruntime, on all of them.
 
-The goals are judged on the best repeat, the one least disturbed by other work
-on a shared machine (timeit's convention); medians are printed beside.
+Batched repeats are paired: each repeat times every backend once, in turn, so
+a STAR / onnxruntime ratio is taken within one repeat and the printed ratio is
+the median over repeats (robust to other work on a shared machine). The
+single-call goals are judged on the best repeat (timeit's convention).
 
 Backends: star._core.Int16Network.forward (float in, exact int16 arithmetic,
 float out), the same through Accelerator.infer (adds the emulator's report),
 star._core.Fp32Network.forward, torch (nn.Sequential, no_grad, float32, one
 thread, like the C++ core), NumPy (float32 matmul + np.tanh) and, with the
 optional `bench` extra, onnxruntime (the same actor as Gemm + Tanh nodes, CPU
-provider, one thread); then the STAR / onnxruntime ratios.
+provider, all graph optimisations); then the STAR / onnxruntime ratios.
 
 The integer multiply-add bound: star._core.mac_rate_probe measures the peak
 rate of the int16 multiply-add instruction the kernels use (vpdpwssd or
 vpmaddwd + vpaddd on 256-bit vectors), 12 independent accumulator chains in
 registers, int32 wrap-around accumulation, no loads. No kernel computing exact
-int16 layers can beat it (STAR's exact kernels split each activation into two
-bytes, so they issue two such instructions per MAC pair: at best half of it).
+int16 layers can beat it (STAR's exact kernels also widen their int32 lanes to
+int64 after every chunk of features whose weights could otherwise overflow
+them, and requantise and take the table tanh of every activation).
 "batched / bound" is the C++ int16 batched MAC rate divided by that peak;
 the goal is >= 1/4. NumPy's int32 matmul rate is printed for comparison.
 
@@ -81,15 +85,17 @@ def per_call(fn, x, calls: int, repeats: int) -> tuple[float, float]:
     return min(times), statistics.median(times)
 
 
-def throughput(fn, X, repeats: int) -> tuple[float, float]:
-    """(best, median) over repeats of the inferences per second of fn(X)."""
-    fn(X[:8])
-    rates = []
+def paired_rates(batch: dict, repeats: int) -> dict[str, list[float]]:
+    """Inferences per second of each batched backend, timed in turn within each repeat."""
+    rates: dict[str, list[float]] = {name: [] for name in batch}
+    for fn, X in batch.values():
+        fn(X[:8])
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(X)
-        rates.append(len(X) / (time.perf_counter() - t0))
-    return max(rates), statistics.median(rates)
+        for name, (fn, X) in batch.items():
+            t0 = time.perf_counter()
+            fn(X)
+            rates[name].append(len(X) / (time.perf_counter() - t0))
+    return rates
 
 
 def numpy_int_matmul_rate(seconds: float = 0.3) -> float:
@@ -129,9 +135,10 @@ def torch_model(layers):
     return torch.nn.Sequential(*mods).eval()
 
 
-def onnx_runner(layers):
-    """onnxruntime (CPU provider, one thread, all graph optimisations) on the same actor
-    built as Gemm + Tanh nodes, or None without the optional `bench` extra."""
+def onnx_runner(layers, threads: int = 1):
+    """onnxruntime (CPU provider, `threads` threads (0: its default, all cores), all graph
+    optimisations) on the same actor built as Gemm + Tanh nodes, or None without the
+    optional `bench` extra."""
     try:
         import onnxruntime as ort
         from onnx import TensorProto, helper, numpy_helper
@@ -154,7 +161,8 @@ def onnx_runner(layers):
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     opts = ort.SessionOptions()
-    opts.intra_op_num_threads = opts.inter_op_num_threads = 1
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     sess = ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
     out = a
@@ -179,6 +187,9 @@ def numpy_forward(layers):
     return f
 
 
+ALL = "all threads"
+
+
 def measure_size(rng, budget: int, repeats: int) -> list[dict]:
     """Every backend on one random actor of about `budget` int16 bytes."""
     import torch
@@ -199,34 +210,76 @@ def measure_size(rng, budget: int, repeats: int) -> list[dict]:
         with torch.no_grad():
             return model(x)
 
-    def emulated(x):
-        return acc.infer(q, x)
-
-    backends = [
-        ("C++ int16", q.forward, X[0], X),
-        ("C++ int16 + emulator", emulated, X[0], X),
-        ("C++ fp32", f.forward, X[0], X),
-        ("torch fp32", torch_call, torch.from_numpy(X[:1]), torch.from_numpy(X)),
-        ("NumPy fp32", numpy_forward(layers), X[0], X),
-    ]
-    ort_run = onnx_runner(layers)
-    if ort_run is not None:
-        backends.append(("onnxruntime fp32", ort_run, X[:1], X))
+    # name: (single-call function, its input, batched function, its input)
+    backends = {
+        "C++ int16": (q.forward, X[0], q.forward, X),
+        "C++ int16 + emulator": (lambda x: acc.infer(q, x), X[0], lambda x: acc.infer(q, x), X),
+        "C++ fp32": (f.forward, X[0], f.forward, X),
+        f"C++ int16, {ALL}": (None, None, lambda x: q.forward(x, threads=0), X),
+        f"C++ fp32, {ALL}": (None, None, lambda x: f.forward(x, threads=0), X),
+        "torch fp32": (torch_call, torch.from_numpy(X[:1]), torch_call, torch.from_numpy(X)),
+        "NumPy fp32": (numpy_forward(layers), X[0], numpy_forward(layers), X),
+    }
+    for threads, name in ((1, "onnxruntime fp32"), (0, f"onnxruntime fp32, {ALL}")):
+        run = onnx_runner(layers, threads)
+        if run is not None:
+            backends[name] = (run if threads == 1 else None, X[:1], run, X)
+    rates = paired_rates({k: (v[2], v[3]) for k, v in backends.items()}, repeats)
     out = []
-    for name, fn, x1, XX in backends:
-        t_best, t_med = per_call(fn, x1, calls, repeats)
-        r_best, r_med = throughput(fn, XX, repeats)
+    for name, (single, x1, _, _) in backends.items():
         out.append(
             {
                 "K": K,
                 "bytes": actor_bytes(DOF, K, "int16"),
                 "macs": macs,
                 "backend": name,
-                "single": (t_best, t_med),
-                "rate": (r_best, r_med),
+                "single": per_call(single, x1, calls, repeats) if single is not None else None,
+                "rates": rates[name],
             }
         )
     return out
+
+
+def print_table(res: dict, peak: float) -> None:
+    print(
+        "| actor | K | int16 bytes | MACs | backend | single call, us: best (median) "
+        "| batched, inferences/s: best (median) | batched GMAC/s | batched / int16 peak |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for label, rows in res.items():
+        for r in rows:
+            rb, rm = max(r["rates"]), statistics.median(r["rates"])
+            t = r["single"]
+            single = f"{t[0] * 1e6:.2f} ({t[1] * 1e6:.2f})" if t else ""
+            gmac = rb * r["macs"] / 1e9
+            frac = f"1/{peak / (rb * r['macs']):.1f}" if r["backend"] == "C++ int16" else ""
+            print(
+                f"| {label} | {r['K']} | {r['bytes']} | {r['macs']} | {r['backend']} | "
+                f"{single} | {rb:,.0f} ({rm:,.0f}) | {gmac:.2f} | {frac} |"
+            )
+
+
+def print_onnx_ratios(res: dict, get) -> None:
+    """STAR / onnxruntime, batched (median of paired repeats) and single call (best)."""
+    print(
+        "\nSTAR / onnxruntime (CPU provider; > 1 = STAR faster; batched: median over "
+        "paired repeats, single call: best repeats):"
+    )
+    for label, _ in SIZES:
+        cells = []
+        for threads in ("", f", {ALL}"):
+            o = get(label, "onnxruntime fp32" + threads)
+            for backend in ("C++ fp32", "C++ int16"):
+                r = get(label, backend + threads)
+                ratio = statistics.median(
+                    a / b for a, b in zip(r["rates"], o["rates"], strict=True)
+                )
+                cells.append(f"{backend}{threads} batched {ratio:.2f}x")
+        o1 = get(label, "onnxruntime fp32")
+        for backend in ("C++ fp32", "C++ int16"):
+            r = get(label, backend)
+            cells.append(f"{backend} single call {o1['single'][0] / r['single'][0]:.1f}x")
+        print(f"- {label}: " + "; ".join(cells))
 
 
 def main(argv=None) -> int:
@@ -252,23 +305,7 @@ def main(argv=None) -> int:
 
     rng = np.random.default_rng(0)
     res = {label: measure_size(rng, budget, repeats) for label, budget in SIZES}
-
-    print(
-        "| actor | K | int16 bytes | MACs | backend | single call, us: best (median) "
-        "| batched, inferences/s: best (median) | batched GMAC/s | batched / int16 peak |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|")
-    for label, rows in res.items():
-        for r in rows:
-            (tb, tm), (rb, rm) = r["single"], r["rate"]
-            gmac = rb * r["macs"] / 1e9
-            frac = (
-                f"1/{peak / (rb * r['macs']):.1f}" if r["backend"].startswith("C++ int16") else ""
-            )
-            print(
-                f"| {label} | {r['K']} | {r['bytes']} | {r['macs']} | {r['backend']} | "
-                f"{tb * 1e6:.2f} ({tm * 1e6:.2f}) | {rb:,.0f} ({rm:,.0f}) | {gmac:.2f} | {frac} |"
-            )
+    print_table(res, peak)
 
     def get(label, backend):
         return next(r for r in res[label] if r["backend"] == backend)
@@ -288,25 +325,14 @@ def main(argv=None) -> int:
         f"{'met' if t_torch / max(t_int, t_f) >= 20 else 'NOT met'}"
     )
     for label, _ in SIZES:
-        r = get(label, "C++ int16")
-        rate = r["rate"][0] * r["macs"]
+        rate = max(get(label, "C++ int16")["rates"]) * get(label, "C++ int16")["macs"]
         print(
             f"- {label} batched int16: {rate / 1e9:.1f} GMAC/s = 1/{peak / rate:.1f} of the "
             f"{peak / 1e9:.0f} GMAC/s peak (goal: within 4x): "
             f"{'met' if peak / rate <= 4 else 'NOT met'}"
         )
     if any(r["backend"] == "onnxruntime fp32" for r in res["16 KB"]):
-        print("\nSTAR / onnxruntime (CPU provider, 1 thread; > 1 = STAR faster; best repeats):")
-        for label, _ in SIZES:
-            o = get(label, "onnxruntime fp32")
-            cells = []
-            for backend in ("C++ fp32", "C++ int16"):
-                r = get(label, backend)
-                cells.append(
-                    f"{backend} batched {r['rate'][0] / o['rate'][0]:.2f}x, "
-                    f"single call {o['single'][0] / r['single'][0]:.1f}x"
-                )
-            print(f"- {label}: " + "; ".join(cells))
+        print_onnx_ratios(res, get)
     else:
         print("\n(onnxruntime not installed: pip install -e '.[bench]' adds the comparison)")
     print(f"\nload average after: {loadavg()}")

@@ -120,3 +120,24 @@ def test_bad_layers_are_rejected():
 def test_mac_rate_probe_is_positive():
     assert _core.mac_rate_probe(0.01) > 1e8
     assert _core.simd_kernel() in {"avx2+avx512vnni", "avx2", "sse2", "scalar"}
+
+
+def test_forward_over_threads_matches_one_thread():
+    """forward(x, threads=) splits rows over threads: int16 bit for bit, fp32 to rounding;
+    errors name the first bad row whichever thread meets it."""
+    rng = np.random.default_rng(3)
+    layers = actor(rng, [14, 48, 48, 7])
+    x = rng.normal(0, 1, (2003, 14)).astype(np.float32)
+    f = _core.Fp32Network(layers)
+    q = quantize(layers, x).to_core()
+    for threads in (0, 2, 3, 64):
+        assert np.array_equal(q.forward(x, threads=threads), q.forward(x))
+        assert np.abs(f.forward(x, threads=threads) - f.forward(x)).max() < 1e-6
+    with pytest.raises(ValueError, match="threads must be >= 0"):
+        f.forward(x, threads=-1)
+    bad = x.copy()
+    bad[1999, 2] = np.inf
+    bad[700, 0] = np.nan  # another range than row 1999
+    for net in (f, q):
+        with pytest.raises(ValueError, match="input row 700 is not finite"):
+            net.forward(bad, threads=3)

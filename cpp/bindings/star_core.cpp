@@ -15,6 +15,7 @@
 #include <utility>
 #include <vector>
 
+#include "star/parallel.hpp"
 #include "star/star.hpp"
 
 namespace py = pybind11;
@@ -90,7 +91,9 @@ py::array_t<T> make_output(const py::array& x, std::size_t n, int width) {
 }
 
 template <class Net>
-py::array_t<float> forward_float(const Net& net, const py::object& x_in) {
+py::array_t<float> forward_float(const Net& net, const py::object& x_in, int threads) {
+  if (threads < 0)
+    throw py::value_error("threads must be >= 0 (0: all), got " + std::to_string(threads));
   FloatArray x = FloatArray::ensure(x_in);
   if (!x) throw py::value_error("input must be convertible to a float32 array");
   const std::size_t n = rows_of(x, net.input_dim(), "input");
@@ -101,7 +104,8 @@ py::array_t<float> forward_float(const Net& net, const py::object& x_in) {
   star::Status st;
   if (n * net.shape().macs() > kReleaseGilAboveMacs) {
     py::gil_scoped_release release;
-    st = net.forward(xp, n, yp, thread_workspace(), &bad);
+    st = star::forward_parallel(net, xp, n, yp, static_cast<unsigned>(threads), thread_workspace(),
+                                &bad);
   } else {
     st = net.forward(xp, n, yp, thread_workspace(), &bad);
   }
@@ -244,7 +248,7 @@ py::tuple accel_infer(star::Accelerator& acc, const Net& net, const py::object& 
                           star::precision_name(net.precision()) + " networks (supports_" +
                           star::precision_name(net.precision()) + " is false)");
   }
-  py::array_t<float> y = forward_float(net, x_in);
+  py::array_t<float> y = forward_float(net, x_in, 1);
   const std::size_t n = (y.ndim() == 1) ? 1 : static_cast<std::size_t>(y.shape(0));
   star::Report r;
   // with the GIL held: the accelerator's state is not shared unguarded
@@ -297,9 +301,10 @@ void common_network_api(Cls& c) {
                              [](const Net& n) { return star::precision_name(n.precision()); })
       .def_property_readonly("id", &Net::id, "identity the accelerator uses for residency")
       .def_property_readonly("tag", &Net::tag)
-      .def("forward", &forward_float<Net>, py::arg("x"),
-           "x float (in,) or (N, in) -> float32 (out,) or (N, out). ValueError on a wrong width or "
-           "NaN / inf input.");
+      .def("forward", &forward_float<Net>, py::arg("x"), py::arg("threads") = 1,
+           "x float (in,) or (N, in) -> float32 (out,) or (N, out). threads: rows are split over "
+           "this many threads (0: one per CPU; batches of at least 256 rows per thread). "
+           "ValueError on a wrong width, NaN / inf input or threads < 0.");
 }
 
 // Peak int16 multiply-add rate of this CPU with the instruction the int16
@@ -315,30 +320,20 @@ double mac_rate_probe(double seconds) {
   std::uint64_t macs = 0;
   const auto t0 = std::chrono::steady_clock::now();
   double elapsed = 0.0;
-#if defined(STAR_SIMD_AVX2)
-  constexpr int C = 12;  // independent chains, enough to cover the latency
-  __m256i acc[C], xs[C];
-  __m256i w = _mm256_set1_epi16(3);
-  for (int k = 0; k < C; ++k) {
-    acc[k] = _mm256_setzero_si256();
-    xs[k] = _mm256_set1_epi16(static_cast<short>(k + 1));
+#if defined(STAR_HAVE_AVX2_KERNELS)
+  if (star::use_avx2()) {
+    constexpr long kInner = 1 << 16;
+    std::int32_t sink = 0;
+    do {
+      sink ^= star::detail::avx2::madd_burst(kInner);
+      macs += std::uint64_t(kInner) * star::detail::avx2::kBurstChains * 16;
+      elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    } while (elapsed < seconds);
+    volatile std::int32_t keep = sink;
+    (void)keep;
+    return static_cast<double>(macs) / elapsed;
   }
-  constexpr long kInner = 1 << 16;
-  do {
-    for (long i = 0; i < kInner; ++i) {
-      for (int k = 0; k < C; ++k) acc[k] = star::detail::dp_i16(acc[k], w, xs[k]);
-      __asm__ volatile("" : "+x"(w));
-    }
-    macs += std::uint64_t(kInner) * C * 16;
-    elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  } while (elapsed < seconds);
-  alignas(32) std::int32_t sink[8];
-  __m256i s = acc[0];
-  for (int k = 1; k < C; ++k) s = _mm256_add_epi32(s, acc[k]);
-  _mm256_store_si256(reinterpret_cast<__m256i*>(sink), s);
-  volatile std::int32_t keep = sink[0];
-  (void)keep;
-#else
+#endif
   constexpr int C = 8;
   std::int32_t acc[C] = {};
   std::int32_t w = 3;
@@ -355,7 +350,6 @@ double mac_rate_probe(double seconds) {
   } while (elapsed < seconds);
   volatile std::int32_t keep = acc[0];
   (void)keep;
-#endif
   return static_cast<double>(macs) / elapsed;
 }
 

@@ -316,18 +316,28 @@ inline __m256i pack_epi64_epi32(__m256i a, __m256i b) noexcept {
   return _mm256_permute2x128_si256(_mm256_permutevar8x32_epi32(a, idx),
                                    _mm256_permutevar8x32_epi32(b, idx), 0x20);
 }
-inline __m256i tanh_q15_epi32(__m256i z) noexcept {
-  const __m256i a = _mm256_abs_epi32(z);
-  const __m256i k = _mm256_min_epi32(_mm256_srai_epi32(a, kTanhSegmentShift),
-                                     _mm256_set1_epi32(kTanhTableSize - 2));
-  const __m256i r = _mm256_sub_epi32(a, _mm256_slli_epi32(k, kTanhSegmentShift));
-  const __m256i e = _mm256_i32gather_epi32(reinterpret_cast<const int*>(kTanhPacked.v), k, 4);
-  const __m256i lo = _mm256_and_si256(e, _mm256_set1_epi32(0xFFFF));
-  const __m256i d = _mm256_srai_epi32(e, 16);
-  const __m256i t = _mm256_srai_epi32(
-      _mm256_add_epi32(_mm256_mullo_epi32(d, r), _mm256_set1_epi32(1 << (kTanhSegmentShift - 1))),
-      kTanhSegmentShift);
-  return _mm256_sign_epi32(_mm256_add_epi32(lo, t), z);  // z = 0 gives 0 = tanh(0)
+// tanh_q15 of 16 int16 lanes, holding rows r and r + 1 of 8 samples
+// interleaved (element 2 s + t: sample s, row r + t), lane for lane the same
+// as tanh_q15. In 16 bits: |z| (32768 for -32768, as unsigned), segment k
+// and remainder r <= 64; the step d <= 512 (tanh_lut.hpp) and d r + 32 <=
+// 512 * 63 + 32 (r = 64 only in the last segment, where d = 0) fit.
+inline __m256i tanh_q15_epi16(__m256i z) noexcept {
+  const __m256i a = _mm256_abs_epi16(z);
+  const __m256i k = _mm256_min_epu16(_mm256_srli_epi16(a, kTanhSegmentShift),
+                                     _mm256_set1_epi16(kTanhTableSize - 2));
+  const __m256i r = _mm256_sub_epi16(a, _mm256_slli_epi16(k, kTanhSegmentShift));
+  // One gather per row: k of row r in the low, of row r + 1 in the high 16 bits of a lane.
+  const int* table = reinterpret_cast<const int*>(kTanhPacked.v);
+  const __m256i low = _mm256_set1_epi32(0xFFFF);
+  const __m256i e0 = _mm256_i32gather_epi32(table, _mm256_and_si256(k, low), 4);
+  const __m256i e1 = _mm256_i32gather_epi32(table, _mm256_srli_epi32(k, 16), 4);
+  const __m256i base = _mm256_or_si256(_mm256_and_si256(e0, low), _mm256_slli_epi32(e1, 16));
+  const __m256i step = _mm256_or_si256(_mm256_srli_epi32(e0, 16), _mm256_andnot_si256(low, e1));
+  const __m256i t =
+      _mm256_srli_epi16(_mm256_add_epi16(_mm256_mullo_epi16(step, r),
+                                         _mm256_set1_epi16(1 << (kTanhSegmentShift - 1))),
+                        kTanhSegmentShift);
+  return _mm256_sign_epi16(_mm256_add_epi16(base, t), z);  // z = 0 gives 0 = tanh(0)
 }
 
 // The exact sums of one row for the 8 samples of a block, as int64 lanes.
@@ -386,6 +396,29 @@ inline void layer_single(const PackedWeights& P, const std::int16_t* x, std::int
   finish_rows(acc, bias_acc, P.out, shift, tanh, y);
 }
 
+// The peak-rate probe's work: `steps` rounds of kBurstChains independent
+// multiply-add chains (int32, wrapping) in registers, 16 MACs each. Returns
+// a value that depends on every chain, so none is optimised away.
+inline constexpr int kBurstChains = 12;
+inline std::int32_t madd_burst(long steps) noexcept {
+  __m256i acc[kBurstChains], xs[kBurstChains];
+  __m256i w = _mm256_set1_epi16(3);
+  STAR_UNROLL
+  for (int k = 0; k < kBurstChains; ++k) {
+    acc[k] = _mm256_setzero_si256();
+    xs[k] = _mm256_set1_epi16(static_cast<short>(k + 1));
+  }
+  for (long i = 0; i < steps; ++i) {
+    STAR_UNROLL
+    for (int k = 0; k < kBurstChains; ++k) acc[k] = dp_i16(acc[k], w, xs[k]);
+    __asm__ volatile("" : "+x"(w));
+  }
+  __m256i s = acc[0];
+  STAR_UNROLL
+  for (int k = 1; k < kBurstChains; ++k) s = _mm256_add_epi32(s, acc[k]);
+  return _mm256_extract_epi32(s, 0);
+}
+
 // One layer of a block network, as the batched kernels see it.
 struct BlockLayer {
   const PackedWeights* w;
@@ -429,7 +462,6 @@ inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std:
     STAR_UNROLL
     for (int r = 0; r < R; ++r) {
       Z[r] = T[r].requantize(cnt, half);
-      if (L.tanh) Z[r] = tanh_q15_epi32(Z[r]);
     }
   } else {
     STAR_UNROLL
@@ -437,10 +469,7 @@ inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std:
       std::int64_t t[8];
       alignas(32) std::int32_t z[8];
       T[r].store(t);
-      for (int l = 0; l < 8; ++l) {
-        const std::int16_t q = requantize(t[l], L.shift);
-        z[l] = L.tanh ? tanh_q15(q) : q;
-      }
+      for (int l = 0; l < 8; ++l) z[l] = requantize(t[l], L.shift);
       Z[r] = _mm256_load_si256(reinterpret_cast<const __m256i*>(z));
     }
   }
@@ -451,7 +480,8 @@ inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std:
     STAR_UNROLL
     for (int r = 0; r < R; r += 2) {
       const __m256i odd = (r + 1 < R) ? Z[r + 1] : _mm256_setzero_si256();
-      const __m256i v = _mm256_or_si256(_mm256_and_si256(Z[r], mask16), _mm256_slli_epi32(odd, 16));
+      __m256i v = _mm256_or_si256(_mm256_and_si256(Z[r], mask16), _mm256_slli_epi32(odd, 16));
+      if (L.tanh) v = tanh_q15_epi16(v);
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(nblk + 16 * ((o + r) / 2)), v);
     }
   } else {
@@ -459,9 +489,10 @@ inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std:
     for (int r = 0; r < R; ++r) {
       alignas(32) std::int32_t z[8];
       _mm256_store_si256(reinterpret_cast<__m256i*>(z), Z[r]);
-      for (int l = 0; l < 8; ++l)
-        y[std::size_t(l) * std::size_t(ystride) + std::size_t(o + r)] =
-            static_cast<std::int16_t>(z[l]);
+      for (int l = 0; l < 8; ++l) {
+        const auto q = static_cast<std::int16_t>(z[l]);
+        y[std::size_t(l) * std::size_t(ystride) + std::size_t(o + r)] = L.tanh ? tanh_q15(q) : q;
+      }
     }
   }
 }
