@@ -259,6 +259,28 @@ def print_table(res: dict, peak: float) -> None:
             )
 
 
+def single_call_breakdown(rng, repeats: int) -> None:
+    """Where a single call's time goes: the same call on a 1 -> 1 network (the binding:
+    argument parsing, the input array check, the output allocation), the 16 KB actor
+    with float32 input and with float64 input (converted on the way in)."""
+    K = max_hidden_width(16 * 1024, DOF, "int16")
+    layers = make_actor(rng, K)
+    x = rng.uniform(-2.0, 2.0, (512, DOF + 7)).astype(np.float32)
+    tiny = [(np.ones((1, 1), np.float32), np.zeros(1, np.float32))]
+    nets = {
+        "fp32": (_core.Fp32Network(tiny), _core.Fp32Network(layers)),
+        "int16": (quantize(tiny, x[:, :1]).to_core(), quantize(layers, x).to_core()),
+    }
+    print("\nSingle call, where the time goes (us, best of repeats):")
+    print("| precision | 1 -> 1 network (binding) | 16 KB actor | 16 KB, float64 input |")
+    print("|---|---|---|---|")
+    for name, (t, big) in nets.items():
+        b = per_call(t.forward, x[0, :1], 20000, repeats)[0]
+        a = per_call(big.forward, x[0], 20000, repeats)[0]
+        a64 = per_call(big.forward, x[0].astype(np.float64), 20000, repeats)[0]
+        print(f"| {name} | {b * 1e6:.2f} | {a * 1e6:.2f} | {a64 * 1e6:.2f} |")
+
+
 def print_onnx_ratios(res: dict, get) -> None:
     """STAR / onnxruntime, batched (median of paired repeats) and single call (best)."""
     print(
@@ -306,6 +328,7 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(0)
     res = {label: measure_size(rng, budget, repeats) for label, budget in SIZES}
     print_table(res, peak)
+    single_call_breakdown(rng, repeats)
 
     def get(label, backend):
         return next(r for r in res[label] if r["backend"] == backend)

@@ -372,6 +372,15 @@ static void test_fp32() {
       max_err = std::max(max_err, std::fabs(cur[std::size_t(o)] - y[r * 7 + std::size_t(o)]));
   }
   CHECK(max_err < 1e-4);
+  // The one-sample path (calls of 1 row) gives the batch path's results to rounding.
+  double max_diff = 0.0;
+  for (std::size_t r = 0; r < n; ++r) {
+    float one[7];
+    CHECK(net.forward(x.data() + r * 14, 1, one, ws) == star::Status::ok);
+    for (int o = 0; o < 7; ++o)
+      max_diff = std::max(max_diff, double(std::fabs(one[o] - y[r * 7 + std::size_t(o)])));
+  }
+  CHECK(max_diff < 1e-5);
   x[3 * 14 + 5] = std::nanf("");
   std::size_t bad = 0;
   CHECK(net.forward(x.data(), n, y.data(), ws, &bad) == star::Status::non_finite_input);

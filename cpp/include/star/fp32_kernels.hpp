@@ -14,8 +14,31 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
+#include <vector>
 
 #include "star/simd.hpp"
+
+namespace star::detail {
+
+// A float layer packed for the one-sample kernel: w[(g in + f) 8 + l] =
+// W[8 g + l][f], b[8 g + l] = bias (zero past out).
+struct Fp32Packed {
+  int ng = 0;
+  std::vector<float> w, b;
+  Fp32Packed(const float* W, const float* bias, int in, int out)
+      : ng((out + 7) / 8),
+        w(std::size_t(ng) * std::size_t(in) * 8, 0.0f),
+        b(std::size_t(ng) * 8, 0.0f) {
+    for (int o = 0; o < out; ++o) {
+      b[std::size_t(o)] = bias[o];
+      for (int f = 0; f < in; ++f)
+        w[(std::size_t(o / 8) * std::size_t(in) + std::size_t(f)) * 8 + std::size_t(o % 8)] =
+            W[std::size_t(o) * std::size_t(in) + std::size_t(f)];
+    }
+  }
+};
+
+}  // namespace star::detail
 
 #if defined(STAR_HAVE_AVX2_KERNELS)
 STAR_AVX2_BEGIN
@@ -162,6 +185,68 @@ inline void f32_layer_block(const float* W, const float* b, int in, int out, boo
   if (tanh && nblk != nullptr) {
     for (int k = 0; k < 2 * out; ++k)
       _mm256_storeu_ps(nblk + 8 * k, tanh_ps(_mm256_loadu_ps(nblk + 8 * k)));
+  }
+}
+
+// ------------------------------------------------------------ one sample
+//
+// One sample: 8 output rows per vector (weights packed by groups of 8 rows,
+// Fp32Packed), the input feature broadcast; two FMA chains per group (even
+// and odd features) cover the FMA latency.
+
+// y[8 g .. 8 g + 7] = W x + b for row groups g0 .. g0 + G - 1 (y and b padded
+// to whole groups).
+template <int G>
+inline void f32_gemv_groups(const float* wg, int in, int g0, const float* x, const float* b,
+                            float* y) noexcept {
+  __m256 e[G], o[G];
+  STAR_UNROLL
+  for (int k = 0; k < G; ++k) {
+    e[k] = _mm256_loadu_ps(b + 8 * (g0 + k));
+    o[k] = _mm256_setzero_ps();
+  }
+  const float* w = wg + std::size_t(g0) * std::size_t(in) * 8;
+  const std::size_t gs = std::size_t(in) * 8;  // floats per group
+  int f = 0;
+  for (; f + 2 <= in; f += 2) {
+    const __m256 x0 = _mm256_broadcast_ss(x + f);
+    const __m256 x1 = _mm256_broadcast_ss(x + f + 1);
+    STAR_UNROLL
+    for (int k = 0; k < G; ++k) {
+      e[k] = _mm256_fmadd_ps(_mm256_loadu_ps(w + k * gs + 8 * std::size_t(f)), x0, e[k]);
+      o[k] = _mm256_fmadd_ps(_mm256_loadu_ps(w + k * gs + 8 * std::size_t(f + 1)), x1, o[k]);
+    }
+  }
+  if (f < in) {
+    const __m256 x0 = _mm256_broadcast_ss(x + f);
+    STAR_UNROLL
+    for (int k = 0; k < G; ++k)
+      e[k] = _mm256_fmadd_ps(_mm256_loadu_ps(w + k * gs + 8 * std::size_t(f)), x0, e[k]);
+  }
+  STAR_UNROLL
+  for (int k = 0; k < G; ++k) _mm256_storeu_ps(y + 8 * (g0 + k), _mm256_add_ps(e[k], o[k]));
+}
+
+// One layer, one sample: y (8 ng floats) = act(W x + b).
+inline void f32_layer_single(const float* wg, const float* b, int in, int ng, bool tanh,
+                             const float* x, float* y) noexcept {
+  int g = 0;
+  for (; g + 4 <= ng; g += 4) f32_gemv_groups<4>(wg, in, g, x, b, y);
+  switch (ng - g) {
+    case 3:
+      f32_gemv_groups<3>(wg, in, g, x, b, y);
+      break;
+    case 2:
+      f32_gemv_groups<2>(wg, in, g, x, b, y);
+      break;
+    case 1:
+      f32_gemv_groups<1>(wg, in, g, x, b, y);
+      break;
+    default:
+      break;
+  }
+  if (tanh) {
+    for (int k = 0; k < ng; ++k) _mm256_storeu_ps(y + 8 * k, tanh_ps(_mm256_loadu_ps(y + 8 * k)));
   }
 }
 

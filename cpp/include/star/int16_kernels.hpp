@@ -393,6 +393,8 @@ inline void layer_single(const PackedWeights& P, const std::int16_t* x, std::int
                          const std::int64_t* bias_acc, int shift, bool tanh,
                          std::int16_t* y) noexcept {
   for_row_groups(P.ng, [&](auto G, int g) { avx2::gemv_groups<decltype(G)::value>(P, g, x, acc); });
+  // Scalar finishing: for one sample, a vector version (requantise, gather
+  // tanh) measured twice as slow on a Zen 3 core.
   finish_rows(acc, bias_acc, P.out, shift, tanh, y);
 }
 

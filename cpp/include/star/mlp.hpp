@@ -190,6 +190,7 @@ class Fp32Mlp {
       }
       W_.emplace_back(Eigen::Map<const RowMatrix>(L.weight.data(), L.out, L.in));
       b_.emplace_back(Eigen::Map<const Eigen::VectorXf>(L.bias.data(), L.out));
+      if (cpu_has_avx2()) packed_.emplace_back(L.weight.data(), L.bias.data(), L.in, L.out);
     }
   }
 
@@ -215,9 +216,10 @@ class Fp32Mlp {
     return L;
   }
 
-  // x: n rows of input_dim floats; y: n rows of output_dim floats. Batches of
-  // 4 or more rows use the 8-sample AVX2 kernel where the CPU runs it, other
-  // calls blocks of rows with Eigen's matrix-matrix product. On a non-finite
+  // x: n rows of input_dim floats; y: n rows of output_dim floats. Where the
+  // CPU runs AVX2, batches of 4 or more rows use the 16-sample block kernel
+  // and smaller ones the one-sample kernel; elsewhere blocks of rows go
+  // through Eigen's matrix products. On a non-finite
   // input, returns Status::non_finite_input and sets *bad_row (if given); y is
   // then unspecified.
   Status forward(const float* x, std::size_t n, float* y, Workspace& ws,
@@ -228,7 +230,7 @@ class Fp32Mlp {
       if (bad_row) *bad_row = bad / nin;
       return Status::non_finite_input;
     }
-    if (n >= 4 && forward_blocks(x, n, y, ws)) return Status::ok;
+    if (n >= 4 ? forward_blocks(x, n, y, ws) : forward_single(x, n, y, ws)) return Status::ok;
     constexpr std::size_t kBlock = 64;
     const std::size_t width = std::size_t(shape_.max_width());
     float* buf[2] = {ws.f32(0, width * kBlock), ws.f32(1, width * kBlock)};
@@ -265,6 +267,35 @@ class Fp32Mlp {
       if (!std::isfinite(x[i])) return i;
     }
     return n;
+  }
+
+  // forward row by row with the AVX2 one-sample kernel; false (nothing done)
+  // where it does not run.
+  bool forward_single(const float* x, std::size_t n, float* y, Workspace& ws) const noexcept {
+#if defined(STAR_HAVE_AVX2_KERNELS)
+    if (!use_avx2() || packed_.size() != W_.size()) return false;
+    const std::size_t width = std::size_t(shape_.max_width()) + 8;
+    float* buf[2] = {ws.f32(0, width), ws.f32(1, width)};
+    const std::size_t nin = std::size_t(input_dim());
+    const std::size_t nout = std::size_t(output_dim());
+    for (std::size_t r = 0; r < n; ++r) {
+      const float* cur = x + r * nin;
+      for (std::size_t l = 0; l < W_.size(); ++l) {
+        const LayerShape& s = shape_.layers()[l];
+        const detail::Fp32Packed& P = packed_[l];
+        detail::avx2::f32_layer_single(P.w.data(), P.b.data(), s.in, P.ng, s.tanh, cur, buf[l % 2]);
+        cur = buf[l % 2];
+      }
+      std::copy_n(cur, nout, y + r * nout);
+    }
+    return true;
+#else
+    (void)x;
+    (void)n;
+    (void)y;
+    (void)ws;
+    return false;
+#endif
   }
 
   // forward with the AVX2 block kernel; false (nothing done) where it does not run.
@@ -321,6 +352,7 @@ class Fp32Mlp {
   std::string tag_;
   std::vector<RowMatrix> W_;
   std::vector<Eigen::VectorXf> b_;
+  std::vector<detail::Fp32Packed> packed_;  // for the one-sample kernel, where the CPU has AVX2
 };
 
 // ---------------------------------------------------------------------------- int16
