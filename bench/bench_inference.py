@@ -1,9 +1,9 @@
-"""Inference speed of STAR's actor on this CPU: C++ int16, C++ fp32, torch, NumPy.
+"""Inference speed of STAR's actor on this CPU: C++ int16 and fp32, onnxruntime, torch, NumPy.
 
     python bench/bench_inference.py            # ~1 minute, prints a Markdown table
     python bench/bench_inference.py --quick    # fewer repeats
 
-For actors of about 4 KB, 16 KB and 1 MB (int16 bytes, paper IV-A shape:
+For actors of about 4 KB, 16 KB, 32 KB and 1 MB (int16 bytes, paper IV-A shape:
 14 -> 4 x [K] -> 7, K from star.sizing for the Panda's 7 joints) it measures,
 on one set of random weights per size:
 
