@@ -211,10 +211,9 @@ inline void for_row_groups(int ng, Gemv&& gemv) noexcept {
 // samples at elements 16 j + 2 s + t (sample s, t in {0, 1}), so one 256-bit
 // load gives every sample's pair and vpmaddwd against the broadcast weight
 // pair (w[2j], w[2j+1]) adds w[2j] x[2j] + w[2j+1] x[2j+1] to each sample's
-// lane. The activations are not split into bytes here: int32 lanes add pair
-// products only over a chunk of pairs whose weights prove the lane cannot
-// overflow (PackedWeights::chunk_end, see int32_chunks), and are widened to
-// int64 after each chunk. Weights are read once per block.
+// lane. The lanes add pair products only over a chunk of pairs whose weights
+// prove the lane cannot overflow (PackedWeights::chunk_end), and are widened
+// to int64 after each chunk. Weights are read once per block.
 
 inline constexpr int kBlock = 8;
 
@@ -456,7 +455,7 @@ inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std:
     STAR_UNROLL
     for (int r = 0; r < R; ++r) T[r].add(A[r]);
   }
-  // Requantise (+ tanh): Z[r] = 8 int32 lanes, one per sample.
+  // Requantise: Z[r] = 8 int32 lanes, one per sample (tanh follows, on row pairs).
   __m256i Z[R];
   if (L.shift > 0) {
     const __m128i cnt = _mm_cvtsi32_si128(L.shift);
