@@ -40,6 +40,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
+from enum import Enum
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,30 @@ from star.runtime import BACKEND, Controller, replay, summarize
 from star.sizing import DESIGN_BYTES
 
 HEURISTIC_P = (8, 16, 32, 64, 128, 256, 512)
+
+
+class Method(Enum):
+    """What a Fig. 7 row measures. A row carries it as "_method" (its "method" column is
+    the label a reader sees, which may add a P); lookups go by this, never by the label."""
+
+    STAR = "STAR"
+    STAR_COLD = "STAR (cold SRAM per task)"
+    STAR_ACCOUNTING = "STAR at another P (accounting)"
+    MEMORY_RICH = "Memory-rich"
+    MEMORY_RICH_RESIDENT = "Memory-rich (resident)"
+    HEURISTIC = "Heuristic"
+
+    @property
+    def family(self) -> str:
+        """The paper's three approaches: "STAR", "Memory-rich" or "Heuristic"."""
+        return self.value.split(" ")[0]
+
+
+def find_row(rows: list[dict], method: Method) -> dict | None:
+    """The first row of `method`, or None."""
+    return next((r for r in rows if r["_method"] is method), None)
+
+
 FIG8_P = 32
 
 
@@ -318,10 +343,13 @@ def fig7_tasks(robot: Any, pool: Any | None, n: int, seed: int) -> tuple[np.ndar
     return tar, starts
 
 
-def _row(method: str, ctrl: Controller, traces: list, mem_bytes: int, extra: dict) -> dict:
+def _row(
+    method: Method, label: str, ctrl: Controller, traces: list, mem_bytes: int, extra: dict
+) -> dict:
     s = summarize(traces)
     return {
-        "method": method,
+        "method": label,
+        "_method": method,
         **extra,
         "net_bytes": mem_bytes,
         "accel_ms": s["accel_ns"] / 1e6,
@@ -386,6 +414,7 @@ def run_heuristic(
         hc = heuristic_controller(robot, layers, meta, P, precision, make_accelerator(spec))
         tr = hc.run(tar, starts)
         row = _row(
+            Method.HEURISTIC,
             f"Heuristic P={P}",
             hc,
             tr,
@@ -423,14 +452,20 @@ def run_fig7(
         )
         tr = ctrl.run(tar, starts)
         net_bytes = ctrl.chooser(tar[0], tar[0])[0].nbytes
-        rows.append(_row("STAR", ctrl, tr, net_bytes, {"P": pool.P}))
+        rows.append(_row(Method.STAR, "STAR", ctrl, tr, net_bytes, {"P": pool.P}))
         ctx["star_traces"] = tr
         star_ctrl = ctrl if ctrl.inference_states else None
         # The same run with the SRAM emptied before every task: what a task costs
         # when the previous task left another network resident.
         rep = replay(ctrl.calls, make_accelerator(spec), cold=True)
         rows.append(
-            rows[-1] | {"method": "STAR (cold SRAM per task)", "_cold": True, **_report_cols(rep)}
+            rows[-1]
+            | {
+                "method": Method.STAR_COLD.value,
+                "_method": Method.STAR_COLD,
+                "_cold": True,
+                **_report_cols(rep),
+            }
         )
     else:
         inp.notes.append(f"no weight pool for {robot.name}: STAR rows missing")
@@ -439,17 +474,19 @@ def run_fig7(
         _log(f"{robot.name} fig7 {precision}: Memory-rich")
         ctrl = memory_rich_controller(robot, layers, meta, precision, make_accelerator(spec), P=1)
         tr = ctrl.run(tar, starts)
-        mr = _row("Memory-rich", ctrl, tr, ctrl.chooser(tar[0], tar[0])[0].nbytes, {"P": 1})
+        nbytes = ctrl.chooser(tar[0], tar[0])[0].nbytes
+        mr = _row(Method.MEMORY_RICH, "Memory-rich", ctrl, tr, nbytes, {"P": 1})
         rows.append(mr)
         # Sensitivity: the same run on an accelerator whose SRAM holds the whole 1 MiB
         # network (a "memory-rich" chip), re-costed by replaying the recorded calls.
         big = make_accelerator(spec, sram_bytes=max(spec.sram_bytes, mr["net_bytes"]))
         rep = replay(mr["_calls"], big)
-        rows.append(mr | {"method": "Memory-rich (resident)", **_report_cols(rep)})
+        resident = Method.MEMORY_RICH_RESIDENT
+        rows.append(mr | {"method": resident.value, "_method": resident, **_report_cols(rep)})
     run_heuristic(inp, precision, spec, heuristic_P, tar, starts, rows)
     # STAR at the heuristic's P and network sizes, accounting only: the design-point
     # run's inferences, each charged to the network of its target's partition at P.
-    star_row = next((r for r in rows if r["method"] == "STAR"), None)
+    star_row = find_row(rows, Method.STAR)
     if star_row is not None and star_ctrl is not None and pool is not None:
         from star.runtime import Network
         from star.sizing import layer_sizes, max_hidden_width
@@ -475,6 +512,7 @@ def run_fig7(
                 star_row
                 | {
                     "method": f"STAR P={P} (accounting)",
+                    "_method": Method.STAR_ACCOUNTING,
                     "P": P,
                     "net_bytes": net.nbytes,
                     **_report_cols(rep),
@@ -729,8 +767,8 @@ def run_sweep(rows7: list[dict], spec: Any) -> list[dict]:
     ``*_ratio_fit``: every network fits its SRAM (memory-rich loaded once, resident);
     ``*_ratio_fit_cold``: the same, with STAR's SRAM emptied before every task.
     """
-    star = next((r for r in rows7 if r["method"] == "STAR"), None)
-    mem = next((r for r in rows7 if r["method"] == "Memory-rich"), None)
+    star = find_row(rows7, Method.STAR)
+    mem = find_row(rows7, Method.MEMORY_RICH)
     if star is None or mem is None:
         return []
     out = []
@@ -875,7 +913,7 @@ def fig7_section(
     """Fig. 7's table (ratios to STAR added to rows7), CSV and plot."""
     from star import plots
 
-    star = next((r for r in rows7 if r["method"] == "STAR"), None)
+    star = find_row(rows7, Method.STAR)
     for r in rows7:
         r["time_vs_STAR"] = r["accel_ms"] / star["accel_ms"] if star else None
         r["energy_vs_STAR"] = r["energy_uj"] / star["energy_uj"] if star else None
@@ -894,17 +932,18 @@ def fig7_section(
     clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows7]
     write_csv(out / f"{name}_fig7_{prec}.csv", clean)
     title = f"{name} {prec}: {args.tasks} tasks, spec {spec.name}"
-    plots.plot_fig7(clean, out / f"{name}_fig7_{prec}.png", title)
+    families = [r["_method"].family for r in rows7]
+    plots.plot_fig7(clean, families, out / f"{name}_fig7_{prec}.png", title)
     return sec
 
 
 def headline_rows(prec: str, rows7: list[dict]) -> dict[str, dict[str, float]]:
     """Memory-rich / STAR (and / STAR with a cold SRAM per task) for one precision."""
-    star = next((r for r in rows7 if r["method"] == "STAR"), None)
-    cold = next((r for r in rows7 if r["method"] == "STAR (cold SRAM per task)"), None)
+    star = find_row(rows7, Method.STAR)
+    cold = find_row(rows7, Method.STAR_COLD)
     out = {}
     for r in rows7:
-        if star is None or not r["method"].startswith("Memory-rich"):
+        if star is None or r["_method"].family != "Memory-rich":
             continue
         for ref, label in ((star, "STAR"), (cold, "STAR cold")):
             if ref is not None:
@@ -924,7 +963,7 @@ def ik_and_sweep_section(
     """The IK table on Fig. 7's targets and the headline ratios' SPI / MAC sweep."""
     from star import plots
 
-    star = next((r for r in rows7 if r["method"] == "STAR"), None)
+    star = find_row(rows7, Method.STAR)
     tag = _tag(spec)
     ik_rows = run_ik(
         inp,

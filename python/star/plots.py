@@ -89,11 +89,12 @@ def plot_task_space(
 # --------------------------------------------------------------------------- star-bench
 
 
-def plot_fig7(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
+def plot_fig7(rows: list[dict], families: list[str], path: str | os.PathLike, title: str) -> Path:
     """Bars of accelerator time (ms) and energy (uJ) per method for a run of tasks (Fig. 7),
     each bar labelled with its method's success rate.
 
-    rows: dicts with "method", "accel_ms", "energy_uj" and "success" (log-scaled axes).
+    rows: dicts with "method", "accel_ms", "energy_uj" and "success" (log-scaled axes);
+    families: each row's approach, "STAR", "Memory-rich" or "Heuristic" (its colour).
     """
     from matplotlib.patches import Patch
 
@@ -102,7 +103,7 @@ def plot_fig7(rows: list[dict], path: str | os.PathLike, title: str) -> Path:
     names = [r["method"] for r in rows]
     x = np.arange(len(rows))
     kinds = {"STAR": "tab:green", "Memory-rich": "tab:red", "Heuristic": "tab:blue"}
-    colours = [next((c for k, c in kinds.items() if n.startswith(k)), "tab:gray") for n in names]
+    colours = [kinds.get(f, "tab:gray") for f in families]
     for ax, key, label in (
         (axes[0], "accel_ms", "accelerator time (ms, log)"),
         (axes[1], "energy_uj", "accelerator energy (uJ, log)"),
