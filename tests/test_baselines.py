@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from star.accelerator import make_accelerator
-from star.baselines import (
+from star.network_file import NetworkFileError
+from star.paper.baselines import (
     MEMORY_RICH_BYTES,
     RelativeConfig,
     heuristic_bytes,
@@ -15,7 +16,6 @@ from star.baselines import (
     save_network,
     train_relative,
 )
-from star.network_file import NetworkFileError
 from star.robots import load_robot
 from star.sizing import layer_sizes
 from star.task_space import partition_of, sample_targets
@@ -113,7 +113,7 @@ def test_train_relative_runs_and_round_trips(robot, tmp_path):
 
 @pytest.mark.parametrize("kind", ["memrich-ppo", "rel-p0of32-ppo"])
 def test_ppo_kinds_write_a_relative_network(robot, tmp_path, kind):
-    from star.baselines import main
+    from star.paper.baselines import main
 
     rc = main(
         ["--robot", "drv90l", "--kind", kind, "--hidden", "8", "--steps", "2"]
@@ -135,7 +135,7 @@ def test_ppo_kinds_write_a_relative_network(robot, tmp_path, kind):
 
 
 def test_ppo_kind_refuses_a_run_folder_of_another_shape(robot, tmp_path, capsys):
-    from star.baselines import main
+    from star.paper.baselines import main
 
     args = ["--robot", "drv90l", "--kind", "memrich-ppo", "--steps", "1", "--out", str(tmp_path)]
     assert main(args + ["--hidden", "8", "--run-dir", str(tmp_path / "run")]) == 0
@@ -157,8 +157,8 @@ def test_ppo_kind_refuses_a_run_folder_of_another_shape(robot, tmp_path, capsys)
 def test_heuristic_partition_networks_are_the_turned_partition_0_network(robot):
     """Partition i's network on a state equals partition 0's on that state turned back
     into sector 0 (joint 1 shifted, positions rotated): the same joint change."""
-    from star.baselines import partition_network
     from star.envs import observation
+    from star.paper.baselines import partition_network
     from star.pool import layers_forward
     from star.transfer import joint_shifts, sector_angle
 
@@ -181,7 +181,7 @@ def test_heuristic_partition_networks_are_the_turned_partition_0_network(robot):
 
 
 def test_heuristic_network_is_picked_by_width_and_divisor(robot):
-    from star.baselines import heuristic_controller, heuristic_width, pick_heuristic_network
+    from star.paper.baselines import heuristic_controller, heuristic_width, pick_heuristic_network
 
     nets = {P: (None, {"K": heuristic_width(robot, P), "partitions": P}) for P in (8, 16, 128)}
     assert pick_heuristic_network(robot, nets, 8) == 8
@@ -192,7 +192,7 @@ def test_heuristic_network_is_picked_by_width_and_divisor(robot):
 
 
 def test_heuristic_kind_trains_partition_0_and_widens_from_a_narrower_one(robot, tmp_path):
-    from star.baselines import heuristic_check, main
+    from star.paper.baselines import heuristic_check, main
 
     base = ["--robot", "drv90l", "--kind", "heuristic-ppo", "--steps", "1", "--out", str(tmp_path)]
     assert main(base + ["--partitions", "128", "--hidden", "6"]) == 0

@@ -6,8 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from star import bench
-from star.baselines import save_network
+from star.paper import bench
+from star.paper.baselines import save_network
 from star.pool import WeightPool
 from star.robots import load_robot
 from star.sizing import layer_sizes
@@ -73,7 +73,7 @@ def setup(tmp_path_factory):
                 "model_sha256": robot.model_sha256,
             },
         )
-    from star.baselines import heuristic_width
+    from star.paper.baselines import heuristic_width
 
     for P in (8, 128):  # the heuristic's partition-0 networks (P = 512 turns P = 128's)
         K = heuristic_width(robot, P)
@@ -183,7 +183,7 @@ def test_cold_sram_row_reloads_every_task(setup):
 
 
 def test_fig9_plot_draws_the_least_storage_per_size():
-    from star.plots import fig9_curve
+    from star.paper.figures import fig9_curve
 
     rows = [
         dict(size_bytes=32768, precision="fp32", P=128, total_bytes=128 * 32476, success=0.99),
@@ -221,7 +221,7 @@ def test_memory_rich_slot_prefers_the_ppo_trained_network(tmp_path):
     ],
 )
 def test_bench_bad_input_is_one_line(tmp_path, capsys, args, message):
-    from star.bench import main as bench_main
+    from star.paper.bench import main as bench_main
 
     assert bench_main([*args, "--quick", "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err

@@ -433,9 +433,9 @@ def test_relative_mapping_learns_to_approach_targets():
 
 
 def test_relative_check_is_the_runtime_rollout():
-    """rollout_checks (torch, training) and star.baselines.kinematic_rollout (the C++
+    """rollout_checks (torch, training) and star.paper.baselines.kinematic_rollout (the C++
     core's float32 network, what the bench deploys) give the same final distances."""
-    from star.baselines import kinematic_rollout
+    from star.paper.baselines import kinematic_rollout
 
     cfg = PPOConfig(max_iterations=2, **TINY)
     env = _relative_env(cfg, episode_steps=6)

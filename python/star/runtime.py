@@ -10,7 +10,7 @@ For a target (x, y, z), metres:
    (``Robot.settle``), observe, and infer again, until d <= tau or
    ``max_inferences``.
 
-The same loop runs the two baselines (``star.baselines``): a *relative*
+The same loop runs the two baselines (``star.paper.baselines``): a *relative*
 network outputs a joint change added to the current joints; the memory-rich
 one is a single network chosen for every step; the heuristic one picks the
 network of the partition the end effector is *in* (Fig. 2b), so crossing
@@ -340,7 +340,7 @@ class Controller:
     """Target -> network -> accelerator -> PD servo in MuJoCo, until d <= tau.
 
     Build STAR's with :meth:`from_pool`; the baselines build theirs in
-    star.baselines with their own chooser. ``P`` is the partition count used to
+    star.paper.baselines with their own chooser. ``P`` is the partition count used to
     label the start / target / visited partitions in the traces.
     """
 

@@ -1,7 +1,7 @@
-"""``python -m star.baselines``: train a baseline network (star.baselines.training.main)."""
+"""``python -m star.baselines``: the same command as ``python -m star.paper.baselines``."""
 
 import sys
 
-from star.baselines.training import main
+from star.paper.baselines.training import main
 
 sys.exit(main())

@@ -3,7 +3,7 @@
     star-bench                      # both robots, default sizes (<= 10 min on 2 cores)
     star-bench --quick              # smoke mode (CI)
     star-bench --robot panda --pool models/pools/<pool> --out out/bench
-    python -m star.bench ...
+    python -m star.paper.bench ...
 
 For each robot it prints Markdown tables and writes CSV + PNG files to --out:
 
@@ -262,8 +262,8 @@ def load_inputs(
     network's slot (the memory-rich one, Fig. 8's relative one) takes the PPO-trained
     network (as the paper's DRL baselines are trained) where there is one, else the
     FK-trained one; "fk": the FK-trained ones only."""
-    from star.baselines import find_baseline, find_heuristic_networks, load_network
     from star.catalog import resolve_pool
+    from star.paper.baselines import find_baseline, find_heuristic_networks, load_network
     from star.pool import WeightPool
     from star.robots import load_robot
 
@@ -288,7 +288,7 @@ def load_inputs(
         if not found:
             inp.notes.append(
                 f"baseline {robot_name}-{kinds[0]} not found (train it: python -m "
-                f"star.baselines --robot {robot_name} --kind {kinds[0]})"
+                f"star.paper.baselines --robot {robot_name} --kind {kinds[0]})"
             )
             continue
         kind, path = found[0]
@@ -398,7 +398,7 @@ def run_heuristic(
 ) -> None:
     """Heuristic rows: at each P its own networks move the arm (the stored partition-0
     network of the heuristic's width at P, turned into each partition it enters)."""
-    from star.baselines import heuristic_controller, heuristic_width, pick_heuristic_network
+    from star.paper.baselines import heuristic_controller, heuristic_width, pick_heuristic_network
 
     robot = inp.robot
     for P in heuristic_P:
@@ -406,7 +406,7 @@ def run_heuristic(
         if trained_at is None:
             inp.notes.append(
                 f"no heuristic network of K={heuristic_width(robot, P)} for P={P}: row "
-                f"missing (train it: python -m star.baselines --robot {robot.name} --kind "
+                f"missing (train it: python -m star.paper.baselines --robot {robot.name} --kind "
                 f"heuristic-ppo --partitions {P})"
             )
             continue
@@ -431,7 +431,7 @@ def run_heuristic(
 def run_fig7(
     inp: Inputs, precision: str, spec: Any, n_tasks: int, seed: int, heuristic_P: tuple[int, ...]
 ) -> tuple[list[dict], dict]:
-    from star.baselines import MEMORY_RICH_BYTES, heuristic_bytes, memory_rich_controller
+    from star.paper.baselines import MEMORY_RICH_BYTES, heuristic_bytes, memory_rich_controller
 
     robot = inp.robot
     picked = pick_pool(inp.pools, precision)
@@ -543,7 +543,7 @@ def _nearest_size(sizes: list[int], nbytes: int) -> int:
 def run_fig8(
     inp: Inputs, spec: Any, per_partition: int, parts: list[int], seed: int, prec: str = "fp32"
 ) -> list[dict]:
-    from star.baselines import RELATIVE_STEPS, relative_controller
+    from star.paper.baselines import RELATIVE_STEPS, relative_controller
     from star.runtime import Network
     from star.task_space import fit_task_space, sample_targets
 
@@ -635,7 +635,7 @@ def _search_records(pools: list[Any]) -> list[dict]:
 
 def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) -> list[dict]:
     """Rows per (per-network size, precision): what was trained and how well it does."""
-    from star.baselines import MEMORY_RICH_BYTES
+    from star.paper.baselines import MEMORY_RICH_BYTES
     from star.sizing import actor_bytes
 
     robot = inp.robot
@@ -866,7 +866,7 @@ IK_COLS = [
 
 def provenance(inp: Inputs, args: argparse.Namespace, spec: Any) -> list[str]:
     """Where every input of a robot's bench came from (the end of its report)."""
-    from star.baselines import memory_rich_shape
+    from star.paper.baselines import memory_rich_shape
 
     prov = [
         f"- hardware spec: `{spec.name}` ({getattr(args, 'spec_source', '?')}); accelerator "
@@ -911,7 +911,7 @@ def fig7_section(
     out: Path,
 ) -> Section:
     """Fig. 7's table (ratios to STAR added to rows7), CSV and plot."""
-    from star import plots
+    from star.paper import figures
 
     star = find_row(rows7, Method.STAR)
     for r in rows7:
@@ -933,7 +933,7 @@ def fig7_section(
     write_csv(out / f"{name}_fig7_{prec}.csv", clean)
     title = f"{name} {prec}: {args.tasks} tasks, spec {spec.name}"
     families = [r["_method"].family for r in rows7]
-    plots.plot_fig7(clean, families, out / f"{name}_fig7_{prec}.png", title)
+    figures.plot_fig7(clean, families, out / f"{name}_fig7_{prec}.png", title)
     return sec
 
 
@@ -961,7 +961,7 @@ def ik_and_sweep_section(
     name: str, prec: str, inp: Inputs, rows7: list[dict], ctx: dict, spec: Any, out: Path
 ) -> Section:
     """The IK table on Fig. 7's targets and the headline ratios' SPI / MAC sweep."""
-    from star import plots
+    from star.paper import figures
 
     star = find_row(rows7, Method.STAR)
     tag = _tag(spec)
@@ -1004,7 +1004,7 @@ def ik_and_sweep_section(
             text_table(sweep, sw),
             "",
         ]
-        plots.plot_sweep(sweep, out / f"{name}_sweep.png", f"{name} {prec}")
+        figures.plot_sweep(sweep, out / f"{name}_sweep.png", f"{name} {prec}")
     return sec
 
 
@@ -1038,7 +1038,7 @@ def headline_section(
 
 def fig8_section(name: str, inp: Inputs, args: argparse.Namespace, spec: Any, out: Path) -> Section:
     """Fig. 8: success against the partition the arm starts in (targets in partition 0)."""
-    from star import plots
+    from star.paper import figures
 
     parts = list(range(FIG8_P)) if not args.quick else [0, 8, 16, 31]
     rows8 = run_fig8(inp, spec, args.fig8_tasks, parts, args.seed, args.precision[0])
@@ -1076,13 +1076,13 @@ def fig8_section(name: str, inp: Inputs, args: argparse.Namespace, spec: Any, ou
         for k in rows8[0]
         if k.startswith("success ")
     }
-    plots.plot_fig8(parts, series, out / f"{name}_fig8.png", f"{name}: trained in partition 0")
+    figures.plot_fig8(parts, series, out / f"{name}_fig8.png", f"{name}: trained in partition 0")
     return sec
 
 
 def fig9_section(name: str, inp: Inputs, args: argparse.Namespace, spec: Any, out: Path) -> Section:
     """Fig. 9: total storage and success against the per-network size."""
-    from star import plots
+    from star.paper import figures
 
     min_b = min(DESIGN_BYTES.get(name, {"int16": 4096}).values())
     rows9 = run_fig9(inp, spec, args.fig9_tasks, args.seed, min_b)
@@ -1096,7 +1096,7 @@ def fig9_section(name: str, inp: Inputs, args: argparse.Namespace, spec: Any, ou
         ]
     )
     write_csv(out / f"{name}_fig9.csv", rows9)
-    plots.plot_fig9(rows9, out / f"{name}_fig9.png", f"{name}: storage trade-off")
+    figures.plot_fig9(rows9, out / f"{name}_fig9.png", f"{name}: storage trade-off")
     brief = [
         r | {"source": str(r.get("source", "")).split(" (")[0]}
         for r in rows9

@@ -1,5 +1,5 @@
 """Training the baselines' relative networks (through the FK or by PPO) and the
-``python -m star.baselines`` command line (see star.baselines)."""
+``python -m star.paper.baselines`` command line (see star.paper.baselines)."""
 
 from __future__ import annotations
 
@@ -15,14 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from star.baselines.controllers import (
+from star.layers import Layers
+from star.paper.baselines.controllers import (
     RELATIVE_MAX_STEP,
     RELATIVE_STEPS,
     heuristic_width,
     kinematic_rollout,
 )
-from star.baselines.storage import load_network, save_network
-from star.layers import Layers
+from star.paper.baselines.storage import load_network, save_network
 
 KINDS = (
     "memrich",
@@ -282,7 +282,7 @@ def _train_kind(
             "mapping": "relative",
             "K": cfg.K,
             "max_step": cfg.max_step,
-            "trainer": "star.baselines.train_relative",
+            "trainer": "star.paper.baselines.train_relative",
             "config": cfg.to_dict(),
             **info,
             **(whole_space_check(robot, layers, cfg.max_step) if kind == "memrich" else {}),
@@ -408,7 +408,7 @@ def _warm_start(robot: Any, path: str | None) -> tuple[Any, dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        prog="python -m star.baselines",
+        prog="python -m star.paper.baselines",
         description="train a baseline network (see module docstring)",
     )
     ap.add_argument("--robot", required=True)
@@ -475,14 +475,14 @@ def main(argv: list[str] | None = None) -> int:
         robot = load_robot(args.robot)
         layers, meta = _train_kind(robot, args.kind, args, sys.stderr)
     except ValueError as exc:  # an unknown robot, a --run-dir holding another run
-        print(f"python -m star.baselines: error: {exc}", file=sys.stderr)
+        print(f"python -m star.paper.baselines: error: {exc}", file=sys.stderr)
         return 2
     meta.update(
         {
             "robot": robot.name,
             "kind": args.kind,
             "model_sha256": robot.model_sha256,
-            "command": "python -m star.baselines "
+            "command": "python -m star.paper.baselines "
             + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])),
             "created_unix": t0,
             "torch_threads": args.threads,

@@ -1,13 +1,13 @@
 """Baseline networks on disk: models/baselines/<name>.npz (star.network_file, no pickle)
-and finding them by robot and kind (see star.baselines)."""
+and finding them by robot and kind (see star.paper.baselines)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from star.baselines.controllers import heuristic_width
 from star.layers import Layers
+from star.paper.baselines.controllers import heuristic_width
 
 
 def baselines_dir() -> Path:

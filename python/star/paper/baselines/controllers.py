@@ -1,6 +1,6 @@
 """The baselines' controllers: the relative networks run by star.runtime.Controller, one
 network for the memory-rich baseline and one per partition for the heuristic, their sizes,
-and the kinematic rollout their checks share (see star.baselines)."""
+and the kinematic rollout their checks share (see star.paper.baselines)."""
 
 from __future__ import annotations
 
