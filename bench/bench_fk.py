@@ -1,4 +1,4 @@
-"""Batched FK throughput of star.robots (configurations per second), as a Markdown table.
+"""Batched FK throughput of star.kinematics.robots (configurations per second), as a Markdown table.
 
 For both robots: ``Robot.fk`` on torch float32 / float64 batches and on NumPy float64
 batches (the NumPy path runs the same torch kernel), at each batch size, with
@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 import torch
 
-from star.robots import ROBOT_NAMES, load_robot
+from star.kinematics.robots import ROBOT_NAMES, load_robot
 
 
 def _time(fn, repeats: int) -> np.ndarray:

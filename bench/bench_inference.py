@@ -4,7 +4,7 @@
     python bench/bench_inference.py --quick    # fewer repeats
 
 For actors of about 4 KB, 16 KB, 32 KB and 1 MB (int16 bytes, paper IV-A shape:
-14 -> 4 x [K] -> 7, K from star.sizing for the Panda's 7 joints) it measures,
+14 -> 4 x [K] -> 7, K from star.hardware.sizing for the Panda's 7 joints) it measures,
 on one set of random weights per size:
 
 - single call: one (14,) float32 observation per Python call, seconds per call
@@ -48,9 +48,9 @@ import time
 import numpy as np
 
 from star import _core
-from star.accelerator import make_accelerator
-from star.quantize import quantize
-from star.sizing import actor_bytes, max_hidden_width
+from star.hardware.accelerator import make_accelerator
+from star.hardware.quantize import quantize
+from star.hardware.sizing import actor_bytes, max_hidden_width
 
 DOF = 7
 SIZES = [("4 KB", 4 * 1024), ("16 KB", 16 * 1024), ("32 KB", 32 * 1024), ("1 MB", 1024 * 1024)]

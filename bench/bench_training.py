@@ -6,9 +6,9 @@ Stable-Baselines3's PPO, on one robot's partition 0, one thread each, in one run
 Rows (each trains for --seconds of wall clock; samples = environment steps consumed,
 updates included):
 
-- STAR PPO: star.ppo.train_ppo with `star train`'s configuration (default_ppo_config)
-  on the batched kinematic torch environment (star.envs.TorchReachEnv).
-- STAR FK trainer: star.fk_trainer.train_fk, one sample = one (start, target) task.
+- STAR PPO: star.learning.ppo.train_ppo with `star train`'s configuration (default_ppo_config)
+  on the batched kinematic torch environment (star.learning.envs.TorchReachEnv).
+- STAR FK trainer: star.learning.fk_trainer.train_fk, one sample = one (start, target) task.
 - SB3 PPO, kinematic: Stable-Baselines3's PPO on the same TorchReachEnv through a small
   VecEnv adapter (128 environments, rollouts and minibatches of STAR's sizes, the
   actor's 4 x K tanh layers): the same task and FK, SB3's training loop.
@@ -35,11 +35,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from star.fk_trainer import FKConfig, train_fk
-from star.ppo import train_ppo
-from star.robots import load_robot
-from star.search import TrainSpec, default_ppo_config, default_reach_config, ppo_env
-from star.sizing import max_hidden_width, parse_budget
+from star.hardware.sizing import max_hidden_width, parse_budget
+from star.kinematics.robots import load_robot
+from star.learning.fk_trainer import FKConfig, train_fk
+from star.learning.ppo import train_ppo
+from star.learning.search import TrainSpec, default_ppo_config, default_reach_config, ppo_env
 
 DESIGN = {"panda": ("32KiB", 128), "drv90l": ("8KiB", 512)}
 
@@ -65,7 +65,7 @@ def _kinematic_vec_env(robot: Any, P: int, n: int) -> Any:
     import gymnasium as gym
     from stable_baselines3.common.vec_env import VecEnv
 
-    from star.envs import TorchReachEnv
+    from star.learning.envs import TorchReachEnv
 
     class KinematicVecEnv(VecEnv):
         """SB3's VecEnv over star's batched TorchReachEnv (absolute joint targets)."""

@@ -18,7 +18,7 @@ import time
 import mujoco
 import numpy as np
 
-from star.robots import ROBOT_NAMES, load_robot
+from star.kinematics.robots import ROBOT_NAMES, load_robot
 
 
 def _time_to_within(robot, q_start, q_target, tol_m: float, max_seconds: float) -> float:

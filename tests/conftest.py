@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from star.hardware.sizing import layer_sizes
 from star.pool import WeightPool
-from star.sizing import layer_sizes
 
 
 def random_actor(dof, K, seed, scale=0.1):

@@ -1,4 +1,4 @@
-"""Hardware spec files and the accelerator emulator (star.accelerator over star._core)."""
+"""Hardware spec files and the accelerator emulator (star.hardware.accelerator over star._core)."""
 
 import json
 import math
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from star import _core
-from star.accelerator import (
+from star.hardware.accelerator import (
     SpecError,
     list_specs,
     load_spec,
@@ -19,7 +19,7 @@ from star.accelerator import (
     specs_dir,
     with_fields,
 )
-from star.quantize import quantize
+from star.hardware.quantize import quantize
 
 
 def actor(rng, dims):

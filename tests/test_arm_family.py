@@ -1,4 +1,4 @@
-"""Arm families behind the base (star.arm_family) and their use in pool training."""
+"""Arm families behind the base (star.learning.arm_family) and their use in pool training."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from star.arm_family import (
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import azimuth, partition_of
+from star.learning.arm_family import (
     SIDE_REACH_RAD,
     SPLIT_R_XY_M,
     _pointing_angle,
@@ -17,8 +19,6 @@ from star.arm_family import (
     split_sectors,
     wrap_sectors,
 )
-from star.robots import load_robot
-from star.task_space import azimuth, partition_of
 
 
 @pytest.mark.parametrize("name", ["panda", "drv90l"])
@@ -63,7 +63,7 @@ def test_wide_sectors_that_joint_1_partly_points_at_get_no_window(name, P):
 
 
 def test_env_holds_joint_1_to_the_window_and_rejects_bad_ones():
-    from star.envs import TorchReachEnv
+    from star.learning.envs import TorchReachEnv
 
     robot = load_robot("drv90l")
     env = TorchReachEnv(robot, 512, 384, 4, bank_size=100, joint1_window=(-0.4, 0.4))
@@ -88,7 +88,7 @@ def _tiny_spec(**kw):
 
 
 def test_transfer_run_trains_family_sectors_in_their_window(tmp_path):
-    from star.search import TransferSpec, train_pool
+    from star.learning.search import TransferSpec, train_pool
 
     robot = load_robot("panda")
     fam = wrap_sectors(robot, 128)
@@ -111,7 +111,7 @@ def test_transfer_run_trains_family_sectors_in_their_window(tmp_path):
 
 
 def test_retrain_keeps_the_stored_actor_unless_the_new_one_scores_higher(tmp_path):
-    from star.search import TransferSpec, train_pool
+    from star.learning.search import TransferSpec, train_pool
 
     out = tmp_path / "pool"
     transfer = TransferSpec(seeds=[0], fine_tune_seconds=0.0)
@@ -151,9 +151,9 @@ def test_the_sectors_straight_behind_get_an_inner_band():
 
 
 def test_an_inner_env_draws_its_targets_inside_the_band():
-    from star.actor import held_out_tasks
-    from star.envs import TorchReachEnv
-    from star.task_space import sample_targets
+    from star.kinematics.task_space import sample_targets
+    from star.learning.actor import held_out_tasks
+    from star.learning.envs import TorchReachEnv
 
     robot = load_robot("drv90l")
     env = TorchReachEnv(robot, 512, 380, 4, bank_size=400, r_xy_max=SPLIT_R_XY_M)
@@ -166,9 +166,9 @@ def test_an_inner_env_draws_its_targets_inside_the_band():
 
 
 def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
+    from star.kinematics.task_space import sample_targets
+    from star.learning.search import TransferSpec, train_pool
     from star.pool import WeightPool
-    from star.search import TransferSpec, train_pool
-    from star.task_space import sample_targets
 
     robot = load_robot("panda")
     P = 128
@@ -209,30 +209,30 @@ def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
 
 
 def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path, monkeypatch):
-    import star.evaluate
+    import star.deploy.evaluate
     from conftest import new_pool, random_actor
 
     robot = load_robot("drv90l")
     pool = new_pool(tmp_path / "pool", robot, P=512, K=4, partitions=[380])
     pool.write_partition(512 + 380, random_actor(robot.dof, 4, 1, 0.1), r_xy_max_m=0.35)
     seen = []
-    run = star.evaluate.run_tasks
+    run = star.deploy.evaluate.run_tasks
 
     def spy(robot, tar, *rest):
         seen.append(tar)
         return run(robot, tar, *rest)
 
-    monkeypatch.setattr(star.evaluate, "run_tasks", spy)
-    res = star.evaluate.evaluate_pool(pool, robot, 512 + 380, n_targets=20, max_inferences=1)
+    monkeypatch.setattr(star.deploy.evaluate, "run_tasks", spy)
+    res = star.deploy.evaluate.evaluate_pool(pool, robot, 512 + 380, n_targets=20, max_inferences=1)
     assert res["partition"] == 380 and res["inner_actor_of"] == 380
     assert (np.hypot(seen[0][:, 0], seen[0][:, 1]) < 0.35).all()
     assert (partition_of(seen[0], 512) == 380).all()
     with pytest.raises(Exception, match="inner actor for partition 381"):
-        star.evaluate.evaluate_pool(pool, robot, 512 + 381, n_targets=3)
+        star.deploy.evaluate.evaluate_pool(pool, robot, 512 + 381, n_targets=3)
 
 
 def test_a_retrain_is_judged_on_the_larger_kinematic_check_where_both_have_one():
-    from star.search import _scores_higher
+    from star.learning.search import _scores_higher
 
     old = {"success_rate": 0.992, "kinematic_success_after": 0.9910}
     # the same 250-task physics score, a higher check on the 4,096 held-out tasks: better
@@ -247,7 +247,7 @@ def test_a_retrain_is_judged_on_the_larger_kinematic_check_where_both_have_one()
 
 
 def test_a_kept_record_holds_one_level_of_history():
-    from star.search import _summary
+    from star.learning.search import _summary
 
     rec = {
         "file": "partition_0001.npz",

@@ -3,7 +3,10 @@
 import numpy as np
 import pytest
 
-from star.accelerator import make_accelerator
+from star.hardware.accelerator import make_accelerator
+from star.hardware.sizing import layer_sizes
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import partition_of, sample_targets
 from star.network_file import NetworkFileError
 from star.paper.baselines import (
     MEMORY_RICH_BYTES,
@@ -16,9 +19,6 @@ from star.paper.baselines import (
     save_network,
     train_relative,
 )
-from star.robots import load_robot
-from star.sizing import layer_sizes
-from star.task_space import partition_of, sample_targets
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +123,7 @@ def test_ppo_kinds_write_a_relative_network(robot, tmp_path, kind):
     layers, meta = load_network(tmp_path / f"drv90l-{kind}")
     assert [W.shape for W, _ in layers] == [(o, i) for i, o in layer_sizes(robot.dof, 8)]
     assert (meta["trainer"], meta["mapping"], meta["iterations"]) == (
-        "star.ppo.train_ppo",
+        "star.learning.ppo.train_ppo",
         "relative",
         2,
     )
@@ -157,10 +157,10 @@ def test_ppo_kind_refuses_a_run_folder_of_another_shape(robot, tmp_path, capsys)
 def test_heuristic_partition_networks_are_the_turned_partition_0_network(robot):
     """Partition i's network on a state equals partition 0's on that state turned back
     into sector 0 (joint 1 shifted, positions rotated): the same joint change."""
-    from star.envs import observation
+    from star.learning.envs import observation
+    from star.learning.transfer import joint_shifts, sector_angle
     from star.paper.baselines import partition_network
     from star.pool import layers_forward
-    from star.transfer import joint_shifts, sector_angle
 
     layers = _layers(robot.dof, 8, 3, scale=0.5)
     P, i = 32, 11

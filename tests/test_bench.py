@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
+from star.hardware.sizing import layer_sizes
+from star.kinematics.robots import load_robot
 from star.paper import bench
 from star.paper.baselines import save_network
 from star.pool import WeightPool
-from star.robots import load_robot
-from star.sizing import layer_sizes
 
 
 def _layers(dof, K, seed, scale=0.1):

@@ -8,7 +8,7 @@ import pytest
 
 from star.catalog import POOL_PATH_ENV, list_pools, record_evaluation, resolve_pool
 from star.cli import main
-from star.robots import load_robot
+from star.kinematics.robots import load_robot
 
 SHIPPED = ("panda-32KiB-fp32-ppo-P128", "drv90l-8KiB-fp32-ppo-P512")
 

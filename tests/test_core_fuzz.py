@@ -14,7 +14,7 @@ FUZZ = textwrap.dedent(
     import sys, time
     import numpy as np
     from star import _core
-    from star.accelerator import load_spec
+    from star.hardware.accelerator import load_spec
 
     rng = np.random.default_rng(int(sys.argv[1]))
     budget = float(sys.argv[2])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from star import _core
-from star.quantize import float_forward, quantize
+from star.hardware.quantize import float_forward, quantize
 
 
 def actor(rng, dims):

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-import star.envs  # noqa: F401  (registers the Gymnasium ids)
-from star.envs import GYM_IDS, ReachConfig, TorchReachEnv, observation, reward
-from star.robots import load_robot
-from star.task_space import partition_of
+import star.learning.envs  # noqa: F401  (registers the Gymnasium ids)
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import partition_of
+from star.learning.envs import GYM_IDS, ReachConfig, TorchReachEnv, observation, reward
 
 
 def test_observation_and_reward_definitions():
@@ -120,8 +120,8 @@ def test_gym_env_checks_and_agrees_with_kinematic_env(name):
 
 
 def test_physics_evaluation_loop():
-    from star.evaluate import policy, run_tasks
-    from star.sizing import layer_sizes
+    from star.deploy.evaluate import policy, run_tasks
+    from star.hardware.sizing import layer_sizes
 
     robot = load_robot("drv90l")
     rng = np.random.default_rng(0)
@@ -148,7 +148,7 @@ def test_physics_evaluation_loop():
 
 def test_start_bank_puts_every_start_in_its_partition():
     """Fig. 8's relative network trains from starts in its own partition."""
-    from star.envs import TargetBank
+    from star.learning.envs import TargetBank
 
     robot = load_robot("panda")
     starts = TargetBank(robot, 32, 0, 500, seed=1)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from star.cli import main
-from star.evaluate import evaluate_actor, policy
+from star.deploy.evaluate import evaluate_actor, policy
+from star.kinematics.robots import load_robot
 from star.paths import models_dir
 from star.pool import WeightPool
-from star.robots import load_robot
 
 POOL = models_dir() / "pools" / "drv90l-8KiB-fp32-ppo-P512"
 
@@ -26,8 +26,8 @@ def test_int16_deployment_keeps_the_shipped_seed_on_target():
 
 
 def test_int16_policy_is_the_fixed_point_core():
-    from star.envs import calibration_observations
-    from star.quantize import quantize
+    from star.hardware.quantize import quantize
+    from star.learning.envs import calibration_observations
 
     robot = load_robot("drv90l")
     layers = WeightPool.load(POOL, robot).actor(0)

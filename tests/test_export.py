@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from star import _core
-from star.export import export_header, render_header
+from star.hardware.export import export_header, render_header
+from star.hardware.quantize import forward_q_reference, quantize
 from star.network_file import save_network
-from star.quantize import forward_q_reference, quantize
 
 CC = shutil.which("cc")
 CXX = shutil.which("c++")
@@ -249,10 +249,10 @@ def test_export_header_from_files_and_cli(tmp_path, capsys):
 @needs_cc
 def test_export_from_a_shipped_pool_partition_matches_the_runtime(tmp_path):
     from star.cli import main
-    from star.envs import calibration_observations
+    from star.kinematics.robots import load_robot
+    from star.learning.envs import calibration_observations
     from star.paths import models_dir
     from star.pool import WeightPool
-    from star.robots import load_robot
 
     pool_dir = models_dir() / "pools" / "panda-32KiB-fp32-ppo-P128"
     header = tmp_path / "p5.h"
@@ -321,9 +321,9 @@ def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
 
     from conftest import new_pool
     from star.cli import main
-    from star.policy import PoolPolicy
-    from star.robots import load_robot
-    from star.sizing import layer_sizes
+    from star.deploy.policy import PoolPolicy
+    from star.hardware.sizing import layer_sizes
+    from star.kinematics.robots import load_robot
 
     robot = load_robot("drv90l")
     pool = new_pool(tmp_path / "pool", robot, P=4, K=8, budget_bytes=8192)
@@ -355,7 +355,7 @@ def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
         k, *q = out.stdout.split()
         t32 = np.array(args[:3], dtype=np.float32).astype(np.float64)  # what C parsed
         # the example feeds p_cur = p_tar and d = 0 (actors reading p_tar alone)
-        from star.envs import observation
+        from star.learning.envs import observation
 
         obs = observation(
             np.array(args[3:], dtype=np.float32)[None].astype(np.float64), t32[None], t32[None]

@@ -3,11 +3,11 @@
 import numpy as np
 import torch
 
-from star.actor import held_out_tasks, one_shot_check
-from star.envs import TorchReachEnv
-from star.fk_trainer import FKConfig, train_fk
-from star.robots import load_robot
-from star.search import default_reach_config
+from star.kinematics.robots import load_robot
+from star.learning.actor import held_out_tasks, one_shot_check
+from star.learning.envs import TorchReachEnv
+from star.learning.fk_trainer import FKConfig, train_fk
+from star.learning.search import default_reach_config
 
 
 def _env():

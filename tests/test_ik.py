@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from star.ik import DLSSolver, benchmark
-from star.robots import load_robot
-from star.task_space import sample_targets
+from star.kinematics.ik import DLSSolver, benchmark
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import sample_targets
 
 
 def test_dls_reaches_reachable_targets():
@@ -39,7 +39,7 @@ def test_pinocchio_solver_runs_the_same_iteration_on_pinocchio_kinematics(name):
     """Pinocchio reads our MJCF: its end-effector frame is our FK, and the DLS iteration
     on its Jacobian lands where the MuJoCo one does."""
     pytest.importorskip("pinocchio")
-    from star.ik import PinocchioSolver
+    from star.kinematics.ik import PinocchioSolver
 
     robot = load_robot(name)
     rng = np.random.default_rng(2)

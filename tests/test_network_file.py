@@ -7,8 +7,8 @@ import zipfile
 import numpy as np
 import pytest
 
+from star.hardware.quantize import FloatNetwork, QuantizedNetwork, quantize
 from star.network_file import NetworkFileError, load_network, network_bytes, save_network
-from star.quantize import FloatNetwork, QuantizedNetwork, quantize
 
 
 def actor(rng, dims):

@@ -5,8 +5,8 @@ import pytest
 
 import star
 from star.cli import main
-from star.runtime import MissingPartitionError
-from star.task_space import partition_of, sample_targets
+from star.deploy.runtime import MissingPartitionError
+from star.kinematics.task_space import partition_of, sample_targets
 
 POOL = "panda-32KiB-fp32-ppo-P128"
 
@@ -17,7 +17,7 @@ def pol():
 
 
 def test_predict_one_and_a_batch_are_the_partition_actors(pol):
-    from star.envs import observation
+    from star.learning.envs import observation
     from star.pool import layers_forward
 
     robot = pol.robot

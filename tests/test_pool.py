@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from star.hardware.sizing import layer_sizes
+from star.kinematics.robots import load_robot
 from star.pool import PoolError, WeightPool, layers_forward
-from star.robots import load_robot
-from star.sizing import layer_sizes
 
 
 def _layers(dof, K, seed=0):
@@ -207,7 +207,7 @@ WRITER = r"""
 import sys, types
 import numpy as np
 from star.pool import WeightPool
-from star.sizing import layer_sizes
+from star.hardware.sizing import layer_sizes
 
 root, seed = sys.argv[1], int(sys.argv[2])
 robot = types.SimpleNamespace(name="panda", dof=7, model_path="panda.xml", model_sha256="x" * 64)

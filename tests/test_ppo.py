@@ -7,23 +7,23 @@ import numpy as np
 import pytest
 import torch
 
-from star.actor import (
+from star.kinematics.robots import load_robot
+from star.learning.actor import (
     bank_distances,
     joint_sensitivity,
     one_shot_check,
     one_shot_checks,
     rollout_checks,
 )
-from star.envs import ReachConfig, TorchReachEnv
-from star.pool import layers_forward
-from star.ppo import (
+from star.learning.envs import ReachConfig, TorchReachEnv
+from star.learning.ppo import (
     PPOConfig,
     gae_advantages,
     gaussian_log_prob,
     group_advantages,
     train_ppo,
 )
-from star.robots import load_robot
+from star.pool import layers_forward
 
 TINY = dict(
     batch_size=512,
@@ -189,7 +189,7 @@ def test_weight_average_and_best_actor_resume_exactly(tmp_path):
     lo, hi = (torch.as_tensor(x, dtype=torch.float32) for x in load_robot("panda").joint_limits)
     env = _loose_env(cfg)
     rng = np.random.default_rng([3, 424242])
-    from star.task_space import sample_targets
+    from star.kinematics.task_space import sample_targets
 
     tar, _ = sample_targets(env.robot, env.P, env.partition, cfg.eval_targets, rng)
     q0 = env.robot.sample_q(cfg.eval_targets, rng)
@@ -270,7 +270,7 @@ def test_one_pass_check_of_several_actors_equals_separate_checks():
 
 
 def test_prioritised_target_draws():
-    from star.envs import TargetBank
+    from star.learning.envs import TargetBank
 
     bank = TargetBank(load_robot("panda"), 64, 1, 1000, seed=0)
     rng = np.random.default_rng(0)
@@ -497,7 +497,7 @@ def test_a_hostile_or_foreign_checkpoint_is_refused_without_running_it(tmp_path,
 
 def test_critic_warmup_leaves_a_warm_started_actor_as_it_was():
     """During critic_warmup only the critic learns; after it the actor moves."""
-    from star.transfer import widen_layers
+    from star.learning.transfer import widen_layers
 
     base = PPOConfig(max_iterations=1, **TINY)
     start = train_ppo(_relative_env(base, 6), 8, base, seed=1, progress=False).layers

@@ -1,7 +1,7 @@
 """Quantiser and fixed-point arithmetic: the NumPy reference, the C++ core and their agreement.
 
 The core claim: star._core.Int16Network computes exactly what
-star.quantize.forward_q_reference computes (pure NumPy int64), for networks
+star.hardware.quantize.forward_q_reference computes (pure NumPy int64), for networks
 of several shapes on 10^5 random inputs, saturating inputs included.
 """
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from star import _core
-from star import quantize as Q
+from star.hardware import quantize as Q
 
 
 def random_actor(rng, dims, scale=1.0, bias=0.2):

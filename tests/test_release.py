@@ -47,8 +47,8 @@ def test_manifest_names_release_artefacts_only():
     needs_source()
     files = manifest_files(SOURCE_MODELS)
     assert not [f for f in files if "/train/" in f or f.endswith((".csv", ".pt"))]
+    from star.kinematics.robots import load_robot
     from star.pool import WeightPool
-    from star.robots import load_robot
 
     for name, robot, P in (
         ("panda-32KiB-fp32-ppo-P128", "panda", 128),

@@ -1,4 +1,4 @@
-"""star.robots: FK against MuJoCo and against independent DH code, gradients, errors, servo.
+"""star.kinematics.robots: FK against MuJoCo and independent DH code, gradients, errors, servo.
 
 The published numbers used below (DH tables, joint limits, check poses) are typed here
 from docs/sources.md independently of the MJCF files:
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 
-from star.robots import ROBOT_NAMES, Robot, _Chain, load_robot
+from star.kinematics.robots import ROBOT_NAMES, Robot, _Chain, load_robot
 
 PI = math.pi
 pytestmark = pytest.mark.filterwarnings("error")

@@ -4,11 +4,7 @@ import numpy as np
 import pytest
 
 from star import _core
-from star.accelerator import make_accelerator, with_fields
-from star.pool import WeightPool
-from star.quantize import quantize
-from star.robots import load_robot
-from star.runtime import (
+from star.deploy.runtime import (
     RELATIVE,
     Controller,
     MissingPartitionError,
@@ -16,8 +12,12 @@ from star.runtime import (
     replay,
     summarize,
 )
-from star.sizing import layer_sizes
-from star.task_space import UnreachableTargetError, partition_of, sample_targets
+from star.hardware.accelerator import make_accelerator, with_fields
+from star.hardware.quantize import quantize
+from star.hardware.sizing import layer_sizes
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import UnreachableTargetError, partition_of, sample_targets
+from star.pool import WeightPool
 
 P = 4
 K = 6

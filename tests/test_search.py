@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from star.fk_trainer import FKConfig
+from star.learning.fk_trainer import FKConfig
+from star.learning.search import TrainSpec, next_candidate, prior_bounds, train_pool
 from star.pool import PoolError, WeightPool
-from star.search import TrainSpec, next_candidate, prior_bounds, train_pool
 
 
 def _search(oracle, start=1, records=(), max_P=4096):

@@ -1,4 +1,4 @@
-"""The weight selector: Python (star.task_space) and C++ (star._core) agree exactly."""
+"""The weight selector: Python (star.kinematics.task_space) and C++ (star._core) agree exactly."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from star import _core
-from star.task_space import TWO_PI, partition_of, sector_bounds
+from star.kinematics.task_space import TWO_PI, partition_of, sector_bounds
 
 PS = [1, 2, 3, 7, 32, 128, 512, 4096, 2**31 - 1]
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from star.sizing import (
+from star.hardware.sizing import (
     BudgetTooSmallError,
     actor_bytes,
     actor_params,

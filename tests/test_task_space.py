@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from star.robots import load_robot
-from star.task_space import (
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import (
     UnreachableTargetError,
     fit_task_space,
     partition_of,

@@ -1,4 +1,4 @@
-"""Turning actors between azimuth sectors (star.transfer) and pool training by transfer."""
+"""Turning actors between azimuth sectors (star.learning.transfer) and pool training by transfer."""
 
 import json
 import math
@@ -6,12 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from star.envs import calibration_observations
-from star.pool import WeightPool, layers_forward
-from star.quantize import forward_q_reference, quantize
-from star.robots import load_robot
-from star.task_space import partition_of, sample_targets
-from star.transfer import (
+from star.hardware.quantize import forward_q_reference, quantize
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import partition_of, sample_targets
+from star.learning.envs import calibration_observations
+from star.learning.transfer import (
     joint_shifts,
     sector_angle,
     turn_actor,
@@ -19,6 +18,7 @@ from star.transfer import (
     wave_parents,
     widen_layers,
 )
+from star.pool import WeightPool, layers_forward
 
 
 def random_layers(rng, dof, K=8, zero_nuisance=False):
@@ -129,8 +129,8 @@ def test_wave_parents_are_one_step_nearer_a_seed():
 
 
 def test_import_layers_inverts_export_layers():
-    from star.actor import Actor, measure_normaliser
-    from star.envs import TorchReachEnv
+    from star.learning.actor import Actor, measure_normaliser
+    from star.learning.envs import TorchReachEnv
 
     robot = load_robot("panda")
     env = TorchReachEnv(robot, 8, 5, 16, bank_size=2000)
@@ -164,8 +164,8 @@ def _shipped(name):
 
 
 def _tiny_spec():
-    from star.fk_trainer import FKConfig
-    from star.search import TrainSpec, default_ppo_config, default_reach_config
+    from star.learning.fk_trainer import FKConfig
+    from star.learning.search import TrainSpec, default_ppo_config, default_reach_config
 
     ppo = default_ppo_config()
     ppo.batch_size, ppo.num_steps, ppo.eval_targets = 240, 15, 64  # 16 envs, groups of 8
@@ -184,7 +184,7 @@ def _tiny_spec():
 def _transfer_pool(out, seeds):
     """A P = 4 pool of tiny FK seeds, every other partition turned (no fine-tune, so the
     stored actors are the turned ones; fine-tuning is tested below)."""
-    from star.search import TransferSpec, train_pool
+    from star.learning.search import TransferSpec, train_pool
 
     transfer = TransferSpec(seeds=seeds, fine_tune_seconds=0.0)
     return train_pool(_tiny_spec(), 1024, "fp32", out, P=4, rho=0.5, transfer=transfer)
@@ -220,7 +220,7 @@ def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
 
 
 def test_fine_tune_never_returns_a_worse_actor(tmp_path):
-    from star.search import transfer_partition
+    from star.learning.search import transfer_partition
 
     spec = _tiny_spec()
     robot = load_robot("panda")

@@ -2,7 +2,7 @@
 
     python experiments/scripts/arm_families.py 372 376 380 384 [--P 512] [--split]
 
-Per sector: 600 targets drawn as training draws them (star.task_space.sample_targets),
+Per sector: 600 targets drawn as training draws them (star.kinematics.task_space.sample_targets),
 each solved by projected gradient IK on the joints (Adam, cosine lr, 1,200 steps, 3
 restarts) with joint 1 held to one family's window: "side" (within 20 degrees of the
 nearer joint-1 limit) or "back" (within 25 degrees of the needed angle + pi). Prints the
@@ -19,8 +19,8 @@ import math
 import numpy as np
 import torch
 
-from star.robots import load_robot
-from star.task_space import sample_targets
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import sample_targets
 
 
 def solve(robot, targets, q1_lo, q1_hi, q0, iters=1200, restarts=3):

@@ -3,7 +3,7 @@
     python experiments/scripts/fk_family_window.py --P 512 --sector 373 --steps 10000
 
 Trains a K = 22 actor (the DRV90L's 8 KiB one) for the sector twice, seed 0: over joint
-1's whole range, then with star.arm_family's window for the sector; each is checked on
+1's whole range, then with star.learning.arm_family's window for the sector; each is checked on
 the same 4,000 held-out targets of the sector, starts uniform, one shot, clipped to the
 robot's limits as deployment clips it (kinematic).
 """
@@ -16,13 +16,13 @@ import time
 import numpy as np
 import torch
 
-from star.arm_family import joint1_window
-from star.envs import TorchReachEnv, observation
-from star.fk_trainer import FKConfig, train_fk
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import sample_targets
+from star.learning.arm_family import joint1_window
+from star.learning.envs import TorchReachEnv, observation
+from star.learning.fk_trainer import FKConfig, train_fk
+from star.learning.search import default_reach_config
 from star.pool import layers_forward
-from star.robots import load_robot
-from star.search import default_reach_config
-from star.task_space import sample_targets
 
 
 def main() -> None:

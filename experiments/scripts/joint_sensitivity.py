@@ -2,7 +2,7 @@
 
     python experiments/scripts/joint_sensitivity.py [POOL ...]
 
-For partition 0 of each pool: star.actor.joint_sensitivity of its actor (the median over
+For partition 0 of each pool: star.learning.actor.joint_sensitivity of its actor (the median over
 2,000 targets of the partition, starts uniform in the joint limits, seed 0) in metres per
 unit of normalised action (a joint's half range), and each joint's ratio to the most
 sensitive one. This is what PPOConfig.std_joint_ratio shapes the exploration std by
@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from star.actor import joint_sensitivity
-from star.envs import ReachConfig, TorchReachEnv
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import sample_targets
+from star.learning.actor import joint_sensitivity
+from star.learning.envs import ReachConfig, TorchReachEnv
 from star.pool import WeightPool
-from star.robots import load_robot
-from star.task_space import sample_targets
 
 # experiment pools live in the repo, outside the installed package
 EXPERIMENT_POOLS = Path(__file__).resolve().parents[1] / "experiments" / "pools"

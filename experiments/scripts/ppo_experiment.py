@@ -4,12 +4,12 @@
         --aa 3 --logstd -2 --batch 7680 --kl 0.03 --st 2 --run runs/L     # run L
 
 Writes RUN/log.csv (the per-iteration PPO log) and RUN/checkpoint.pt. Flags map to
-star.ppo.PPOConfig / star.envs.ReachConfig fields: --ep episode_steps, --aa alpha_adapt,
---astat alpha_stat, --st std_feedback, --zn zero_init_nuisance, --lss log_std_lr_scale,
---anti antithetic, --group group_size, --clip clip_coef, --tau tau (m, the reward's
-and the logged success's threshold), --inputs actor_inputs, --kl desired_kl,
---cw critic_width, --ema ema_decay, --best keep_best, --jr std_joint_ratio,
---hard hard_task_share, --hpow hard_task_power, --bound bound_coef.
+star.learning.ppo.PPOConfig / star.learning.envs.ReachConfig fields: --ep episode_steps,
+--aa alpha_adapt, --astat alpha_stat, --st std_feedback, --zn zero_init_nuisance, --lss
+log_std_lr_scale, --anti antithetic, --group group_size, --clip clip_coef, --tau tau (m,
+the reward's and the logged success's threshold), --inputs actor_inputs, --kl desired_kl,
+--cw critic_width, --ema ema_decay, --best keep_best, --jr std_joint_ratio, --hard
+hard_task_share, --hpow hard_task_power, --bound bound_coef.
 Seed 0, one torch thread.
 """
 
@@ -19,9 +19,9 @@ import argparse
 
 import torch
 
-from star.envs import ReachConfig, TorchReachEnv
-from star.ppo import PPOConfig, train_ppo
-from star.robots import load_robot
+from star.kinematics.robots import load_robot
+from star.learning.envs import ReachConfig, TorchReachEnv
+from star.learning.ppo import PPOConfig, train_ppo
 
 
 def main() -> None:

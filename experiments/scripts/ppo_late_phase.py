@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from star.actor import one_shot_check
-from star.envs import TorchReachEnv
-from star.ppo import PPOResult, train_ppo
-from star.robots import Robot, load_robot
-from star.search import default_ppo_config, default_reach_config
-from star.sizing import max_hidden_width, parse_budget
-from star.task_space import sample_targets
+from star.hardware.sizing import max_hidden_width, parse_budget
+from star.kinematics.robots import Robot, load_robot
+from star.kinematics.task_space import sample_targets
+from star.learning.actor import one_shot_check
+from star.learning.envs import TorchReachEnv
+from star.learning.ppo import PPOResult, train_ppo
+from star.learning.search import default_ppo_config, default_reach_config
 
 
 def run(

@@ -3,19 +3,19 @@
     python experiments/scripts/quantization_error.py
 
 Random actors of the paper's shape (n + 7 -> 4 x [K] -> n, weights N(0, 1/in),
-biases N(0, 0.1)), quantised by star.quantize.quantize on 4096 calibration
+biases N(0, 0.1)), quantised by star.hardware.quantize.quantize on 4096 calibration
 inputs drawn uniformly from [-pi, pi] per coordinate, then evaluated on 20000
 fresh inputs from the same range. The float side is the float32 weights in
 float64 arithmetic; the int16 side is the exact integer network (bit-identical
 to star._core and the exported C header). For a trained actor call
-star.quantize.quantization_error(actor, observations) instead.
+star.hardware.quantize.quantization_error(actor, observations) instead.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from star.quantize import quantization_error, quantize
+from star.hardware.quantize import quantization_error, quantize
 
 CASES = [
     ("Panda, 16 KB int16", 7, 48),

@@ -5,7 +5,7 @@
 
 `star train --retrain I` trains a partition afresh (a seed from scratch, a turned sector
 from its neighbours); this goes on from the stored actor instead, with the fine-tune
-settings of a transfer run (star.search.transfer_partition: exploration std e^-5.5,
+settings of a transfer run (star.learning.search.transfer_partition: exploration std e^-5.5,
 keep-best on the held-out check) and no stop below 1.0. The new actor is measured in
 MuJoCo physics on --eval-targets tasks, and so is the stored one, on the same tasks; the
 pool keeps the better (the stored record moves under `replaced`), and pool.json records
@@ -22,13 +22,13 @@ from dataclasses import replace
 
 import torch
 
-from star.envs import ReachConfig
-from star.evaluate import evaluate_actor
+from star.deploy.evaluate import evaluate_actor
 from star.files import folder_lock
+from star.kinematics.robots import load_robot
+from star.learning.envs import ReachConfig
+from star.learning.ppo import PPOConfig, train_ppo
+from star.learning.search import WARM_LOG_STD, TrainSpec, ppo_env
 from star.pool import WeightPool
-from star.ppo import PPOConfig, train_ppo
-from star.robots import load_robot
-from star.search import WARM_LOG_STD, TrainSpec, ppo_env
 
 
 def main() -> None:

@@ -34,14 +34,14 @@ def main() -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_checker import check_env
 
-    import star.envs  # noqa: F401  (registers the ids)
+    import star.learning.envs  # noqa: F401  (registers the ids)
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=4096)
     ap.add_argument("--robot", default="panda")
     ap.add_argument("--partitions", type=int, default=32)
     args = ap.parse_args()
-    env_id = star.envs.GYM_IDS[args.robot]
+    env_id = star.learning.envs.GYM_IDS[args.robot]
     env = gym.make(env_id, P=args.partitions, partition=0, episode_steps=1)
     check_env(env.unwrapped)
     model = PPO(

@@ -15,11 +15,11 @@ import argparse
 import numpy as np
 import torch
 
-from star.actor import mean_action
-from star.envs import ReachConfig, TorchReachEnv
+from star.kinematics.robots import load_robot
+from star.kinematics.task_space import sample_targets
+from star.learning.actor import mean_action
+from star.learning.envs import ReachConfig, TorchReachEnv
 from star.pool import WeightPool
-from star.robots import load_robot
-from star.task_space import sample_targets
 
 
 def main() -> None:

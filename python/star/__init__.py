@@ -8,10 +8,10 @@ Main entry points (each imported on first use, so `import star` stays light):
   (target in metres -> joint angles in rad, one or a batch), ``.reach(xyz)`` (the
   closed loop of up to N inferences, kinematic).
 - ``star.Controller.from_pool(robot, pool)``: the same actors with the PD servo in
-  MuJoCo physics and the accelerator's time / energy accounting (star.runtime).
+  MuJoCo physics and the accelerator's time / energy accounting (star.deploy.runtime).
 - ``star.load_robot(name)``: the MJCF robots ("panda", "drv90l") with batched FK.
 - Gymnasium: ``gymnasium.make("star/PandaReach-v0")`` (and "star/DRV90LReach-v0")
-  after ``import star``; see star.envs.ReachEnv.
+  after ``import star``; see star.learning.envs.ReachEnv.
 - Command line: ``star`` (pools, train, eval, export, render, ...), ``star-bench``.
 
 Data flows one way: robots -> task_space -> training (envs, ppo, search, pool)
@@ -24,7 +24,8 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 
-#: Gymnasium ids of the MuJoCo reach environments (star.envs.ReachEnv), registered on import
+#: Gymnasium ids of the MuJoCo reach environments (star.learning.envs.ReachEnv), registered
+#: on import
 GYM_IDS = {"panda": "star/PandaReach-v0", "drv90l": "star/DRV90LReach-v0"}
 
 
@@ -33,7 +34,7 @@ def _startup() -> None:
     import sys
 
     # Headless Linux: MuJoCo's offscreen renderer needs EGL, and MUJOCO_GL is read when
-    # mujoco is first imported (star.render explains; MUJOCO_GL set by the user wins).
+    # mujoco is first imported (star.deploy.render explains; MUJOCO_GL set by the user wins).
     if sys.platform.startswith("linux") and not (
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     ):
@@ -44,7 +45,9 @@ def _startup() -> None:
         return
     for robot, env_id in GYM_IDS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="star.envs:ReachEnv", kwargs={"robot": robot})
+            gymnasium.register(
+                id=env_id, entry_point="star.learning.envs:ReachEnv", kwargs={"robot": robot}
+            )
 
 
 _startup()
@@ -60,13 +63,13 @@ __all__ = [
 ]
 
 _LAZY = {
-    "ROBOT_NAMES": "star.robots",
-    "Robot": "star.robots",
-    "load_robot": "star.robots",
+    "ROBOT_NAMES": "star.kinematics.robots",
+    "Robot": "star.kinematics.robots",
+    "load_robot": "star.kinematics.robots",
     "models_dir": "star.paths",
-    "load_pool": "star.policy",
-    "PoolPolicy": "star.policy",
-    "Controller": "star.runtime",
+    "load_pool": "star.deploy.policy",
+    "PoolPolicy": "star.deploy.policy",
+    "Controller": "star.deploy.runtime",
 }
 
 

@@ -37,8 +37,8 @@ def _add_info(sub: argparse._SubParsersAction) -> None:
 def _cmd_info(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from star.robots import load_robot
-    from star.task_space import fit_task_space
+    from star.kinematics.robots import load_robot
+    from star.kinematics.task_space import fit_task_space
 
     robot = load_robot(args.robot)
     bounds = fit_task_space(robot)
@@ -91,8 +91,8 @@ def _add_plot_task_space(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_plot_task_space(args: argparse.Namespace) -> int:
+    from star.kinematics.robots import load_robot
     from star.plots import plot_task_space
-    from star.robots import load_robot
 
     path = plot_task_space(
         load_robot(args.robot), args.partitions, args.output, n=args.samples, seed=args.seed
@@ -186,9 +186,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
     import numpy as np
 
     from star.catalog import resolve_pool
+    from star.deploy.render import GLUnavailableError, reach_frames, write_animation
+    from star.kinematics.robots import load_robot
     from star.pool import WeightPool
-    from star.render import GLUnavailableError, reach_frames, write_animation
-    from star.robots import load_robot
 
     if not (1 <= args.targets <= 50 and 1 <= args.fps <= 60 and 0 < args.seconds <= 10):
         raise ValueError("--targets must be 1-50, --fps 1-60 and --seconds in (0, 10]")
@@ -198,7 +198,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
     robot = load_robot(pool.robot_name)
     rng = np.random.default_rng(args.seed)
     done = pool.finished()  # targets in trained partitions only (a partial pool too)
-    from star.task_space import sample_targets
+    from star.kinematics.task_space import sample_targets
 
     parts = rng.choice(done, size=args.targets)
     tar = np.vstack([sample_targets(robot, pool.P, int(i), 1, rng)[0] for i in parts])
@@ -221,19 +221,19 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
-    from star.train_cli import add_train_parser
+    from star.learning.train_cli import add_train_parser
 
     add_train_parser(sub)
 
 
 def _add_eval(sub: argparse._SubParsersAction) -> None:
-    from star.train_cli import add_eval_parser
+    from star.learning.train_cli import add_eval_parser
 
     add_eval_parser(sub)
 
 
 def _add_export(sub: argparse._SubParsersAction) -> None:
-    from star.export import add_export_parser
+    from star.hardware.export import add_export_parser
 
     add_export_parser(sub)
 

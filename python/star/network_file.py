@@ -36,14 +36,14 @@ from typing import Any
 import numpy as np
 
 from star.files import atomic_write_bytes
-from star.layers import layers_npz, npz_arrays
-from star.quantize import (
+from star.hardware.quantize import (
     HIDDEN_FRAC,
     TANH_IN_FRAC,
     FloatNetwork,
     QuantizedNetwork,
     as_float_layers,
 )
+from star.layers import layers_npz, npz_arrays
 
 FORMAT = "star-network"
 VERSION = 1

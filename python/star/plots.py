@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from star.robots import Robot
+    from star.kinematics.robots import Robot
 
 
 def pyplot():
@@ -46,7 +46,7 @@ def plot_task_space(
     Samples are FK of joint configurations drawn uniformly inside the limits.
     Left: 3-D view; right: top view (x-y) with the sector boundaries.
     """
-    from star.task_space import TWO_PI, fit_task_space, partition_of
+    from star.kinematics.task_space import TWO_PI, fit_task_space, partition_of
 
     if n < 1:
         raise ValueError(f"number of samples must be >= 1, got {n}")

@@ -20,7 +20,7 @@ task-space bounds, P, K, precision, budget in bytes, layer sizes, trainer
 name, training config, seed, command line, creation time, and for each
 finished partition its file, the file's sha256, its measured success rate and
 training time. A sector straight behind the base may carry a second actor for its
-near targets (star.arm_family.inner_band): its entry then holds ``inner`` with that
+near targets (star.learning.arm_family.inner_band): its entry then holds ``inner`` with that
 actor's file, sha256, records and ``r_xy_max_m``; the selector (WeightPool.select)
 sends a target of the sector nearer than r_xy_max_m to the z axis to it. Actors are
 addressed by key: sector i's own actor is key i, its inner actor key P + i. Loading
@@ -77,7 +77,7 @@ def partition_file(i: int, alt: bool = False, inner: bool = False) -> str:
 
 def check_layers(layers: Sequence[tuple[np.ndarray, np.ndarray]], dof: int, K: int) -> Layers:
     """Validate and convert an actor to float32 (W (out, in), b (out,)) pairs."""
-    from star.sizing import layer_sizes
+    from star.hardware.sizing import layer_sizes
 
     expect = layer_sizes(dof, K)
     if len(layers) != len(expect):
@@ -238,7 +238,7 @@ class WeightPool:
         extra: dict[str, Any] | None = None,
     ) -> WeightPool:
         """Start a new pool folder (or reuse an empty one); writes pool.json."""
-        from star.sizing import layer_sizes
+        from star.hardware.sizing import layer_sizes
 
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
@@ -335,7 +335,7 @@ class WeightPool:
             if name != meta["robot"]:
                 raise PoolError(f"pool {path} was made for robot {meta['robot']!r}, not {name!r}")
         if check_model:
-            from star.robots import load_robot
+            from star.kinematics.robots import load_robot
 
             r = (
                 robot
@@ -395,10 +395,10 @@ class WeightPool:
 
     def select(self, xyz: np.ndarray | list | tuple) -> np.ndarray | int:
         """The weight selector: the actor key of each target (metres), its azimuth
-        sector i (star.task_space.partition_of), or P + i where sector i has an inner
+        sector i (star.kinematics.task_space.partition_of), or P + i where sector i has an inner
         actor and the target lies nearer than its r_xy_max_m to the z axis. An int for
         one point, else an int64 array."""
-        from star.task_space import partition_of
+        from star.kinematics.task_space import partition_of
 
         part = partition_of(xyz, self.P)
         radii = self.inner_radii()

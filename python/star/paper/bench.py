@@ -46,9 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from star.accelerator import make_accelerator, with_fields
-from star.runtime import BACKEND, Controller, replay, summarize
-from star.sizing import DESIGN_BYTES
+from star.deploy.runtime import BACKEND, Controller, replay, summarize
+from star.hardware.accelerator import make_accelerator, with_fields
+from star.hardware.sizing import DESIGN_BYTES
 
 HEURISTIC_P = (8, 16, 32, 64, 128, 256, 512)
 
@@ -263,9 +263,9 @@ def load_inputs(
     network (as the paper's DRL baselines are trained) where there is one, else the
     FK-trained one; "fk": the FK-trained ones only."""
     from star.catalog import resolve_pool
+    from star.kinematics.robots import load_robot
     from star.paper.baselines import find_baseline, find_heuristic_networks, load_network
     from star.pool import WeightPool
-    from star.robots import load_robot
 
     robot = load_robot(robot_name)
     if pool_paths:
@@ -315,7 +315,7 @@ def fig7_tasks(robot: Any, pool: Any | None, n: int, seed: int) -> tuple[np.ndar
     the limits), so the run is one path through the targets and every method
     starts each task from the same state.
     """
-    from star.task_space import sample_targets
+    from star.kinematics.task_space import sample_targets
 
     rng = np.random.default_rng([seed, 7])
     if pool is None:
@@ -326,7 +326,7 @@ def fig7_tasks(robot: Any, pool: Any | None, n: int, seed: int) -> tuple[np.ndar
         parts = rng.choice(done, size=n)
         tar = np.zeros((n, 3))
         tq = np.zeros((n, robot.dof))
-        from star.task_space import SphericalBounds, fit_task_space
+        from star.kinematics.task_space import SphericalBounds, fit_task_space
 
         shells = [fit_task_space(robot)]
         try:
@@ -488,9 +488,9 @@ def run_fig7(
     # run's inferences, each charged to the network of its target's partition at P.
     star_row = find_row(rows, Method.STAR)
     if star_row is not None and star_ctrl is not None and pool is not None:
-        from star.runtime import Network
-        from star.sizing import layer_sizes, max_hidden_width
-        from star.task_space import partition_of
+        from star.deploy.runtime import Network
+        from star.hardware.sizing import layer_sizes, max_hidden_width
+        from star.kinematics.task_space import partition_of
 
         base = next(n for _, n in star_ctrl.calls if n is not None).layers
         floor = DESIGN_BYTES.get(robot.name, {}).get(precision, 0)
@@ -543,9 +543,9 @@ def _nearest_size(sizes: list[int], nbytes: int) -> int:
 def run_fig8(
     inp: Inputs, spec: Any, per_partition: int, parts: list[int], seed: int, prec: str = "fp32"
 ) -> list[dict]:
+    from star.deploy.runtime import Network
+    from star.kinematics.task_space import fit_task_space, sample_targets
     from star.paper.baselines import RELATIVE_STEPS, relative_controller
-    from star.runtime import Network
-    from star.task_space import fit_task_space, sample_targets
 
     robot = inp.robot
     out: list[dict] = []
@@ -635,8 +635,8 @@ def _search_records(pools: list[Any]) -> list[dict]:
 
 def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) -> list[dict]:
     """Rows per (per-network size, precision): what was trained and how well it does."""
+    from star.hardware.sizing import actor_bytes
     from star.paper.baselines import MEMORY_RICH_BYTES
-    from star.sizing import actor_bytes
 
     robot = inp.robot
     sizes = []
@@ -717,7 +717,7 @@ def run_ik(
     star_traces: list | None,
     star_bytes: int | None = None,
 ) -> list[dict]:
-    from star.ik import DLSSolver, PinocchioSolver, benchmark
+    from star.kinematics.ik import DLSSolver, PinocchioSolver, benchmark
 
     _log(f"{inp.robot.name}: numerical IK on the Fig. 7 targets")
     solvers: list[tuple[str, type[DLSSolver]]] = [("numerical IK (DLS, mj_jacSite", DLSSolver)]
@@ -1189,7 +1189,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    from star.robots import ROBOT_NAMES
+    from star.kinematics.robots import ROBOT_NAMES
 
     unknown = [r for r in args.robot if r not in ROBOT_NAMES]
     if unknown:
@@ -1201,13 +1201,13 @@ def _main(argv: list[str] | None) -> int:
         args.fig9_tasks = 2
     import torch
 
-    from star.accelerator import read_spec_file
+    from star.hardware.accelerator import read_spec_file
 
     torch.set_num_threads(1)
     sf = read_spec_file(args.spec)
     spec, args.spec_source = sf.spec, str(sf.path)
     if args.sram is not None:
-        from star.sizing import parse_budget
+        from star.hardware.sizing import parse_budget
 
         spec = with_fields(
             spec,

@@ -14,7 +14,7 @@ through the partitions in between and loads each one's network on entering it.
 What is trained here, and what is charged (say it wherever a number is shown):
 
 * ``memrich-ppo`` (what star-bench uses): the memory-rich network trained as
-  the DRL reaching works do it, by PPO (``star.ppo.train_ppo`` on a
+  the DRL reaching works do it, by PPO (``star.learning.ppo.train_ppo`` on a
   ``TorchReachEnv`` with the relative mapping): episodes of up to
   RELATIVE_STEPS joint changes of at most RELATIVE_MAX_STEP rad per joint, from
   a start anywhere to a target anywhere, reward Eq. (4) per step, a critic
@@ -31,7 +31,7 @@ What is trained here, and what is charged (say it wherever a number is shown):
   network, of the heuristic's size at P (``heuristic_width``), trained by PPO as
   above with starts in partition 0 of P and targets anywhere (where the task may
   take the arm); partition i's network is that one turned into sector i by
-  star.transfer (a joint change needs no output shift), so all P are the
+  star.learning.transfer (a joint change needs no output shift), so all P are the
   heuristic's own networks and one file per width is stored. Where several P share
   a width (P >= 32 Panda, P >= 128 DRV90L) the network trained at the smallest of
   them serves all (its turned start region covers their partitions); the wider
@@ -41,7 +41,7 @@ What is trained here, and what is charged (say it wherever a number is shown):
   partition 0 of 32 (the conventional set-up): ``rel-p0of32-ppo`` by PPO as
   above (star-bench's choice), ``rel-p0of32`` through the FK. Beside it, an
   absolute (STAR) actor for the same partition trained with
-  ``star.fk_trainer`` (starts anywhere, as STAR trains).
+  ``star.learning.fk_trainer`` (starts anywhere, as STAR trains).
 
 Modules: ``controllers`` (running them, their sizes), ``storage`` (their files),
 ``training`` (making them, and the command line). Weights live in

@@ -1,4 +1,4 @@
-"""The baselines' controllers: the relative networks run by star.runtime.Controller, one
+"""The baselines' controllers: the relative networks run by star.deploy.runtime.Controller, one
 network for the memory-rich baseline and one per partition for the heuristic, their sizes,
 and the kinematic rollout their checks share (see star.paper.baselines)."""
 
@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from star.deploy.runtime import RELATIVE, Controller, Network
 from star.layers import Layers
-from star.runtime import RELATIVE, Controller, Network
 
 MEMORY_RICH_BYTES = 1024 * 1024  # the paper's "up to 1 MB" network (read as 1 MiB)
 RELATIVE_MAX_STEP = 0.25  # rad, the largest joint change per inference of every relative net
@@ -18,12 +18,12 @@ RELATIVE_STEPS = 50  # inferences per task of every relative net, in training an
 
 def partition_network(robot: Any, layers: Layers, i: int, P: int) -> Layers:
     """The heuristic's relative network of partition i of P: the partition-0 network
-    turned into sector i (star.transfer; a joint change needs no output shift). Valid
+    turned into sector i (star.learning.transfer; a joint change needs no output shift). Valid
     where `layers` was trained with starts in partition 0 of P' <= P, P' dividing P
     (the turned start region then covers partition i)."""
     if P == 1 or i == 0:
         return layers
-    from star.transfer import turn_actor
+    from star.learning.transfer import turn_actor
 
     return turn_actor(robot, layers, 0, i, P, relative=True)
 
@@ -44,8 +44,8 @@ def kinematic_rollout(
     and each step runs the network of the partition the end effector is in
     (`partition_network`)."""
     from star import _core
-    from star.envs import observation
-    from star.task_space import partition_of
+    from star.kinematics.task_space import partition_of
+    from star.learning.envs import observation
 
     lo, hi = robot.joint_limits
     nets: dict[int, Any] = {}
@@ -77,7 +77,7 @@ def memory_rich_shape(
     dof: int, precision: str, budget: int = MEMORY_RICH_BYTES
 ) -> list[tuple[int, int]]:
     """Layer sizes of the largest 4 x [K] tanh network within `budget` bytes."""
-    from star.sizing import layer_sizes, max_hidden_width
+    from star.hardware.sizing import layer_sizes, max_hidden_width
 
     return layer_sizes(dof, max_hidden_width(budget, dof, precision))
 
@@ -92,7 +92,7 @@ def heuristic_bytes(P: int, floor_bytes: int, total: int = MEMORY_RICH_BYTES) ->
 def heuristic_width(robot: Any, P: int, precision: str = "fp32") -> int:
     """K of the heuristic's networks at P partitions (heuristic_bytes with STAR's
     design-point size as the floor)."""
-    from star.sizing import DESIGN_BYTES, max_hidden_width
+    from star.hardware.sizing import DESIGN_BYTES, max_hidden_width
 
     floor = DESIGN_BYTES.get(robot.name, {}).get(precision, 0)
     return max_hidden_width(heuristic_bytes(P, floor), robot.dof, precision)
@@ -154,7 +154,7 @@ def heuristic_controller(
     meta["partitions"], which must divide P); partition i's is it turned into sector i
     (``partition_network``), loaded over SPI each time the end effector enters i.
     """
-    from star.task_space import partition_of
+    from star.kinematics.task_space import partition_of
 
     trained_at = int(meta.get("partitions", 0))
     if trained_at < 1 or P % trained_at:

@@ -63,7 +63,7 @@ class RelativeConfig:
 def _draw(
     robot: Any, cfg: RelativeConfig, n: int, which: int | None, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    from star.task_space import sample_targets
+    from star.kinematics.task_space import sample_targets
 
     if which is None:
         q = robot.sample_q(n, rng)
@@ -74,7 +74,7 @@ def _draw(
 def _relative_actor(robot: Any, K: int, max_step: float, obs: Any) -> Any:
     import torch
 
-    from star.actor import Actor, Normaliser
+    from star.learning.actor import Actor, Normaliser
 
     n = robot.dof
     norm = Normaliser(obs.mean(0), obs.std(0).clamp_min(1e-3))
@@ -92,7 +92,7 @@ def train_relative(robot: Any, cfg: RelativeConfig, log: Any = None) -> tuple[La
     """
     import torch
 
-    from star.envs import observation
+    from star.learning.envs import observation
 
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([cfg.seed, 5150])
@@ -190,7 +190,7 @@ def relative_ppo_config(max_iterations: int, max_seconds: float) -> Any:
     episodes of up to RELATIVE_STEPS joint changes, reward Eq. (4) per step with the
     adaptive alpha, a critic with GAE (the multi-step return needs one). Measured in
     docs/training.md; the one-shot options (steered std, task groups) do not apply."""
-    from star.ppo import PPOConfig
+    from star.learning.ppo import PPOConfig
 
     return PPOConfig(
         batch_size=2048 * 16,
@@ -288,8 +288,8 @@ def _train_kind(
             **(whole_space_check(robot, layers, cfg.max_step) if kind == "memrich" else {}),
         }
     if kind in ("memrich-ppo", "rel-p0of32-ppo", "heuristic-ppo"):
-        from star.envs import ReachConfig, TargetBank, TorchReachEnv
-        from star.ppo import train_ppo
+        from star.learning.envs import ReachConfig, TargetBank, TorchReachEnv
+        from star.learning.ppo import train_ppo
 
         cfg = relative_ppo_config(args.steps, args.max_seconds)
         if args.init_log_std is not None:
@@ -338,7 +338,7 @@ def _train_kind(
             "mapping": "relative",
             "K": K,
             "max_step": RELATIVE_MAX_STEP,
-            "trainer": "star.ppo.train_ppo",
+            "trainer": "star.learning.ppo.train_ppo",
             "config": cfg.to_dict(),
             "episode_steps": RELATIVE_STEPS,
             "iterations": res.iterations,
@@ -350,8 +350,8 @@ def _train_kind(
             **check,
         }
     if kind == "abs-p0of32":
-        from star.envs import TorchReachEnv
-        from star.fk_trainer import FKConfig, train_fk
+        from star.learning.envs import TorchReachEnv
+        from star.learning.fk_trainer import FKConfig, train_fk
 
         K = args.hidden or 64
         env = TorchReachEnv(robot, 32, 0, num_envs=1, seed=args.seed, bank_size=50_000)
@@ -363,7 +363,7 @@ def _train_kind(
             "mapping": "absolute",
             "K": K,
             "max_step": None,
-            "trainer": "star.fk_trainer.train_fk",
+            "trainer": "star.learning.fk_trainer.train_fk",
             "config": fk_cfg.to_dict(),
             "steps": fk_res.steps,
             "seconds": fk_res.seconds,
@@ -375,12 +375,12 @@ def _train_kind(
 
 def _warm_start(robot: Any, path: str | None) -> tuple[Any, dict[str, Any]]:
     """(init_actor for train_ppo, what to record) from a stored relative network, widened
-    (star.transfer.widen_layers) when the new network is wider; (None, {}) without one."""
+    (star.learning.transfer.widen_layers) when the new network is wider; (None, {}) without one."""
     if path is None:
         return None, {}
     import hashlib
 
-    from star.transfer import widen_layers
+    from star.learning.transfer import widen_layers
 
     layers, meta = load_network(path)
     if meta.get("mapping") != "relative" or meta.get("robot") != robot.name:
@@ -467,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--init-from goes with the *-ppo kinds")
     import torch
 
-    from star.robots import load_robot
+    from star.kinematics.robots import load_robot
 
     torch.set_num_threads(args.threads)
     t0 = time.time()

@@ -5,7 +5,7 @@ For a target (x, y, z), metres:
 1. validate it against the fitted spherical task space (UnreachableTargetError);
 2. pick the network (STAR: the weight selector on the *target*, ``WeightPool.select``);
 3. load it into the emulated accelerator's SRAM unless it is already resident;
-4. infer on the Eq. (2) observation (``star.envs.observation``), fp32 or int16;
+4. infer on the Eq. (2) observation (``star.learning.envs.observation``), fp32 or int16;
 5. drive the PD position servo in MuJoCo physics until the arm settles
    (``Robot.settle``), observe, and infer again, until d <= tau or
    ``max_inferences``.
@@ -24,8 +24,8 @@ each task where the previous one stopped, and the SRAM keeps whatever network
 was resident, as hardware would.
 
 Nothing here computes a cost or quantises a weight: the accelerator is the C++
-emulator ``star._core.Accelerator`` (built by ``star.accelerator.make_accelerator``
-from a spec file), int16 networks come from ``star.quantize.quantize``, and
+emulator ``star._core.Accelerator`` (built by ``star.hardware.accelerator.make_accelerator``
+from a spec file), int16 networks come from ``star.hardware.quantize.quantize``, and
 outputs from the core's ``Fp32Network`` / ``Int16Network``. :func:`replay`
 re-costs a recorded run under another spec by replaying its load / infer calls
 on a fresh core accelerator.
@@ -44,9 +44,9 @@ from typing import Any
 import numpy as np
 
 from star import _core
-from star.accelerator import make_accelerator
-from star.envs import calibration_observations, observation
+from star.hardware.accelerator import make_accelerator
 from star.layers import Layers
+from star.learning.envs import calibration_observations, observation
 
 ABSOLUTE = "absolute"
 RELATIVE = "relative"
@@ -103,7 +103,7 @@ class Network:
       applied by clipping each output.
 
     :meth:`compute_net` is the core network that computes the outputs (an
-    ``Fp32Network``, or for int16 ``star.quantize.quantize(layers, calib).to_core()``);
+    ``Fp32Network``, or for int16 ``star.hardware.quantize.quantize(layers, calib).to_core()``);
     :meth:`charged_net` the one the accelerator charges and keeps resident (the
     same object unless the network is a stand-in). Both are built once: the
     accelerator tracks residency by the core network's id.
@@ -117,7 +117,7 @@ class Network:
     max_step: float | None = None
     note: str = ""
     #: observations (N, in) that calibrate the int16 input / output formats
-    #: (star.quantize.quantize); the Controller fills it from the robot if None.
+    #: (star.hardware.quantize.quantize); the Controller fills it from the robot if None.
     calib: np.ndarray | None = field(default=None, repr=False)
     _compute: Any = field(default=None, repr=False)
     _charged: Any = field(default=None, repr=False)
@@ -153,7 +153,7 @@ class Network:
                     raise ValueError(
                         f"network {self.key}: int16 needs calibration observations (calib)"
                     )
-                from star.quantize import quantize
+                from star.hardware.quantize import quantize
 
                 self._compute = quantize(self.layers, self.calib).to_core(self.key)
             else:
@@ -356,14 +356,14 @@ class Controller:
         bounds: Any = None,
         name: str = "star",
     ) -> None:
-        from star.task_space import fit_task_space
+        from star.kinematics.task_space import fit_task_space
 
         if max_inferences < 1:
             raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
         self.robot = robot
         self.chooser = chooser
         self.P = int(P)
-        #: a star._core.Accelerator (star.accelerator.make_accelerator; default star-paper)
+        #: a star._core.Accelerator (star.hardware.accelerator.make_accelerator; default star-paper)
         self.acc = accelerator if accelerator is not None else make_accelerator()
         self.tau = float(tau)
         self.max_inferences = int(max_inferences)
@@ -396,7 +396,7 @@ class Controller:
         the pool's own precision). A target whose partition is not in a partial
         pool raises MissingPartitionError.
         """
-        from star.task_space import SphericalBounds
+        from star.kinematics.task_space import SphericalBounds
 
         prec = precision or pool.precision
         P = pool.P
@@ -443,7 +443,7 @@ class Controller:
         self, target: Sequence[float] | np.ndarray, q_start: np.ndarray | None = None
     ) -> TaskTrace:
         """Run one task to ``target`` (metres) from the arm's current state (or q_start)."""
-        from star.task_space import partition_of
+        from star.kinematics.task_space import partition_of
 
         robot = self.robot
         tar = np.asarray(target, dtype=np.float64).reshape(3)

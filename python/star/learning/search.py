@@ -1,9 +1,9 @@
 """Memory-aware training (paper Algorithm 1): size the actor, search P, train every partition.
 
-1. K = the largest hidden width whose actor fits the budget (star.sizing).
+1. K = the largest hidden width whose actor fits the budget (star.hardware.sizing).
 2. Search the number of azimuth partitions P (powers of two): train the actor
    of partition 0, measure its success rate at tau on held-out targets in
-   MuJoCo physics (star.evaluate, within `max_inferences`), accept at >= rho.
+   MuJoCo physics (star.deploy.evaluate, within `max_inferences`), accept at >= rho.
    A failure doubles P (halves the partition); a success tries fewer
    partitions (the network is then more capable than the budget needs, so a
    coarser split may do). The result is the smallest P that succeeds, found
@@ -37,13 +37,13 @@ from typing import Any
 
 import numpy as np
 
-from star.envs import ReachConfig
 from star.files import FolderBusyError, atomic_write_json, folder_lock
-from star.fk_trainer import FKConfig
 from star.layers import Layers, layers_npz, npz_layers
+from star.learning.envs import ReachConfig
+from star.learning.fk_trainer import FKConfig
+from star.learning.ppo import PPOConfig
+from star.learning.transfer import wave_parents
 from star.pool import N_LAYERS, PoolError, WeightPool, check_layers
-from star.ppo import PPOConfig
-from star.transfer import wave_parents
 
 TRAINERS = ("ppo", "fk", "fk+ppo")
 
@@ -63,7 +63,7 @@ class TrainSpec:
     max_inferences: int = 15
     threads: int = 1
     bank_size: int = 200_000  # training targets per partition
-    # hold joint 1 to one arm family in sectors it cannot point at (star.arm_family)
+    # hold joint 1 to one arm family in sectors it cannot point at (star.learning.arm_family)
     arm_families: bool = True
 
     def to_dict(self) -> dict[str, Any]:
@@ -123,8 +123,8 @@ def default_ppo_config() -> PPOConfig:
 
 def family_window(spec: TrainSpec, robot: Any, P: int, key: int) -> Any:
     """The joint-1 window the actor of key (partition i, or P + i: its inner actor)
-    trains in (star.arm_family), or None."""
-    from star.arm_family import joint1_window
+    trains in (star.learning.arm_family), or None."""
+    from star.learning.arm_family import joint1_window
 
     if key >= P:
         return _inner(robot, P, key).window
@@ -132,17 +132,17 @@ def family_window(spec: TrainSpec, robot: Any, P: int, key: int) -> Any:
 
 
 def _inner(robot: Any, P: int, key: int) -> Any:
-    """The inner band of actor key P + i (star.arm_family.inner_band)."""
-    from star.arm_family import inner_band
+    """The inner band of actor key P + i (star.learning.arm_family.inner_band)."""
+    from star.learning.arm_family import inner_band
 
     band = inner_band(robot, P, key - P)
     if band is None:
-        raise ValueError(f"partition {key - P} of {P} has no inner band (star.arm_family)")
+        raise ValueError(f"partition {key - P} of {P} has no inner band (star.learning.arm_family)")
     return band
 
 
 def _env(spec: TrainSpec, robot: Any, P: int, key: int, num_envs: int, group: int) -> Any:
-    from star.envs import TorchReachEnv
+    from star.learning.envs import TorchReachEnv
 
     w = family_window(spec, robot, P, key)
     return TorchReachEnv(
@@ -172,7 +172,7 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
     """
     import torch
 
-    from star.robots import load_robot
+    from star.kinematics.robots import load_robot
 
     torch.set_num_threads(spec.threads)
     robot = load_robot(spec.robot)
@@ -182,7 +182,7 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
     if window is not None:
         extra["joint1_window"] = window.to_dict()
     if spec.trainer in ("fk", "fk+ppo"):
-        from star.fk_trainer import train_fk
+        from star.learning.fk_trainer import train_fk
 
         env = _env(spec, robot, P, i, 1, 1)
         fk_res = train_fk(
@@ -197,7 +197,7 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
         extra["fk_seconds"] = fk_res.seconds
         extra["fk_kinematic_success"] = fk_res.success
     if spec.trainer in ("ppo", "fk+ppo"):
-        from star.ppo import train_ppo
+        from star.learning.ppo import train_ppo
 
         env = ppo_env(spec, robot, P, i)
         warm = None
@@ -245,7 +245,7 @@ def _measured(
 ) -> dict[str, Any]:
     """A trained actor's result (key i: partition i, or P + i for its inner actor, then
     on its inner band): its layers and its success in MuJoCo physics."""
-    from star.evaluate import evaluate_actor
+    from star.deploy.evaluate import evaluate_actor
 
     band = {"r_xy_max_m": _inner(robot, P, i).r_xy_max} if i >= P else {}
     ev = evaluate_actor(
@@ -284,7 +284,7 @@ def transfer_partition(
 ) -> dict[str, Any]:
     """Partition i from trained partitions' actors (`sources`: partition -> layers; its
     wave neighbours and the seeds),
-    turned into sector i (star.transfer): every (neighbour, joint-1 shift) is checked on
+    turned into sector i (star.learning.transfer): every (neighbour, joint-1 shift) is checked on
     PPO's held-out targets of sector i, the best kept; if it is below rho, PPO fine-tunes
     it for at most max_seconds (stopping at rho). Below rho means below by more than
     twice the check's standard error, so noise alone does not start a fine-tune. Then
@@ -292,11 +292,11 @@ def transfer_partition(
     and returns plain data."""
     import torch
 
-    from star.actor import held_out_tasks, one_shot_checks
+    from star.kinematics.robots import load_robot
+    from star.learning.actor import held_out_tasks, one_shot_checks
+    from star.learning.ppo import train_ppo
+    from star.learning.transfer import joint_shifts, turn_actor
     from star.pool import layers_to_torch
-    from star.ppo import train_ppo
-    from star.robots import load_robot
-    from star.transfer import joint_shifts, turn_actor
 
     torch.set_num_threads(spec.threads)
     robot = load_robot(spec.robot)
@@ -528,7 +528,7 @@ def train_pool(
     transfer: train the partitions by transfer between sectors (TransferSpec); None
     trains every partition from scratch.
     retrain: stored partitions to train again, or "families" (every sector joint 1
-    cannot point at, star.arm_family). The new actor replaces the stored one only if
+    cannot point at, star.learning.arm_family). The new actor replaces the stored one only if
     its physics success is higher; either way pool.json keeps both records.
     """
 
@@ -570,7 +570,7 @@ def _open_pool(
 ) -> WeightPool:
     """The pool in pool_dir, checked against this command (or a new one); a command that
     continues it is recorded."""
-    from star.task_space import fit_task_space
+    from star.kinematics.task_space import fit_task_space
 
     if (pool_dir / "pool.json").is_file():
         pool = WeightPool.load(pool_dir, robot)
@@ -750,7 +750,7 @@ def _train_pool_locked(
     transfer: TransferSpec | None,
     retrain: list[int] | str | None = None,
 ) -> WeightPool:
-    from star.robots import load_robot
+    from star.kinematics.robots import load_robot
 
     robot = load_robot(spec.robot)
     search_rec = None
@@ -771,7 +771,7 @@ def _train_pool_locked(
     wanted = range(P) if only is None else sorted(set(only))
     if any(not 0 <= i < P for i in wanted):
         raise ValueError(f"--only partitions must be in [0, {P}), got {only}")
-    # the inner actors of the split sectors behind the base (star.arm_family), keys P + i
+    # the inner actors of the split sectors behind the base (star.learning.arm_family), keys P + i
     inner = {P + i for i in _split_sectors(spec, robot, P, transfer)}
     wanted = sorted(set(wanted) | {k for k in inner if k - P in wanted})
     redo = _retrain_set(retrain, spec, robot, P) & set(pool.finished_keys())
@@ -852,12 +852,12 @@ def _retrain_set(retrain: list[int] | str | None, spec: TrainSpec, robot: Any, P
     if retrain is None:
         return set()
     if retrain == "families":
-        from star.arm_family import split_sectors, wrap_sectors
+        from star.learning.arm_family import split_sectors, wrap_sectors
 
         if not spec.arm_families:
             raise ValueError("--retrain families needs the arm families (drop --no-arm-families)")
         return set(wrap_sectors(robot, P)) | {P + i for i in split_sectors(robot, P)}
-    from star.arm_family import split_sectors
+    from star.learning.arm_family import split_sectors
 
     inner = {P + i for i in split_sectors(robot, P)} if spec.arm_families else set()
     if isinstance(retrain, str) or any(not 0 <= int(i) < P and i not in inner for i in retrain):
@@ -869,9 +869,9 @@ def _retrain_set(retrain: list[int] | str | None, spec: TrainSpec, robot: Any, P
 
 
 def _split_sectors(spec: TrainSpec, robot: Any, P: int, transfer: TransferSpec | None) -> set[int]:
-    """Sectors whose near targets get an inner actor (star.arm_family.inner_band): with
+    """Sectors whose near targets get an inner actor (star.learning.arm_family.inner_band): with
     the arm families on, in a transfer run that trains families."""
-    from star.arm_family import split_sectors
+    from star.learning.arm_family import split_sectors
 
     if transfer is None or not spec.arm_families or transfer.family_fk_steps <= 0 or P == 1:
         return set()
@@ -881,7 +881,7 @@ def _split_sectors(spec: TrainSpec, robot: Any, P: int, transfer: TransferSpec |
 def _family_sectors(spec: TrainSpec, robot: Any, P: int, transfer: TransferSpec) -> set[int]:
     """Sectors a transfer run trains from scratch in their arm family's window: turned
     actors and their fine-tunes stay near 0.85 there (docs/training.md, the joint-1 wrap)."""
-    from star.arm_family import wrap_sectors
+    from star.learning.arm_family import wrap_sectors
 
     if not spec.arm_families or transfer.family_fk_steps <= 0:
         return set()
@@ -920,13 +920,13 @@ def _announce(spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | No
 @dataclass
 class TransferSpec:
     """Pool training by transfer: seed partitions trained in full, every other one started
-    from its neighbours' turned actors (star.transfer) and fine-tuned only below rho."""
+    from its neighbours' turned actors (star.learning.transfer) and fine-tuned only below rho."""
 
     seeds: list[int] | None = None  # None: partition 0, plus the sector it serves worst
     fine_tune_seconds: float = 120.0
     # trainer of the seeds not yet trained (None: the pool's); recorded per partition
     seed_trainer: str | None = None
-    # a sector joint 1 cannot point at (star.arm_family) trains from scratch in its
+    # a sector joint 1 cannot point at (star.learning.arm_family) trains from scratch in its
     # family's window: this many FK steps (a step count, not seconds, so that the
     # learning rate anneals fully and a rerun is the same), then PPO for at most
     # fine_tune_seconds
@@ -956,8 +956,8 @@ def _resolve_seeds(
     them). "auto": partition 0 is trained first; the second seed is the sector where its
     turned actor scores worst, when that is below rho (the arm needs another
     configuration there, which a fine-tune from a turned neighbour rarely finds)."""
-    from star.robots import load_robot
-    from star.transfer import turned_scores
+    from star.kinematics.robots import load_robot
+    from star.learning.transfer import turned_scores
 
     rec = pool.meta.get("transfer", {})
     if rec.get("seeds") is not None:

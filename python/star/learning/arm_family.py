@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from star.robots import Robot
+    from star.kinematics.robots import Robot
 
 TWO_PI = 2.0 * math.pi
 
@@ -73,7 +73,7 @@ class Joint1Window:
 
 def _pointing_angle(robot: Robot, phi: np.ndarray) -> np.ndarray:
     """Joint-1 angle (rad, in (-pi, pi]) that turns the arm's zero-pose plane to azimuth phi."""
-    from star.task_space import _joint1_is_base_yaw, azimuth
+    from star.kinematics.task_space import _joint1_is_base_yaw, azimuth
 
     sign = _joint1_is_base_yaw(robot)
     p0 = robot.fk(np.zeros((1, robot.dof)))
@@ -104,7 +104,7 @@ def _side_window(robot: Robot, P: int, i: int) -> tuple[Joint1Window, np.ndarray
     """The side family's window at sector i's nearer joint-1 limit, with the in-range
     joint-1 angles nearest to pointing at the sector; None where joint 1 can point at
     the whole sector."""
-    from star.task_space import _joint1_is_base_yaw, sector_bounds
+    from star.kinematics.task_space import _joint1_is_base_yaw, sector_bounds
 
     if _joint1_is_base_yaw(robot) == 0.0:
         return None

@@ -37,7 +37,7 @@ TWO_PI = 2.0 * math.pi
 
 def joint1_yaw_sign(robot: Any) -> float:
     """+1 / -1: joint 1 turns the arm about +z / -z through the base; ValueError otherwise."""
-    from star.task_space import _joint1_is_base_yaw
+    from star.kinematics.task_space import _joint1_is_base_yaw
 
     sign = _joint1_is_base_yaw(robot)
     if sign == 0.0:
@@ -180,9 +180,9 @@ def turned_scores(
     """Kinematic one-shot success (share within tau) of sector src's actor turned into
     every sector (the better of its joint-1 shifts), on n targets per sector: where the
     actor carries over and where the arm needs another configuration."""
-    from star.envs import observation
+    from star.kinematics.task_space import sample_targets
+    from star.learning.envs import observation
     from star.pool import layers_forward
-    from star.task_space import sample_targets
 
     out = np.zeros(P)
     for i in range(P):

@@ -103,7 +103,7 @@ class _Chain:
                 jtype = mujoco.mjtJoint(int(model.jnt_type[j]))
                 if jtype != mujoco.mjtJoint.mjJNT_HINGE:
                     raise ValueError(
-                        f"joint {model.joint(j).name!r} is {jtype.name}; star.robots FK "
+                        f"joint {model.joint(j).name!r} is {jtype.name}; star.kinematics.robots FK "
                         "supports hinge joints only"
                     )
                 pos = np.array(model.jnt_pos[j], dtype=np.float64)
@@ -127,7 +127,7 @@ class _Chain:
         if off_chain:
             raise ValueError(
                 f"joints {off_chain} are not on the chain from the world to site "
-                f"{site_name!r}; star.robots models serial arms only"
+                f"{site_name!r}; star.kinematics.robots models serial arms only"
             )
         if not joint_ids:
             raise ValueError(f"no joints between the world and site {site_name!r}")

@@ -73,9 +73,9 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
 
 def add_train_parser(sub: argparse._SubParsersAction) -> None:
     from star.cli import HelpFormatter
-    from star.config_flags import add_config_flags
-    from star.envs import ReachConfig
-    from star.ppo import PPOConfig
+    from star.learning.config_flags import add_config_flags
+    from star.learning.envs import ReachConfig
+    from star.learning.ppo import PPOConfig
 
     p = sub.add_parser(
         "train",
@@ -201,12 +201,12 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
-    from star.config_flags import apply_config_flags
-    from star.envs import ReachConfig
-    from star.fk_trainer import FKConfig
-    from star.ppo import PPOConfig
-    from star.search import TrainSpec, default_ppo_config, default_reach_config
-    from star.sizing import max_hidden_width, parse_budget
+    from star.hardware.sizing import max_hidden_width, parse_budget
+    from star.learning.config_flags import apply_config_flags
+    from star.learning.envs import ReachConfig
+    from star.learning.fk_trainer import FKConfig
+    from star.learning.ppo import PPOConfig
+    from star.learning.search import TrainSpec, default_ppo_config, default_reach_config
 
     budget = parse_budget(args.budget)
     K = args.hidden or max_hidden_width(budget, robot_dof, args.precision)
@@ -312,9 +312,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         if args.partitions is not None and not 0 <= i < args.partitions:
             raise ValueError(f"--seeds {i}: must be a partition in [0, {args.partitions})")
 
-    from star.robots import load_robot
-    from star.search import TransferSpec, train_pool
-    from star.sizing import actor_bytes
+    from star.hardware.sizing import actor_bytes
+    from star.kinematics.robots import load_robot
+    from star.learning.search import TransferSpec, train_pool
 
     torch.set_num_threads(args.threads)
     robot = load_robot(args.robot)
@@ -379,9 +379,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from star.evaluate import evaluate_pool
+    from star.deploy.evaluate import evaluate_pool
+    from star.kinematics.robots import load_robot
     from star.pool import WeightPool
-    from star.robots import load_robot
 
     check_ranges(
         args,

@@ -59,7 +59,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from star.actor import (
+from star.learning.actor import (
     Actor,
     Critic,
     Normaliser,
@@ -70,8 +70,8 @@ from star.actor import (
     one_shot_checks,
     rollout_checks,
 )
-from star.config_flags import cli
-from star.envs import TorchReachEnv
+from star.learning.config_flags import cli
+from star.learning.envs import TorchReachEnv
 from star.progress import ProgressBar
 
 

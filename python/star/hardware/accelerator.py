@@ -11,7 +11,7 @@ source; the fields themselves (unknown, missing, repeated names, types and
 value domains) are checked by the C++ core (cpp/include/star/hardware_spec.hpp),
 whose ValueError names the field. Units: bytes, bits, ns, pJ, mW.
 
-    >>> from star.accelerator import load_spec, make_accelerator, list_specs
+    >>> from star.hardware.accelerator import load_spec, make_accelerator, list_specs
     >>> list_specs()
     ['star-16kb-macro', 'star-paper']
     >>> acc = make_accelerator("star-paper")
@@ -166,7 +166,7 @@ def core_network(net: Any, tag: str = "") -> Any:
         return net
     if hasattr(net, "to_core"):
         return net.to_core(tag)
-    from star.quantize import as_float_layers
+    from star.hardware.quantize import as_float_layers
 
     return _core.Fp32Network(as_float_layers(net), tag)
 

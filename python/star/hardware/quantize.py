@@ -14,7 +14,7 @@ formats are fixed by the hardware tanh unit (Q3.12 in, Q0.15 out).
 
 :func:`forward_q_reference` is the arithmetic written with NumPy int64 arrays.
 The C++ core (``star._core.Int16Network``) and the exported C header
-(``star.export``) are tested bit-exact against it.
+(``star.hardware.export``) are tested bit-exact against it.
 
 A float actor is a list of ``(W, b)`` pairs, ``W`` of shape (out, in), tanh
 after every layer but the last, or a torch ``nn.Sequential`` of ``Linear`` and

@@ -6,12 +6,12 @@
     q, d, n = pol.reach([0.4, 0.2, 0.5])                         # closed loop, kinematic
 
 The input of every actor is the paper's Eq. (2) state [q_cur, p_cur, p_tar, d]
-(star.envs.observation); `predict` builds it from the current joints (default:
+(star.learning.envs.observation); `predict` builds it from the current joints (default:
 the robot's home pose), picks the target's actor (the weight selector,
 WeightPool.select: its partition's, or that partition's inner actor), runs it at
 fp32 (float64 reference arithmetic) or int16 (quantised, star._core's fixed-point
 core, as deployed) and clips the result to the joint limits. No physics:
-star.runtime.Controller runs the same actors with the PD servo in MuJoCo and the
+star.deploy.runtime.Controller runs the same actors with the PD servo in MuJoCo and the
 accelerator's accounting.
 """
 
@@ -37,7 +37,7 @@ class PoolPolicy:
     """STAR's inference for one pool: one actor per target, chosen by the selector."""
 
     def __init__(self, pool: WeightPool, precision: str = "fp32") -> None:
-        from star.robots import load_robot
+        from star.kinematics.robots import load_robot
 
         if precision not in ("fp32", "int16"):
             raise ValueError(f"precision must be 'fp32' or 'int16', got {precision!r}")
@@ -50,8 +50,8 @@ class PoolPolicy:
         return cls(load_pool(name_or_dir), precision)
 
     def _net(self, key: int) -> Callable[[np.ndarray], np.ndarray]:
-        from star.evaluate import policy
-        from star.runtime import MissingPartitionError
+        from star.deploy.evaluate import policy
+        from star.deploy.runtime import MissingPartitionError
 
         if key not in self._nets:
             i = key % self.pool.P
@@ -74,7 +74,7 @@ class PoolPolicy:
         """Joint angles (rad, within the limits) for target(s) xyz (m): (3,) -> (dof,),
         (N, 3) -> (N, dof). q_cur: the current joints ((dof,) or (N, dof); default the
         home pose); actors trained on p_tar alone ignore it."""
-        from star.envs import observation
+        from star.learning.envs import observation
 
         tar, single = self._targets(xyz)
         n, dof = len(tar), self.robot.dof

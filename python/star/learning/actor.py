@@ -11,7 +11,8 @@ last layers, so a deployed actor is exactly 5 (W, b) pairs on raw radians / metr
 
 The checks run the policy mean on fixed held-out (start, target) pairs, kinematically:
 one shot (the absolute mapping) or up to episode_steps steps (the relative one).
-star.ppo trains these networks by PPO, star.fk_trainer by gradient descent through FK.
+star.learning.ppo trains these networks by PPO, star.learning.fk_trainer by gradient
+descent through FK.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from star.envs import TorchReachEnv
+from star.learning.envs import TorchReachEnv
 
 
 def mlp(n_in: int, width: int, n_out: int, out_gain: float) -> nn.Sequential:
@@ -165,7 +166,7 @@ def measure_normaliser(env: TorchReachEnv, n: int = 8192, seed: int = 0) -> Norm
     limits or from its start bank, target from the partition), with their own
     seeded generator.
     """
-    from star.envs import observation
+    from star.learning.envs import observation
 
     rng = np.random.default_rng([seed, env.partition, 5])
     q = torch.as_tensor(env.sample_starts(n, rng), dtype=torch.float32)
@@ -236,7 +237,7 @@ def rollout_checks(
 def held_out_tasks(env: TorchReachEnv, n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     """The (start q, target) pairs of the per-iteration held-out check (rad, metres):
     a draw of env's partition seeded apart from the training targets."""
-    from star.task_space import sample_targets
+    from star.kinematics.task_space import sample_targets
 
     rng = np.random.default_rng([seed, 424242])
     xyz, _ = sample_targets(env.robot, env.P, env.partition, n, rng, env.r_xy_max)

@@ -177,7 +177,7 @@ def benchmark(
     """Solve every (start, target) with solver_cls; success at tau, time per solve, memory
     (MuJoCo's, for DLSSolver; None for another library's solver).
 
-    Success is kinematic, checked with the robot's own FK (star.robots.Robot.fk) for
+    Success is kinematic, checked with the robot's own FK (star.kinematics.robots.Robot.fk) for
     every solver; with ``physics=True`` (default) the PD servo also settles on each
     solution in MuJoCo and the physical distance is scored too.
     """

@@ -2,7 +2,7 @@
 
 A task: the arm starts at a joint configuration drawn uniformly inside the
 limits (the whole workspace, at rest), the target is a reachable point drawn
-with star.task_space.sample_targets (from one partition, or from the whole
+with star.kinematics.task_space.sample_targets (from one partition, or from the whole
 task space with the weight selector picking the partition). Inference k
 feeds the Eq. (2) observation to the selected float actor, the PD servo
 settles on the clipped output (Robot.settle), and the task succeeds as soon
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from star.envs import calibration_observations, observation
+from star.learning.envs import calibration_observations, observation
 from star.pool import WeightPool, layers_forward
 
 PRECISIONS = ("fp32", "int16")
@@ -34,7 +34,7 @@ def policy(robot: Any, layers: list[tuple[np.ndarray, np.ndarray]], precision: s
     if precision == "fp32":
         return lambda obs: layers_forward(layers, obs)
     if precision == "int16":
-        from star.quantize import quantize
+        from star.hardware.quantize import quantize
 
         net = quantize(layers, calibration_observations(robot)).to_core()
         return lambda obs: np.asarray(net.forward(obs.astype(np.float32)), dtype=np.float64)
@@ -56,7 +56,7 @@ def evaluate_actor(
 ) -> dict[str, Any]:
     """Success and distances of one partition's actor on n_targets physics tasks (metres);
     with r_xy_max (m), on the partition's inner band only."""
-    from star.task_space import sample_targets
+    from star.kinematics.task_space import sample_targets
 
     act = policy(robot, layers, precision)
     rng = np.random.default_rng([seed, 99])

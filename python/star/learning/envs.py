@@ -9,7 +9,7 @@ Reward (Eq. 4): c if d <= tau, else exp(-alpha * d) (d in metres, alpha in 1/m).
 A task (episode) starts from a joint configuration drawn uniformly inside the
 joint limits, i.e. from the whole workspace (the absolute mapping must not
 depend on where the arm starts), with a target drawn from the partition being
-trained (star.task_space.sample_targets). It ends when d <= tau (terminated) or
+trained (star.kinematics.task_space.sample_targets). It ends when d <= tau (terminated) or
 after `episode_steps` inferences (truncated). episode_steps = 1 makes every
 inference a fresh one-shot task.
 
@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from star.config_flags import cli
+from star.learning.config_flags import cli
 
 try:
     import gymnasium as gym
@@ -40,7 +40,7 @@ except ImportError:  # pragma: no cover - gymnasium is a hard dependency
 if TYPE_CHECKING:
     import torch
 
-    from star.robots import Robot
+    from star.kinematics.robots import Robot
 
 
 @dataclass
@@ -73,7 +73,7 @@ def calibration_observations(robot: Any, n: int = 512, seed: int = 12345) -> np.
     """Eq. (2) observations from the whole task space, float32 (n, dof + 7).
 
     Start and target configurations uniform in the joint limits: the inputs
-    int16 formats are calibrated on (star.quantize), shared by the runtime and
+    int16 formats are calibrated on (star.hardware.quantize), shared by the runtime and
     the header exporter so both quantise a pool's actors identically.
     """
     rng = np.random.default_rng(seed)
@@ -113,11 +113,11 @@ class TargetBank:
         seed: int,
         r_xy_max: float | None = None,
     ) -> None:
-        from star.task_space import sample_targets
+        from star.kinematics.task_space import sample_targets
 
         rng = np.random.default_rng([seed, partition, 7919])
         self.xyz, self.q = sample_targets(robot, P, partition, size, rng, r_xy_max)
-        # Optional prioritised draws (star.ppo.PPOConfig.hard_task_share), see
+        # Optional prioritised draws (star.learning.ppo.PPOConfig.hard_task_share), see
         # set_priority.
         self.priority: np.ndarray | None = None
         self.priority_share = 0.0
@@ -163,20 +163,20 @@ class TorchReachEnv:
 
     group G (episode_steps = 1 only): environments j, j + N/G, j + 2N/G, ... (N =
     num_envs) always hold the same task, so PPO can compare G actions on one
-    task (star.ppo.PPOConfig.group_size, antithetic).
+    task (star.learning.ppo.PPOConfig.group_size, antithetic).
 
     mapping "absolute" (STAR): an action is the joint target itself. "relative"
     (the baselines' mapping, paper IV-B): an action is a joint change, clipped to
     +-max_step rad per joint and added to the current joints, so a task takes
     many steps; the runtime moves a relative network's arm the same way
-    (star.runtime, Network.max_step).
+    (star.deploy.runtime, Network.max_step).
 
     starts (optional): a TargetBank whose joint configurations the tasks start
     from (the conventional relative set-up of Fig. 8: starts in the training
     partition); None starts them uniformly in the joint limits (STAR).
 
     joint1_window (optional): (lo, hi) rad that commands hold joint 1 to, one arm
-    family for a sector behind the base (star.arm_family); starts still use the
+    family for a sector behind the base (star.learning.arm_family); starts still use the
     robot's limits.
     """
 
@@ -223,7 +223,7 @@ class TorchReachEnv:
         self.dof = robot.dof
         self.obs_dim = obs_dim(robot.dof)
         self.rng = np.random.default_rng([seed, partition, 1])
-        # an inner band's env (star.arm_family.inner_band) draws its targets nearer than
+        # an inner band's env (star.learning.arm_family.inner_band) draws its targets nearer than
         # r_xy_max (m) to the z axis, training and held-out checks alike
         self.r_xy_max = r_xy_max
         self.bank = bank or TargetBank(robot, P, partition, bank_size, seed, r_xy_max)
@@ -323,7 +323,7 @@ if gym is not None:
         ``compute_reward`` for HER-style relabelling. Actions are absolute joint
         angles (rad) in a Box spanning the joint limits. ``render_mode``
         "rgb_array" returns frames from MuJoCo's offscreen renderer (headless
-        through EGL, see star.render); "human" opens MuJoCo's viewer (needs a
+        through EGL, see star.deploy.render); "human" opens MuJoCo's viewer (needs a
         display).
         """
 
@@ -344,7 +344,7 @@ if gym is not None:
             width: int = 480,
             height: int = 360,
         ) -> None:
-            from star.robots import load_robot
+            from star.kinematics.robots import load_robot
 
             if render_mode not in (None, *self.metadata["render_modes"]):
                 raise ValueError(
@@ -399,7 +399,7 @@ if gym is not None:
         def reset(
             self, *, seed: int | None = None, options: dict[str, Any] | None = None
         ) -> tuple[Any, dict[str, Any]]:
-            from star.task_space import sample_targets
+            from star.kinematics.task_space import sample_targets
 
             super().reset(seed=seed)
             opts = dict(options or {})
@@ -444,7 +444,7 @@ if gym is not None:
         def render(self) -> np.ndarray | None:
             if self.render_mode == "rgb_array":
                 if self._scene is None:
-                    from star.render import Scene
+                    from star.deploy.render import Scene
 
                     self._scene = Scene(self.robot, *self._size)
                 return self._scene.frame(self.data, self._tar)

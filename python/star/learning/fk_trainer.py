@@ -1,6 +1,6 @@
 """Second trainer (beyond the paper): minimise the reach distance through differentiable FK.
 
-The actor is the same network as PPO's (star.actor.Actor: fixed observation
+The actor is the same network as PPO's (star.learning.actor.Actor: fixed observation
 normalisation, 4 x [K] tanh, linear output mapped to joint angles) and is
 exported the same way, so a pool made by either trainer is deployed alike.
 
@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from star.actor import Actor, measure_normaliser, one_shot_check
-from star.envs import TorchReachEnv, observation
+from star.learning.actor import Actor, measure_normaliser, one_shot_check
+from star.learning.envs import TorchReachEnv, observation
 from star.progress import ProgressBar
 
 
@@ -91,7 +91,7 @@ def train_fk(
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(
         opt, T_max=cfg.max_steps, eta_min=cfg.lr_final
     )
-    from star.task_space import sample_targets
+    from star.kinematics.task_space import sample_targets
 
     ev_rng = np.random.default_rng([seed, 424242])  # the same held-out draw as PPO's
     ev_xyz, _ = sample_targets(

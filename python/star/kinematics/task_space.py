@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from star.robots import Robot
+    from star.kinematics.robots import Robot
 
 TWO_PI = 2.0 * math.pi
 
@@ -210,7 +210,7 @@ def _phi_arc(phi: np.ndarray, n_bins: int = 3600) -> tuple[bool, float, float]:
 
 @functools.lru_cache(maxsize=16)
 def _fit_cached(robot_name: str, n_samples: int, seed: int) -> SphericalBounds:
-    from star.robots import load_robot
+    from star.kinematics.robots import load_robot
 
     robot = load_robot(robot_name)
     rng = np.random.default_rng(seed)
@@ -274,7 +274,7 @@ def sample_targets(
 ) -> tuple[np.ndarray, np.ndarray]:
     """n reachable targets (metres) in sector i of P, with joint configurations reaching them.
     With r_xy_max (m), only targets nearer than it to the z axis (a sector's inner band,
-    star.arm_family.inner_band): the same distribution, cut there.
+    star.learning.arm_family.inner_band): the same distribution, cut there.
 
     Distribution: joints 2..n uniform inside their limits; the azimuth uniform
     inside the sector, obtained by turning joint 1 (the base yaw, about the z

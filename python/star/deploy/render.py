@@ -41,7 +41,7 @@ class Scene:
                 f"{os.environ.get('MUJOCO_GL', 'unset')}): {exc}. Headless, install EGL "
                 "(apt-get install libegl1) or OSMesa (libosmesa6, MUJOCO_GL=osmesa)"
             ) from exc
-        from star.task_space import fit_task_space
+        from star.kinematics.task_space import fit_task_space
 
         b = fit_task_space(robot)
         self.camera = mujoco.MjvCamera()
@@ -89,7 +89,7 @@ def reach_frames(
     and each task's final distance (m)."""
     import mujoco
 
-    from star.envs import observation
+    from star.learning.envs import observation
     from star.pool import layers_forward
 
     targets = np.atleast_2d(np.asarray(targets, dtype=np.float64))
