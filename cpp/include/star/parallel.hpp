@@ -26,7 +26,8 @@ inline unsigned parallel_threads(unsigned requested, std::size_t n) noexcept {
 // net.forward over n rows with parallel_threads(threads, n) threads; ws is
 // the calling thread's Workspace (the others make their own, so a call with
 // more than one thread allocates). On non-finite input returns
-// Status::non_finite_input with the first such row in *bad_row.
+// Status::non_finite_input with the first such row in *bad_row. Throws
+// std::system_error when a thread cannot start (after joining those that did).
 template <class Net>
 Status forward_parallel(const Net& net, const float* x, std::size_t n, float* y, unsigned threads,
                         Workspace& ws, std::size_t* bad_row = nullptr) {
@@ -51,11 +52,16 @@ Status forward_parallel(const Net& net, const float* x, std::size_t n, float* y,
   };
   std::vector<std::thread> pool;
   pool.reserve(t - 1);
-  for (unsigned k = 1; k < t; ++k) {
-    pool.emplace_back([&run, &parts, k] {
-      Workspace w;
-      run(parts[k], w);
-    });
+  try {
+    for (unsigned k = 1; k < t; ++k) {
+      pool.emplace_back([&run, &parts, k] {
+        Workspace w;
+        run(parts[k], w);
+      });
+    }
+  } catch (...) {  // a thread could not start: join those that did, then report
+    for (auto& th : pool) th.join();
+    throw;
   }
   run(parts[0], ws);
   for (auto& th : pool) th.join();
