@@ -24,6 +24,7 @@ cmake --build "$build" -j "${STAR_JOBS:-2}" --target _core
 pkg="$build/pkg/star"
 mkdir -p "$pkg"
 ln -s "$root"/python/star/*.py "$pkg"/
+for sub in "$root"/python/star/*/__init__.py; do ln -s "$(dirname "$sub")" "$pkg"/; done
 cp "$build"/_core*.so "$pkg"/
 
 export LD_PRELOAD="$(gcc -print-file-name=libasan.so) $(gcc -print-file-name=libubsan.so)"
