@@ -275,6 +275,16 @@ static void test_int16_kernels() {
     // (4001 * 32767 * 32768 + 32767 * 2^30) / 2^30 = 4001 * 32767 / 32768 + 32767 -> saturates
     CHECK(y[0] == 32767);
   }
+  // A bias shifted by 38 bits (|bias_acc| up to 2^53) rules out the block kernel's
+  // float64 sums: the int64 ones run. One layer, so no later layer hides an error;
+  // outputs round(b / 4 + sum w x / 2^40), not saturated.
+  for (int wmax : {32767, 300}) {
+    const star::Int16Mlp net = random_int16(rng, {300, 7}, wmax, 30, 0, 10, 2);
+    CHECK(net.format(0).bias_shift == 38 && net.format(0).shift == 40);
+    std::vector<std::int16_t> x(300 * 77);
+    for (auto& v : x) v = static_cast<std::int16_t>(xd(rng));
+    CHECK(same_as_reference(net, x, 77));
+  }
   // Negative right shift (the accumulator has fewer fractional bits than the output).
   {
     const star::Int16Mlp net =

@@ -25,6 +25,7 @@
 #pragma once
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
@@ -420,25 +421,48 @@ inline std::int32_t madd_burst(long steps) noexcept {
   return _mm256_extract_epi32(s, 0);
 }
 
+// The same sums in float64 lanes, for a layer whose every partial sum is an
+// integer below 2^53 in magnitude (BlockLayer::f64): then every addition is
+// exact, and requantising is sat16(floor(t 2^-s + h)), h = 1/2 for s > 0 and
+// 0 otherwise, one FMA, a floor and a clamp (t + 2^(s-1) < 2^53 keeps the
+// FMA exact; for s <= 0 a product past 2^53 saturates either way).
+struct AccF64 {
+  __m256d t0, t1;
+  void reset(std::int64_t bias) noexcept { t0 = t1 = _mm256_set1_pd(static_cast<double>(bias)); }
+  void add(__m256i a) noexcept {  // += 8 int32 lanes
+    t0 = _mm256_add_pd(t0, _mm256_cvtepi32_pd(_mm256_castsi256_si128(a)));
+    t1 = _mm256_add_pd(t1, _mm256_cvtepi32_pd(_mm256_extracti128_si256(a, 1)));
+  }
+  __m256i requantize(__m256d scale, __m256d h) const noexcept {
+    const __m256d lo = _mm256_set1_pd(kInt16Min), hi = _mm256_set1_pd(kInt16Max);
+    auto q = [&](__m256d t) {
+      const __m256d f = _mm256_floor_pd(_mm256_fmadd_pd(t, scale, h));
+      return _mm256_cvttpd_epi32(_mm256_max_pd(_mm256_min_pd(f, hi), lo));
+    };
+    return _mm256_set_m128i(q(t1), q(t0));
+  }
+};
+
 // One layer of a block network, as the batched kernels see it.
 struct BlockLayer {
   const PackedWeights* w;
   const std::int64_t* bias_acc;
   int shift;
   bool tanh;
+  bool f64;  // exact in float64 lanes (AccF64)
 };
 
 // Rows o..o+R-1 (o even) of a layer for the 8 samples of a block. Results go
 // to the next layer's block (nblk) or, for the last layer, to
 // y[s * ystride + o + r].
-template <int R>
-inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std::int16_t* nblk,
-                       std::int16_t* y, int ystride) noexcept {
+template <class Acc, int R>
+inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, std::int16_t* nblk,
+                           std::int16_t* y, int ystride) noexcept {
   const PackedWeights& P = *L.w;
   const std::int16_t* wrow[R];
   STAR_UNROLL
   for (int r = 0; r < R; ++r) wrow[r] = P.data() + P.index(o + r, 0);
-  Acc8 T[R];
+  Acc T[R];
   STAR_UNROLL
   for (int r = 0; r < R; ++r) T[r].reset(L.bias_acc[o + r]);
   for (int c0 = 0, c = 0; c0 < P.np; c0 = P.chunk_end[std::size_t(c++)]) {
@@ -457,7 +481,12 @@ inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std:
   }
   // Requantise: Z[r] = 8 int32 lanes, one per sample (tanh follows, on row pairs).
   __m256i Z[R];
-  if (L.shift > 0) {
+  if constexpr (std::is_same_v<Acc, AccF64>) {
+    const __m256d scale = _mm256_set1_pd(std::ldexp(1.0, -L.shift));
+    const __m256d h = _mm256_set1_pd(L.shift > 0 ? 0.5 : 0.0);
+    STAR_UNROLL
+    for (int r = 0; r < R; ++r) Z[r] = T[r].requantize(scale, h);
+  } else if (L.shift > 0) {
     const __m128i cnt = _mm_cvtsi32_si128(L.shift);
     const std::int64_t half = std::int64_t(1) << (L.shift - 1);
     STAR_UNROLL
@@ -498,8 +527,18 @@ inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std:
   }
 }
 
-// Rows per call of block_rows: R int32 and 2 R int64 accumulators stay in
-// the 16 vector registers.
+template <int R>
+inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std::int16_t* nblk,
+                       std::int16_t* y, int ystride) noexcept {
+  if (L.f64) {
+    block_rows_acc<AccF64, R>(L, o, blk, nblk, y, ystride);
+  } else {
+    block_rows_acc<Acc8, R>(L, o, blk, nblk, y, ystride);
+  }
+}
+
+// Rows per call of block_rows: R int32 and 2 R int64 (or float64)
+// accumulators stay in the 16 vector registers.
 inline constexpr int kBlockRows = 4;
 
 template <int R>

@@ -420,10 +420,18 @@ class Int16Mlp {
       P.weight = detail::PackedWeights(L.weight.data(), L.in, L.out);
       P.bias = L.bias;
       P.bias_acc.resize(std::size_t(L.out));
+      // Largest |partial sum| any input can give: |bias| + 32768 sum |w|, per row.
+      double bound = 0.0;
       for (int o = 0; o < L.out; ++o) {
         P.bias_acc[std::size_t(o)] =
             static_cast<std::int64_t>(L.bias[std::size_t(o)]) * (std::int64_t(1) << P.bias_shift);
+        double l1 = 0.0;
+        for (int i = 0; i < L.in; ++i)
+          l1 += std::abs(double(L.weight[std::size_t(o) * std::size_t(L.in) + std::size_t(i)]));
+        bound = std::max(bound, std::abs(double(P.bias_acc[std::size_t(o)])) + 32768.0 * l1);
       }
+      const double h = P.shift > 0 ? std::ldexp(1.0, P.shift - 1) : 0.0;
+      P.exact_f64 = bound + h < std::ldexp(1.0, 52);  // a margin of 2x under 2^53
       packed_.push_back(std::move(P));
     }
   }
@@ -561,6 +569,7 @@ class Int16Mlp {
     detail::PackedWeights weight;
     std::vector<std::int16_t> bias;
     std::vector<std::int64_t> bias_acc;  // bias << bias_shift
+    bool exact_f64 = false;              // the block kernel may sum in float64 (AccF64)
   };
 
   static std::vector<LayerShape> shapes_of(const std::vector<Int16Layer>& layers) {
@@ -592,7 +601,7 @@ class Int16Mlp {
       for (std::size_t l = 0; l < packed_.size(); ++l) {
         const Packed& P = packed_[l];
         const detail::avx2::BlockLayer L{&P.weight, P.bias_acc.data(), P.shift,
-                                         shape_.layers()[l].tanh};
+                                         shape_.layers()[l].tanh, P.exact_f64};
         const bool last = (l + 1 == packed_.size());
         detail::avx2::layer_block(L, cur[l % 2], last ? nullptr : cur[1 - l % 2], ytmp, nout);
       }
