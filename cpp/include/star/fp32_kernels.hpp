@@ -230,21 +230,8 @@ inline void f32_gemv_groups(const float* wg, int in, int g0, const float* x, con
 // One layer, one sample: y (8 ng floats) = act(W x + b).
 inline void f32_layer_single(const float* wg, const float* b, int in, int ng, bool tanh,
                              const float* x, float* y) noexcept {
-  int g = 0;
-  for (; g + 4 <= ng; g += 4) f32_gemv_groups<4>(wg, in, g, x, b, y);
-  switch (ng - g) {
-    case 3:
-      f32_gemv_groups<3>(wg, in, g, x, b, y);
-      break;
-    case 2:
-      f32_gemv_groups<2>(wg, in, g, x, b, y);
-      break;
-    case 1:
-      f32_gemv_groups<1>(wg, in, g, x, b, y);
-      break;
-    default:
-      break;
-  }
+  for_row_groups(ng,
+                 [&](auto G, int g) { f32_gemv_groups<decltype(G)::value>(wg, in, g, x, b, y); });
   if (tanh) {
     for (int k = 0; k < ng; ++k) _mm256_storeu_ps(y + 8 * k, tanh_ps(_mm256_loadu_ps(y + 8 * k)));
   }

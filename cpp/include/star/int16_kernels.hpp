@@ -29,7 +29,6 @@
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
-#include <type_traits>
 #include <vector>
 
 #if !defined(STAR_NO_SIMD) && defined(__SSE2__)
@@ -182,26 +181,6 @@ inline void finish_rows(const std::int64_t* acc, const std::int64_t* bias_acc, i
       const std::int16_t z = requantize(acc[o] + bias_acc[o], shift);
       y[o] = tanh ? tanh_q15(z) : z;
     }
-  }
-}
-
-// Row groups g0.. of a layer, G at a time (the tail through a switch).
-template <class Gemv>
-inline void for_row_groups(int ng, Gemv&& gemv) noexcept {
-  int g = 0;
-  for (; g + 4 <= ng; g += 4) gemv(std::integral_constant<int, 4>{}, g);
-  switch (ng - g) {
-    case 3:
-      gemv(std::integral_constant<int, 3>{}, g);
-      break;
-    case 2:
-      gemv(std::integral_constant<int, 2>{}, g);
-      break;
-    case 1:
-      gemv(std::integral_constant<int, 1>{}, g);
-      break;
-    default:
-      break;
   }
 }
 
@@ -422,10 +401,11 @@ inline std::int32_t madd_burst(long steps) noexcept {
 }
 
 // The same sums in float64 lanes, for a layer whose every partial sum is an
-// integer below 2^53 in magnitude (BlockLayer::f64): then every addition is
-// exact, and requantising is sat16(floor(t 2^-s + h)), h = 1/2 for s > 0 and
-// 0 otherwise, one FMA, a floor and a clamp (t + 2^(s-1) < 2^53 keeps the
-// FMA exact; for s <= 0 a product past 2^53 saturates either way).
+// integer below 2^52 in magnitude (BlockLayer::f64, decided by Int16Mlp with
+// a 2x margin under float64's 2^53): then every addition is exact, and
+// requantising is sat16(floor(t 2^-s + h)), h = 1/2 for s > 0 and 0
+// otherwise, one FMA, a floor and a clamp (|t| + 2^(s-1) < 2^52 keeps the FMA
+// exact; for s <= 0 a product past 2^53 saturates either way).
 struct AccF64 {
   __m256d t0, t1;
   void reset(std::int64_t bias) noexcept { t0 = t1 = _mm256_set1_pd(static_cast<double>(bias)); }

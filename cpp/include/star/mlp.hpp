@@ -271,9 +271,10 @@ class Fp32Mlp {
 
   // forward row by row with the AVX2 one-sample kernel; false (nothing done)
   // where it does not run.
-  bool forward_single(const float* x, std::size_t n, float* y, Workspace& ws) const noexcept {
+  bool forward_single([[maybe_unused]] const float* x, [[maybe_unused]] std::size_t n,
+                      [[maybe_unused]] float* y, [[maybe_unused]] Workspace& ws) const noexcept {
 #if defined(STAR_HAVE_AVX2_KERNELS)
-    if (!use_avx2() || packed_.size() != W_.size()) return false;
+    if (!use_avx2()) return false;  // packed_ exists wherever use_avx2() can hold
     const std::size_t width = std::size_t(shape_.max_width()) + 8;
     float* buf[2] = {ws.f32(0, width), ws.f32(1, width)};
     const std::size_t nin = std::size_t(input_dim());
@@ -289,17 +290,13 @@ class Fp32Mlp {
       std::copy_n(cur, nout, y + r * nout);
     }
     return true;
-#else
-    (void)x;
-    (void)n;
-    (void)y;
-    (void)ws;
-    return false;
 #endif
+    return false;
   }
 
   // forward with the AVX2 block kernel; false (nothing done) where it does not run.
-  bool forward_blocks(const float* x, std::size_t n, float* y, Workspace& ws) const noexcept {
+  bool forward_blocks([[maybe_unused]] const float* x, [[maybe_unused]] std::size_t n,
+                      [[maybe_unused]] float* y, [[maybe_unused]] Workspace& ws) const noexcept {
 #if defined(STAR_HAVE_AVX2_KERNELS)
     if (!use_avx2()) return false;
     constexpr int B = detail::avx2::kFp32Block;
@@ -320,13 +317,8 @@ class Fp32Mlp {
       std::copy_n(ytmp, std::size_t(m) * std::size_t(nout), y + r0 * std::size_t(nout));
     }
     return true;
-#else
-    (void)x;
-    (void)n;
-    (void)y;
-    (void)ws;
-    return false;
 #endif
+    return false;
   }
 
   static std::vector<LayerShape> shapes_of(const std::vector<Fp32Layer>& layers) {
@@ -585,8 +577,9 @@ class Int16Mlp {
   }
 
   // forward_q with the AVX2 block kernel; false (nothing done) where it does not run.
-  bool forward_q_blocks(const std::int16_t* xq, std::size_t n, std::int16_t* yq,
-                        Workspace& ws) const noexcept {
+  bool forward_q_blocks([[maybe_unused]] const std::int16_t* xq, [[maybe_unused]] std::size_t n,
+                        [[maybe_unused]] std::int16_t* yq,
+                        [[maybe_unused]] Workspace& ws) const noexcept {
 #if defined(STAR_HAVE_AVX2_KERNELS)
     if (!use_avx2()) return false;
     constexpr int B = detail::kBlock;
@@ -608,13 +601,8 @@ class Int16Mlp {
       std::copy_n(ytmp, std::size_t(m) * std::size_t(nout), yq + r0 * std::size_t(nout));
     }
     return true;
-#else
-    (void)xq;
-    (void)n;
-    (void)yq;
-    (void)ws;
-    return false;
 #endif
+    return false;
   }
 
   MlpShape shape_;

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <atomic>
+#include <type_traits>
 
 #if !defined(STAR_NO_SIMD) && defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
@@ -36,6 +37,30 @@
 namespace star {
 
 namespace detail {
+
+// Calls gemv(G, g) over a layer's ng groups of 8 rows, 4 groups at a time and
+// the tail through a switch (G a std::integral_constant: the kernels' register
+// arrays need a compile-time count). Shared by the int16 and fp32 one-sample
+// kernels.
+template <class Gemv>
+inline void for_row_groups(int ng, Gemv&& gemv) noexcept {
+  int g = 0;
+  for (; g + 4 <= ng; g += 4) gemv(std::integral_constant<int, 4>{}, g);
+  switch (ng - g) {
+    case 3:
+      gemv(std::integral_constant<int, 3>{}, g);
+      break;
+    case 2:
+      gemv(std::integral_constant<int, 2>{}, g);
+      break;
+    case 1:
+      gemv(std::integral_constant<int, 1>{}, g);
+      break;
+    default:
+      break;
+  }
+}
+
 // Tests switch the AVX2 kernels off to compare them with the portable code.
 inline std::atomic<bool>& avx2_allowed() noexcept {
   static std::atomic<bool> allowed{true};
