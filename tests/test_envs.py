@@ -67,6 +67,34 @@ def test_task_groups_share_a_task():
         TorchReachEnv(robot, 8, 2, 12, ReachConfig(episode_steps=3), bank_size=500, group=3)
 
 
+@pytest.mark.parametrize("group", [1, 4])
+def test_one_shot_tasks_and_score_equal_step_by_step(group):
+    """The batched path PPO takes for one-step tasks: the same tasks, distances, rewards
+    and random state as step() by step(), bit for bit."""
+    robot = load_robot("drv90l")
+    cfg = ReachConfig(episode_steps=1, alpha=7.0)
+    a, b = (TorchReachEnv(robot, 8, 3, 16, cfg, seed=2, bank_size=500, group=group) for _ in "ab")
+    a.reset(), b.reset()
+    gen = torch.Generator().manual_seed(0)
+    acts = torch.rand(5, 16, robot.dof, generator=gen) * 8 - 4  # some beyond the limits
+    obs_seq, d_seq, r_seq = [], [], []
+    for t in range(5):
+        obs_seq.append(a.obs())
+        _, r, term, trunc, info = a.step(acts[t])
+        assert (term | trunc).all()
+        d_seq.append(info["distance"]), r_seq.append(r)
+    obs, tar = b.one_shot_tasks(5)
+    assert torch.equal(obs, torch.stack(obs_seq))
+    assert torch.equal(tar, obs[..., robot.dof + 3 : robot.dof + 6])
+    d, r = b.score(acts, tar)
+    assert torch.equal(d, torch.stack(d_seq)) and torch.equal(r, torch.stack(r_seq))
+    assert torch.equal(a.obs(), b.obs()) and torch.equal(a.t, b.t)
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+    multi_step = TorchReachEnv(robot, 8, 3, 16, ReachConfig(episode_steps=2), bank_size=500)
+    with pytest.raises(ValueError, match="one-step tasks"):
+        multi_step.one_shot_tasks(2)
+
+
 def test_relative_mapping_adds_a_clipped_joint_change():
     robot = load_robot("drv90l")
     env = TorchReachEnv(

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from star.kinematics.robots import load_robot
+from star.learning import ppo
 from star.learning.actor import (
     bank_distances,
     joint_sensitivity,
@@ -334,6 +335,28 @@ def test_joint_std_and_hard_tasks_without_a_critic_resume_exactly(tmp_path):
     r = train_ppo(_group_env(cfg, 8), 8, cfg, seed=3, run_dir=tmp_path / "r", progress=False)
     for (Wa, _), (Wr, _) in zip(a.layers, r.layers, strict=True):
         np.testing.assert_array_equal(Wa, Wr)
+
+
+@pytest.mark.parametrize("antithetic", [False, True])
+def test_one_shot_rollout_in_one_batch_equals_the_step_loop(antithetic):
+    """_collect's batched path for one-step task groups gives the step loop's batch,
+    and leaves both random generators where the loop leaves them."""
+    torch.set_num_threads(1)
+    cfg = PPOConfig(**dict(TINY, batch_size=384, num_steps=3, group_size=4, antithetic=antithetic))
+    runs = [ppo._new_run(_group_env(cfg, 4), 8, cfg, 5, None) for _ in "ab"]
+    (fast, slow), obs_f, obs_s = runs, runs[0].env.reset(), runs[1].env.reset()
+    assert not fast.uses_critic  # so _collect takes the batched path
+    for _ in range(2):
+        state = torch.get_rng_state()
+        bf, obs_f = ppo._collect(fast, obs_f)
+        after = torch.get_rng_state()
+        torch.set_rng_state(state)
+        bs, obs_s = ppo._collect_steps(slow, obs_s)
+        assert torch.equal(after, torch.get_rng_state())
+        assert fast.env.rng.bit_generator.state == slow.env.rng.bit_generator.state
+        assert torch.equal(obs_f, obs_s)
+        for k in ("obs", "act", "logp", "adv", "ret", "val", "distances"):
+            assert torch.equal(getattr(bf, k), getattr(bs, k)), k
 
 
 @pytest.mark.parametrize("coef", [0.0, 1000.0])

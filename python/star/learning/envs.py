@@ -254,16 +254,20 @@ class TorchReachEnv:
             return self.robot.sample_q(n, rng)
         return self.starts.q[rng.integers(0, len(self.starts.q), size=n)]
 
-    def _restart(self, idx: torch.Tensor) -> None:
+    def _draw(self, m: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """m new tasks: (m, dof) start joints (rad) and (m, 3) targets (m), float32."""
         import torch
 
+        q0 = torch.as_tensor(self.sample_starts(m, self.rng), dtype=torch.float32)
+        return q0, torch.as_tensor(self.bank.draw(m, self.rng), dtype=torch.float32)
+
+    def _restart(self, idx: torch.Tensor) -> None:
         n = int(idx.numel())
         if n == 0:
             return
         # With groups every task ends each step, so idx is all N environments.
         m = n // self.group
-        q0 = torch.as_tensor(self.sample_starts(m, self.rng), dtype=torch.float32)
-        tar = torch.as_tensor(self.bank.draw(m, self.rng), dtype=torch.float32)
+        q0, tar = self._draw(m)
         if self.group > 1:
             q0, tar = q0.repeat(self.group, 1), tar.repeat(self.group, 1)
         self.q[idx] = q0
@@ -280,6 +284,11 @@ class TorchReachEnv:
         self._restart(torch.arange(self.num_envs))
         return self.obs()
 
+    def _clip(self, q: torch.Tensor) -> torch.Tensor:
+        import torch
+
+        return torch.maximum(torch.minimum(q, self.hi), self.lo)
+
     def step(self, action: torch.Tensor) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         import torch
 
@@ -287,7 +296,7 @@ class TorchReachEnv:
         if self.mapping == "relative":
             step = cast(float, self.max_step)  # a relative env always has one
             a = self.q + a.clamp(-step, step)
-        q = torch.maximum(torch.minimum(a, self.hi), self.lo)
+        q = self._clip(a)
         self.q = q
         self.p = self._fk(q)
         d = torch.linalg.vector_norm(self.p - self.tar, dim=-1)
@@ -300,6 +309,42 @@ class TorchReachEnv:
         self._restart(done)
         info = {"distance": d, "final_obs": final_obs, "success": terminated}
         return self.obs(), r, terminated, truncated, info
+
+    # One-step tasks do not depend on the actions before them, so a trainer can take
+    # many steps' tasks at once and score all their actions in one batch: the same
+    # draws, in the same order, and the same numbers as step() by step().
+
+    def one_shot_tasks(self, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The current task set and the next steps - 1 that step() would restart to:
+        (steps, num_envs, obs_dim) observations and (steps, num_envs, 3) targets (m),
+        for score(). The env moves on to the set after them (obs() gives it)."""
+        import torch
+
+        if self.cfg.episode_steps != 1 or self.mapping != "absolute":
+            raise ValueError("one_shot_tasks needs one-step tasks (episode_steps 1), absolute")
+        if steps < 1:
+            raise ValueError(f"steps must be >= 1, got {steps}")
+        m = self.num_envs // self.group
+        draws = [self._draw(m) for _ in range(steps)]  # in step()'s order
+        q0, tar = torch.cat([q for q, _ in draws]), torch.cat([t for _, t in draws])
+        # FK before repeating the groups: the same numbers for 1 / group of the work
+        p0 = self._fk(q0)
+        q0, p0, tar = (x.view(steps, m, -1).repeat(1, self.group, 1) for x in (q0, p0, tar))
+        q, p, t = (torch.cat([now[None], new[:-1]]) for now, new in
+                   ((self.q, q0), (self.p, p0), (self.tar, tar)))  # fmt: skip
+        self.q, self.p, self.tar = q0[-1].clone(), p0[-1].clone(), tar[-1].clone()
+        self.t.zero_()
+        return observation(q, p, t), t
+
+    def score(self, action: torch.Tensor, tar: torch.Tensor) -> tuple[Any, Any]:
+        """Final distance d (m) and reward of one-step tasks: action (..., dof) absolute
+        joint targets (rad, clipped to the limits), tar (..., 3) m. Changes nothing."""
+        import torch
+
+        q = self._clip(action.detach().to(torch.float32))
+        p = self._fk(q.reshape(-1, self.dof)).view(*q.shape[:-1], 3)
+        d = torch.linalg.vector_norm(p - tar, dim=-1)
+        return d, reward(d, self.cfg)
 
 
 # ---- Gymnasium + MuJoCo physics ---------------------------------------------------------

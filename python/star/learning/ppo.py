@@ -17,7 +17,8 @@ parallel environments (batch = num_envs * num_steps transitions), compute TD
 errors and GAE advantages (gamma, lambda) with returns = advantages + values,
 then `update_epochs` passes over shuffled minibatches of the clipped surrogate
 objective, the squared value error (x vf_coef) and the entropy bonus
-(x ent_coef), one Adam optimiser, gradients clipped to max_grad_norm.
+(x ent_coef), one Adam optimiser (star.learning.flat_adam), gradients clipped to
+max_grad_norm.
 Defaults are Table I of the paper; the rest (epochs, minibatches, the
 KL-adaptive learning rate, the initial log-std) are our choices, documented in
 docs/training.md with what they were measured to do. Options beyond Algorithm 2,
@@ -72,6 +73,7 @@ from star.learning.actor import (
 )
 from star.learning.config_flags import cli
 from star.learning.envs import TorchReachEnv
+from star.learning.flat_adam import FlatAdam
 from star.progress import ProgressBar
 
 
@@ -403,7 +405,7 @@ class _Run:
     actor: Actor
     critic: Critic
     ema: Actor | None  # the moving average of the actor's weights, if kept
-    opt: torch.optim.Adam
+    opt: FlatAdam
     params: list[nn.Parameter]  # what the optimiser trains (gradients clipped together)
     uses_critic: bool  # task groups need no value estimate
     relative: bool  # the baselines' joint-change mapping
@@ -487,9 +489,8 @@ def _new_run(
         groups.append({"params": [actor.log_std], "scale": cfg.log_std_lr_scale})
     for g in groups:
         g["lr"] = cfg.learning_rate * g["scale"]
-    # foreach: one fused call per step instead of a Python loop over parameters (the CPU
-    # default); the same numbers, bit for bit
-    opt = torch.optim.Adam(groups, lr=cfg.learning_rate, eps=1e-5, foreach=True)
+    # torch.optim.Adam's numbers, bit for bit, in a few operations per step
+    opt = FlatAdam(groups, eps=1e-5)
     ev_start, ev_tar = held_out_tasks(env, cfg.eval_targets, seed)
     best: dict[str, Any] = {"success": -1.0, "median": math.inf, "state": None}
     start = hashlib.sha256(b"".join(t.numpy().tobytes() for t in actor.state_dict().values()))
@@ -663,9 +664,25 @@ class _Batch:
     distances: torch.Tensor  # every step's final distance (m), for the log
 
 
-@torch.no_grad()
+def _noise(cfg: PPOConfig, N: int, n: int) -> torch.Tensor:
+    """One step's exploration noise eps ~ N(0, 1), (N, n)."""
+    if cfg.antithetic:
+        eps = torch.randn(N // 2, n)
+        return torch.cat([eps, -eps])
+    return torch.randn(N, n)
+
+
 def _collect(run: _Run, next_obs: torch.Tensor) -> tuple[_Batch, torch.Tensor]:
-    """Algorithm 2, lines 3-5: num_steps steps of every environment, with advantages."""
+    """Algorithm 2, lines 3-5: num_steps steps of every environment, with advantages;
+    the batch and the next observation."""
+    if not run.uses_critic and run.env.cfg.episode_steps == 1 and not run.relative:
+        return _collect_one_shot(run)
+    return _collect_steps(run, next_obs)
+
+
+@torch.no_grad()
+def _collect_steps(run: _Run, next_obs: torch.Tensor) -> tuple[_Batch, torch.Tensor]:
+    """_collect step by step (tasks of several steps, or a critic)."""
     cfg, env, actor, critic = run.cfg, run.env, run.actor, run.critic
     T, N, n = cfg.num_steps, env.num_envs, env.dof
     if not run.buffers:  # allocated once; every step overwrites its slice
@@ -682,12 +699,7 @@ def _collect(run: _Run, next_obs: torch.Tensor) -> tuple[_Batch, torch.Tensor]:
         obs_buf[t] = next_obs
         mean_u = actor.forward_u(next_obs)
         std = actor.log_std.exp()
-        if cfg.antithetic:
-            eps = torch.randn(N // 2, n)
-            eps = torch.cat([eps, -eps])
-        else:
-            eps = torch.randn_like(mean_u)
-        u = mean_u + std * eps
+        u = mean_u + std * _noise(cfg, N, n)
         logp_buf[t] = gaussian_log_prob(u, mean_u, std)
         act_buf[t] = u
         if run.uses_critic:
@@ -719,6 +731,30 @@ def _collect(run: _Run, next_obs: torch.Tensor) -> tuple[_Batch, torch.Tensor]:
     return batch, next_obs
 
 
+@torch.no_grad()
+def _collect_one_shot(run: _Run) -> tuple[_Batch, torch.Tensor]:
+    """_collect for one-step tasks compared within their groups (`star train`'s default):
+    no action changes a later task, so the num_steps steps run as one batch, with the
+    same draws and the same numbers as step by step, in a quarter of the time."""
+    cfg, env, actor = run.cfg, run.env, run.actor
+    T, N, n = cfg.num_steps, env.num_envs, env.dof
+    obs, tar = env.one_shot_tasks(T)
+    mean_u = actor.forward_u(obs.view(T * N, -1)).view(T, N, n)
+    std = actor.log_std.exp()
+    u = mean_u + std * torch.stack([_noise(cfg, N, n) for _ in range(T)])
+    d, r = env.score(actor.centre + actor.half_range * u, tar)
+    batch = _Batch(
+        obs.view(T * N, -1),
+        u.view(T * N, n),
+        gaussian_log_prob(u, mean_u, std).view(-1),
+        group_advantages(r, cfg.group_size).reshape(-1),
+        r.reshape(-1),
+        torch.zeros(T * N),
+        d.reshape(-1),
+    )
+    return batch, env.obs()
+
+
 def _update(run: _Run, b: _Batch) -> dict[str, float]:
     """Algorithm 2, lines 11-18: the clipped update over shuffled minibatches; its
     mean KL, clip fraction and losses."""
@@ -731,22 +767,24 @@ def _update(run: _Run, b: _Batch) -> dict[str, float]:
         perm = torch.randperm(n_samples)
         for s in range(0, mb * cfg.num_minibatches, mb):
             idx = perm[s : s + mb]
-            mean_u = actor.forward_u(b.obs[idx])
-            logp = gaussian_log_prob(b.act[idx], mean_u, actor.log_std.exp())
-            log_ratio = logp - b.logp[idx]
+            # index_select: the same rows as b.obs[idx], a third of the time
+            mean_u = actor.forward_u(b.obs.index_select(0, idx))
+            logp = gaussian_log_prob(b.act.index_select(0, idx), mean_u, actor.log_std.exp())
+            log_ratio = logp - b.logp.index_select(0, idx)
             ratio = log_ratio.exp()
             with torch.no_grad():
                 kl = ((ratio - 1) - log_ratio).mean()
                 kls.append(float(kl))
                 clipfracs.append(float(((ratio - 1).abs() > cfg.clip_coef).float().mean()))
-            a = b.adv[idx]
+            a = b.adv.index_select(0, idx)
             if cfg.norm_adv and cfg.group_size == 1:
                 a = (a - a.mean()) / (a.std() + 1e-8)
             pg_loss = torch.max(
                 -a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)
             ).mean()
             if run.uses_critic:
-                v_loss = 0.5 * (critic(b.obs[idx]) - b.ret[idx]).pow(2).mean()
+                obs, ret = b.obs.index_select(0, idx), b.ret.index_select(0, idx)
+                v_loss = 0.5 * (critic(obs) - ret).pow(2).mean()
             else:
                 v_loss = torch.zeros(())
             loss = (0.0 if warm else pg_loss) + cfg.vf_coef * v_loss
@@ -758,7 +796,7 @@ def _update(run: _Run, b: _Batch) -> dict[str, float]:
                 loss = loss + cfg.bound_coef * outside.pow(2).sum(-1).mean()
             opt.zero_grad()
             loss.backward()
-            nn.utils.clip_grad_norm_(run.params, cfg.max_grad_norm)
+            opt.clip_grad_norm_(run.params, cfg.max_grad_norm)
             opt.step()
             vlosses.append(float(v_loss.detach()))
             plosses.append(float(pg_loss.detach()))
@@ -772,7 +810,7 @@ def _update(run: _Run, b: _Batch) -> dict[str, float]:
     }
 
 
-def _adapt_lr(opt: torch.optim.Optimizer, kl: torch.Tensor, cfg: PPOConfig) -> None:
+def _adapt_lr(opt: FlatAdam, kl: torch.Tensor, cfg: PPOConfig) -> None:
     """The KL-adaptive learning rate: down 1.5x above 2 desired_kl, up below half."""
     lr = opt.param_groups[0]["lr"]
     if kl > 2.0 * cfg.desired_kl:

@@ -1,0 +1,164 @@
+"""Adam over parameters packed into one flat buffer per group (PPO's optimiser).
+
+A PPO minibatch of a K = 22 actor is small, so on the CPU an optimiser step costs
+what its tensor operations cost to launch, not what they compute: torch.optim.Adam
+issues about six operations per parameter (its foreach path loops over the
+parameters on the CPU), and clip_grad_norm_ two more. FlatAdam moves each group's
+parameters and gradients into one flat tensor (every parameter becomes a view of it)
+and runs the same arithmetic as torch.optim.Adam(foreach=True) once per group. Adam is
+elementwise, so the numbers are the same bit for bit (tests/test_flat_adam.py pins
+both, step by step, against torch). Its state_dict has torch.optim.Adam's layout, so
+checkpoints written by either load into the other.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import nn
+
+
+class FlatAdam:
+    """Adam (no weight decay, amsgrad or maximize) on flat per-group buffers.
+
+    groups: dicts with "params" (parameters, each in one group only) and "lr"; other
+    keys are kept (star.learning.ppo's "scale"). Gradients are views of one zeroed
+    buffer per group, so autograd accumulates into them in place: call zero_grad()
+    before each backward, as with torch's optimisers.
+    """
+
+    def __init__(
+        self,
+        groups: Sequence[dict[str, Any]],
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+    ) -> None:
+        self.betas, self.eps = (float(betas[0]), float(betas[1])), float(eps)
+        self.param_groups: list[dict[str, Any]] = []
+        self._flat: list[tuple[torch.Tensor, torch.Tensor]] = []  # (data, grad) per group
+        self._moments: list[tuple[torch.Tensor, torch.Tensor]] = []  # (exp_avg, exp_avg_sq)
+        self.steps = 0
+        seen: set[int] = set()
+        for g in groups:
+            params = list(g["params"])
+            if not params or any(id(p) in seen for p in params):
+                raise ValueError("every group needs parameters, and each parameter one group")
+            seen.update(id(p) for p in params)
+            self.param_groups.append({**g, "params": params, "lr": float(g["lr"])})
+            self._flat.append(_pack(params))
+            data = self._flat[-1][0]
+            self._moments.append((torch.zeros_like(data), torch.zeros_like(data)))
+
+    def zero_grad(self) -> None:
+        for _, grad in self._flat:
+            grad.zero_()
+
+    def clip_grad_norm_(self, params: Sequence[nn.Parameter], max_norm: float) -> torch.Tensor:
+        """torch.nn.utils.clip_grad_norm_(params, max_norm), one multiply per group.
+
+        The total norm is computed as torch computes it on the CPU (one norm per
+        parameter, in the order of `params`, which fixes its rounding, then the norm of
+        those); params must be this optimiser's."""
+        norms = [torch.linalg.vector_norm(p.grad) for p in params if p.grad is not None]
+        total = torch.linalg.vector_norm(torch.stack(norms))
+        coef = torch.clamp(max_norm / (total + 1e-6), max=1.0)
+        for _, grad in self._flat:
+            grad.mul_(coef)
+        return total
+
+    def step(self) -> None:
+        """One Adam step: torch's _multi_tensor_adam, operation for operation."""
+        self.steps += 1
+        beta1, beta2 = self.betas
+        bias1, bias2 = 1 - beta1**self.steps, 1 - beta2**self.steps
+        with torch.no_grad():
+            for g, (data, grad), (exp_avg, exp_avg_sq) in zip(
+                self.param_groups, self._flat, self._moments, strict=True
+            ):
+                exp_avg.lerp_(grad, 1 - beta1)
+                exp_avg_sq.mul_(beta2)
+                exp_avg_sq.addcmul_(grad, grad, value=1 - beta2)
+                denom = exp_avg_sq.sqrt()
+                denom.div_(bias2**0.5)
+                denom.add_(self.eps)
+                data.addcdiv_(exp_avg, denom, value=(g["lr"] / bias1) * -1)
+
+    def state_dict(self) -> dict[str, Any]:
+        """torch.optim.Adam's state_dict layout (parameters numbered across groups)."""
+        state: dict[int, dict[str, torch.Tensor]] = {}
+        groups, i = [], 0
+        for g, (exp_avg, exp_avg_sq) in zip(self.param_groups, self._moments, strict=True):
+            ids = []
+            for m, v in zip(_views(g["params"], exp_avg), _views(g["params"], exp_avg_sq),
+                            strict=True):  # fmt: skip
+                if self.steps:
+                    step = torch.tensor(float(self.steps))
+                    state[i] = {"step": step, "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
+                ids.append(i)
+                i += 1
+            hyper = {k: v for k, v in g.items() if k != "params"}
+            groups.append({**_TORCH_KEYS, **hyper, "betas": self.betas, "eps": self.eps,
+                           "params": ids})  # fmt: skip
+        return {"state": state, "param_groups": groups}
+
+    def load_state_dict(self, sd: dict[str, Any]) -> None:
+        """Load a FlatAdam or torch.optim.Adam state_dict of the same parameter shapes."""
+        saved = sd["param_groups"]
+        if len(saved) != len(self.param_groups) or any(
+            len(s["params"]) != len(g["params"])
+            for s, g in zip(saved, self.param_groups, strict=True)
+        ):
+            raise ValueError("optimiser state of other parameter groups")
+        for s in saved:
+            other = {k: s.get(k, v) for k, v in _SAME.items()}
+            other.update(betas=tuple(s.get("betas", self.betas)), eps=s.get("eps", self.eps))
+            if other != {**_SAME, "betas": self.betas, "eps": self.eps}:
+                raise ValueError(f"optimiser state of another Adam variant: {other}")
+        steps = {float(st["step"]) for st in sd["state"].values()}
+        if len(steps) > 1:
+            raise ValueError(f"optimiser state with unequal step counts {sorted(steps)}")
+        for s, g, (exp_avg, exp_avg_sq) in zip(saved, self.param_groups, self._moments,
+                                               strict=True):  # fmt: skip
+            for i, m, v in zip(s["params"], _views(g["params"], exp_avg),
+                               _views(g["params"], exp_avg_sq), strict=True):  # fmt: skip
+                st = sd["state"].get(i)
+                if st and not st["exp_avg"].shape == st["exp_avg_sq"].shape == m.shape:
+                    raise ValueError(
+                        f"optimiser state for a parameter of shape {tuple(st['exp_avg'].shape)}"
+                        f", not {tuple(m.shape)}"
+                    )
+                m.copy_(st["exp_avg"] if st else torch.zeros_like(m))
+                v.copy_(st["exp_avg_sq"] if st else torch.zeros_like(v))
+            g.update({k: v for k, v in s.items() if k not in ("params", "betas", "eps")})
+        self.steps = int(steps.pop()) if steps else 0
+
+
+# torch.optim.Adam options FlatAdam implements only at these values
+_SAME: dict[str, Any] = {"weight_decay": 0, "amsgrad": False, "maximize": False}
+# the other keys torch.optim.Adam.load_state_dict expects in a group
+_TORCH_KEYS = {**_SAME, "foreach": True, "capturable": False, "differentiable": False}
+_TORCH_KEYS["fused"] = None
+
+
+def _pack(params: list[nn.Parameter]) -> tuple[torch.Tensor, torch.Tensor]:
+    """One flat data and one zeroed gradient buffer; each parameter becomes a view of
+    both (its values unchanged)."""
+    with torch.no_grad():
+        data = torch.cat([p.detach().reshape(-1) for p in params])
+    grad = torch.zeros_like(data)
+    for p, d, gv in zip(params, _views(params, data), _views(params, grad), strict=True):
+        p.data = d
+        p.grad = gv
+    return data, grad
+
+
+def _views(params: Sequence[torch.Tensor], flat: torch.Tensor) -> list[torch.Tensor]:
+    """flat cut into one view per parameter, in order, each of its shape."""
+    out, o = [], 0
+    for p in params:
+        n = p.numel()
+        out.append(flat[o : o + n].view(p.shape))
+        o += n
+    return out
