@@ -8,6 +8,10 @@ updates included):
 
 - STAR PPO: star.learning.ppo.train_ppo with `star train`'s configuration (default_ppo_config)
   on the batched kinematic torch environment (star.learning.envs.TorchReachEnv).
+- STAR PPO, step by step: the same run with the rollout's num_steps steps taken one at a
+  time (ppo._collect_steps) and torch.optim.Adam + clip_grad_norm_ instead of FlatAdam,
+  the code before issue 16's speed-up. It computes the same numbers (tests pin both
+  paths together), so the ratio of the two rows is the speed-up alone.
 - STAR FK trainer: star.learning.fk_trainer.train_fk, one sample = one (start, target) task.
 - SB3 PPO, kinematic: Stable-Baselines3's PPO on the same TorchReachEnv through a small
   VecEnv adapter (128 environments, rollouts and minibatches of STAR's sizes, the
@@ -23,12 +27,14 @@ PPO run (by own time), which is where docs/training.md's profile comes from.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import cProfile
 import io
 import platform
 import pstats
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import replace
 from typing import Any
 
@@ -37,6 +43,7 @@ import torch
 
 from star.hardware.sizing import max_hidden_width, parse_budget
 from star.kinematics.robots import load_robot
+from star.learning import ppo
 from star.learning.fk_trainer import FKConfig, train_fk
 from star.learning.ppo import train_ppo
 from star.learning.search import TrainSpec, default_ppo_config, default_reach_config, ppo_env
@@ -51,6 +58,32 @@ def star_ppo(robot: Any, K: int, P: int, seconds: float) -> tuple[int, float]:
     with tempfile.TemporaryDirectory() as d:
         res = train_ppo(env, K, spec.ppo, run_dir=d, progress=False)
     return int(res.history[-1]["samples"]), res.seconds
+
+
+class _TorchAdam(torch.optim.Adam):
+    """torch.optim.Adam with FlatAdam's constructor and clip_grad_norm_ (the row before)."""
+
+    def __init__(self, groups: list[dict[str, Any]], eps: float) -> None:
+        super().__init__(groups, eps=eps, foreach=True)
+
+    def clip_grad_norm_(self, params: list[torch.nn.Parameter], max_norm: float) -> Any:
+        return torch.nn.utils.clip_grad_norm_(params, max_norm)
+
+
+@contextlib.contextmanager
+def step_by_step() -> Iterator[None]:
+    """train_ppo with the step loop and torch.optim.Adam while inside."""
+    saved = ppo.FlatAdam, ppo._collect
+    ppo.FlatAdam, ppo._collect = _TorchAdam, ppo._collect_steps
+    try:
+        yield
+    finally:
+        ppo.FlatAdam, ppo._collect = saved
+
+
+def star_ppo_steps(robot: Any, K: int, P: int, seconds: float) -> tuple[int, float]:
+    with step_by_step():
+        return star_ppo(robot, K, P, seconds)
 
 
 def star_fk(robot: Any, K: int, P: int, seconds: float) -> tuple[int, float]:
@@ -176,6 +209,7 @@ def main() -> None:
     K = max_hidden_width(parse_budget(budget), robot.dof, "fp32")
     runs: list[tuple[str, Any]] = [
         ("STAR PPO (batched kinematic env)", lambda: star_ppo(robot, K, P, args.seconds)),
+        ("STAR PPO, step by step + torch Adam", lambda: star_ppo_steps(robot, K, P, args.seconds)),
         ("STAR FK trainer", lambda: star_fk(robot, K, P, args.seconds)),
     ]
     try:
