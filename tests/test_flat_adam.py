@@ -135,3 +135,13 @@ def test_bad_groups_and_bad_state_say_what_is_wrong() -> None:
     wrong_shape["state"][0]["exp_avg"] = torch.zeros(3)
     with pytest.raises(ValueError, match="shape"):
         opt_f.load_state_dict(wrong_shape)
+
+
+def test_a_gradient_replaced_behind_its_back_is_an_error() -> None:
+    _, (net, ls, opt) = _pair()
+    _step(net, ls, opt, *_data(0), clip=1.0)
+    net.zero_grad()  # sets every .grad to None: the next backward would escape the buffer
+    loss = net(_data(1)[0]).sum()
+    loss.backward()
+    with pytest.raises(RuntimeError, match="grad was replaced"):
+        opt.step()

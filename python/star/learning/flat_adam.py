@@ -14,7 +14,7 @@ checkpoints written by either load into the other.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -39,6 +39,7 @@ class FlatAdam:
         self.param_groups: list[dict[str, Any]] = []
         self._flat: list[tuple[torch.Tensor, torch.Tensor]] = []  # (data, grad) per group
         self._moments: list[tuple[torch.Tensor, torch.Tensor]] = []  # (exp_avg, exp_avg_sq)
+        self._grad_at: list[list[int]] = []  # where each parameter's .grad view starts
         self.steps = 0
         seen: set[int] = set()
         for g in groups:
@@ -48,6 +49,7 @@ class FlatAdam:
             seen.update(id(p) for p in params)
             self.param_groups.append({**g, "params": params, "lr": float(g["lr"])})
             self._flat.append(_pack(params))
+            self._grad_at.append([cast(torch.Tensor, p.grad).data_ptr() for p in params])
             data = self._flat[-1][0]
             self._moments.append((torch.zeros_like(data), torch.zeros_like(data)))
 
@@ -70,6 +72,15 @@ class FlatAdam:
 
     def step(self) -> None:
         """One Adam step: torch's _multi_tensor_adam, operation for operation."""
+        for g, at in zip(self.param_groups, self._grad_at, strict=True):
+            # a .grad set anew (Module.zero_grad() sets None) would escape the buffer
+            # and this step would silently use zeros
+            for p, ptr in zip(g["params"], at, strict=True):
+                if p.grad is None or p.grad.data_ptr() != ptr:
+                    raise RuntimeError(
+                        "a parameter's .grad was replaced after FlatAdam packed it (did "
+                        "Module.zero_grad() set it to None?); call FlatAdam.zero_grad() only"
+                    )
         self.steps += 1
         beta1, beta2 = self.betas
         bias1, bias2 = 1 - beta1**self.steps, 1 - beta2**self.steps
