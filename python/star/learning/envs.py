@@ -321,7 +321,9 @@ class TorchReachEnv:
         import torch
 
         if self.cfg.episode_steps != 1 or self.mapping != "absolute":
-            raise ValueError("one_shot_tasks needs one-step tasks (episode_steps 1), absolute")
+            raise ValueError(
+                "one_shot_tasks needs one-step tasks (episode_steps 1), absolute mapping"
+            )
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
         m = self.num_envs // self.group
