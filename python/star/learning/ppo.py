@@ -735,7 +735,7 @@ def _collect_steps(run: _Run, next_obs: torch.Tensor) -> tuple[_Batch, torch.Ten
 def _collect_one_shot(run: _Run) -> tuple[_Batch, torch.Tensor]:
     """_collect for one-step tasks compared within their groups (`star train`'s default):
     no action changes a later task, so the num_steps steps run as one batch, with the
-    same draws and the same numbers as step by step, in a quarter of the time."""
+    same draws and the same numbers as step by step, in about a fifth of the time."""
     cfg, env, actor = run.cfg, run.env, run.actor
     T, N, n = cfg.num_steps, env.num_envs, env.dof
     obs, tar = env.one_shot_tasks(T)
