@@ -352,6 +352,7 @@ def test_one_shot_rollout_in_one_batch_equals_the_step_loop(antithetic):
         after = torch.get_rng_state()
         torch.set_rng_state(state)
         bs, obs_s = ppo._collect_steps(slow, obs_s)
+        assert not fast.buffers  # the step loop's storage: the batched path ran
         assert torch.equal(after, torch.get_rng_state())
         assert fast.env.rng.bit_generator.state == slow.env.rng.bit_generator.state
         assert torch.equal(obs_f, obs_s)

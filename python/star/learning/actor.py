@@ -180,10 +180,6 @@ def _task_obs(env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor) -
     return torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1)
 
 
-def _clip(env: TorchReachEnv, q: torch.Tensor) -> torch.Tensor:
-    return torch.maximum(torch.minimum(q, env.hi), env.lo)
-
-
 @torch.no_grad()
 def mean_action(
     actor: Callable[[torch.Tensor], torch.Tensor],
@@ -193,7 +189,7 @@ def mean_action(
 ) -> torch.Tensor:
     """The policy mean's joint targets (rad), clipped to the limits as the env clips them,
     for (start q, target) pairs."""
-    return _clip(env, actor(_task_obs(env, starts, targets)))
+    return env.clip(actor(_task_obs(env, starts, targets)))
 
 
 @torch.no_grad()
@@ -203,7 +199,7 @@ def one_shot_checks(
     """one_shot_check of several actors on the same pairs, in one FK pass for all of them
     (training checks the iterate and the weight average every iteration)."""
     obs = _task_obs(env, starts, targets)
-    q = torch.cat([_clip(env, a(obs)) for a in actors])
+    q = torch.cat([env.clip(a(obs)) for a in actors])
     d = (env._fk(q) - targets.repeat(len(actors), 1)).norm(dim=-1)
     return list(d.split(len(targets)))
 
@@ -227,7 +223,7 @@ def rollout_checks(
         obs = _task_obs(env, q, tar)
         dq = torch.cat([a(o) for a, o in zip(actors, obs.split(len(targets)), strict=True)])
         step = cast(float, env.max_step)  # a relative env always has one
-        q_new = _clip(env, q + dq.clamp(-step, step))
+        q_new = env.clip(q + dq.clamp(-step, step))
         q = torch.where(act[:, None], q_new, q)
         p = env._fk(q)
         d = (p - tar).norm(dim=-1)

@@ -284,7 +284,8 @@ class TorchReachEnv:
         self._restart(torch.arange(self.num_envs))
         return self.obs()
 
-    def _clip(self, q: torch.Tensor) -> torch.Tensor:
+    def clip(self, q: torch.Tensor) -> torch.Tensor:
+        """Joint targets (rad) clipped to the limits, as step() clips an action."""
         import torch
 
         return torch.maximum(torch.minimum(q, self.hi), self.lo)
@@ -296,7 +297,7 @@ class TorchReachEnv:
         if self.mapping == "relative":
             step = cast(float, self.max_step)  # a relative env always has one
             a = self.q + a.clamp(-step, step)
-        q = self._clip(a)
+        q = self.clip(a)
         self.q = q
         self.p = self._fk(q)
         d = torch.linalg.vector_norm(self.p - self.tar, dim=-1)
@@ -343,7 +344,7 @@ class TorchReachEnv:
         joint targets (rad, clipped to the limits), tar (..., 3) m. Changes nothing."""
         import torch
 
-        q = self._clip(action.detach().to(torch.float32))
+        q = self.clip(action.detach().to(torch.float32))
         p = self._fk(q.reshape(-1, self.dof)).view(*q.shape[:-1], 3)
         d = torch.linalg.vector_norm(p - tar, dim=-1)
         return d, reward(d, self.cfg)
