@@ -26,11 +26,11 @@ provider, all graph optimisations); then the STAR / onnxruntime ratios.
 
 The integer multiply-add bound: star._core.mac_rate_probe measures the peak
 rate of the int16 multiply-add instruction the kernels use (vpdpwssd or
-vpmaddwd + vpaddd on 256-bit vectors), 12 independent accumulator chains in
+vpmaddwd + vpaddd on 256-bit vectors), 10 independent accumulator chains in
 registers, int32 wrap-around accumulation, no loads. No kernel computing exact
-int16 layers can beat it (STAR's exact kernels also widen their int32 lanes to
-float64 or int64 after every chunk of features whose weights could otherwise overflow
-them, and requantise and take the table tanh of every activation).
+int16 layers can beat it (STAR's exact kernels also add their int32 lanes into a
+running sum that cannot overflow after every chunk of features whose weights could
+otherwise overflow them, and requantise and take the table tanh of every activation).
 "batched / bound" is the C++ int16 batched MAC rate divided by that peak;
 the goal is >= 1/4. NumPy's int32 matmul rate is printed for comparison.
 

@@ -216,6 +216,9 @@ static void test_int16_kernels() {
   for (const auto& dims : shapes) {
     for (int wmax : {32767, 2000}) {
       const star::Int16Mlp net = random_int16(rng, dims, wmax, 12, 10, 14, 14);
+      // Shifts 14 (split bit 14), 17 and 19 (bit 16): the int32 parts.
+      for (int l = 0; l + 1 < int(dims.size()); ++l)
+        CHECK(net.block_sums(l) == star::Int16Mlp::BlockSums::int32_parts);
       const std::size_t n = 203;  // not a multiple of the block of 8
       std::vector<std::int16_t> x(n * std::size_t(dims.front()));
       for (auto& v : x) v = static_cast<std::int16_t>(xd(rng));
@@ -238,6 +241,7 @@ static void test_int16_kernels() {
     // All formats Q15.0: shift 0, the sum -+3000 * 32767 * 32768 saturates.
     L.weight_frac = 0;
     const star::Int16Mlp net(layers, 0, 0);
+    CHECK(net.block_sums(0) == star::Int16Mlp::BlockSums::float64);  // shift 0
     std::vector<std::int16_t> x(std::size_t(L.in) * 5, -32768);
     CHECK(same_as_reference(net, x, 5));
     star::Workspace ws;
@@ -267,6 +271,7 @@ static void test_int16_kernels() {
     L.weight_frac = 15;
     L.bias_frac = 0;
     const star::Int16Mlp net(layers, 15, 0);  // shift 30, bias shift 30
+    CHECK(net.block_sums(0) == star::Int16Mlp::BlockSums::int32_parts);
     std::vector<std::int16_t> x(std::size_t(L.in) * 9, -32768);
     CHECK(same_as_reference(net, x, 9));
     star::Workspace ws;
@@ -281,9 +286,54 @@ static void test_int16_kernels() {
   for (int wmax : {32767, 300}) {
     const star::Int16Mlp net = random_int16(rng, {300, 7}, wmax, 30, 0, 10, 2);
     CHECK(net.format(0).bias_shift == 38 && net.format(0).shift == 40);
+    CHECK(net.block_sums(0) == star::Int16Mlp::BlockSums::int64);
     std::vector<std::int16_t> x(300 * 77);
     for (auto& v : x) v = static_cast<std::int16_t>(xd(rng));
     CHECK(same_as_reference(net, x, 77));
+  }
+  // A shift of 38 with a small bias: float64 sums.
+  {
+    const star::Int16Mlp net = random_int16(rng, {300, 7}, 32767, 10, 2, 30, 30);
+    CHECK(net.format(0).shift == 38);
+    CHECK(net.block_sums(0) == star::Int16Mlp::BlockSums::float64);
+    std::vector<std::int16_t> x(300 * 77);
+    for (auto& v : x) v = static_cast<std::int16_t>(xd(rng));
+    CHECK(same_as_reference(net, x, 77));
+  }
+  // The int32 parts at their limit: |w| = 32767 puts one pair in a chunk, so
+  // 32766 inputs give 16383 chunks and (16383 + 1) 2^16 = 2^30 exactly; one
+  // pair more takes the float64 sums. Shift 31 (15 + 16 - 0) leaves the
+  // largest sums, 32766 * 32767 * 32768 / 2^31 = 16383.5, unsaturated; mixed
+  // signs make lo wrap around many times and hi move both ways.
+  for (int in : {32766, 32768}) {
+    std::vector<star::Int16Layer> layers(1);
+    star::Int16Layer& L = layers[0];
+    L.in = in;
+    L.out = 5;
+    L.weight.resize(std::size_t(in) * 5);
+    for (std::size_t i = 0; i < L.weight.size(); ++i) {  // row 0: all -32767, the others mixed
+      const bool neg = i < std::size_t(in) || (i / 7) % 3 != 0;
+      L.weight[i] = static_cast<std::int16_t>(neg ? -32767 : 32767);
+    }
+    L.bias = {0, -32767, 32767, 1, -1};
+    L.weight_frac = 16;
+    L.bias_frac = 0;  // bias shift 31
+    const star::Int16Mlp net(layers, 15, 0);
+    CHECK(net.format(0).shift == 31);
+    CHECK(net.block_sums(0) == (in == 32766 ? star::Int16Mlp::BlockSums::int32_parts
+                                            : star::Int16Mlp::BlockSums::float64));
+    std::vector<std::int16_t> x(std::size_t(in) * 11);
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      const std::size_t row = i / std::size_t(in);
+      x[i] = row < 2 ? std::int16_t(row == 0 ? -32768 : 32767) : static_cast<std::int16_t>(xd(rng));
+    }
+    CHECK(same_as_reference(net, x, 11));
+    star::Workspace ws;
+    std::vector<std::int16_t> y(5 * 11);
+    net.forward_q(x.data(), 11, y.data(), ws);
+    if (in == 32766) {  // sample 0, row 0: floor(32766 * 32767 * 32768 / 2^31 + 1/2) = 16383
+      CHECK(y[0] == 16383);
+    }
   }
   // Negative right shift (the accumulator has fewer fractional bits than the output).
   {

@@ -9,9 +9,11 @@
 // 32768 * sum |w| over the chunk. PackedWeights cuts each layer's features
 // into chunks with sum |w| <= 65535 for every row (decided once, from the
 // weights), so a chunk's lane sum stays below 2^31; after each chunk the
-// lanes are widened to int64. One pair always fits: weights never hold
-// -32768 (fixed_point.hpp), so |w0| + |w1| <= 65534. Trained actors' hidden
-// layers get chunks of about 6-17 pairs, their first layer a single chunk.
+// lanes are added to a running sum that cannot overflow: two int32 parts
+// (AccHL, the batched kernel's usual case), float64 lanes (AccF64) or int64
+// lanes. One pair always fits: weights never hold -32768 (fixed_point.hpp),
+// so |w0| + |w1| <= 65534. Trained actors' hidden layers get chunks of
+// 1.6-6.0 pairs on average, their first layer a single chunk.
 //
 // Weights are stored once, in groups of 8 output rows with feature pairs
 // interleaved (PackedWeights), which serves both kernels:
@@ -114,6 +116,23 @@ struct PackedWeights {
     return std::abs(std::int64_t(at(o, 2 * j))) + std::abs(std::int64_t(w[index(o, 2 * j) + 1]));
   }
 };
+
+// The bit b at which the batched kernel may split a layer's sums into int32
+// parts (avx2::AccHL), or 0 where it may not. shift: the requantising right
+// shift s; chunks: PackedWeights::chunk_end.size(); bound: the largest
+// |bias_acc| + 32768 sum |w| of a row, which bounds every partial sum S.
+// Needs 1 <= s <= 31 (2^(s-1) fits int32), d < (chunks + 1) 2^b <= 2^30, and
+// |hi| < bound / 2^b + chunks + 1 plus the requantising add's < 2^(31-b)
+// below 2^31.
+inline int hi_lo_split(int shift, std::size_t chunks, double bound) noexcept {
+  if (shift < 1 || shift > 31) return 0;
+  const int b = std::min(shift, 16);
+  const double n = static_cast<double>(chunks);
+  if ((n + 1) * std::ldexp(1.0, b) > std::ldexp(1.0, 30)) return 0;
+  if (bound * std::ldexp(1.0, -b) + n + 2 + std::ldexp(1.0, 31 - b) >= std::ldexp(1.0, 31))
+    return 0;
+  return b;
+}
 
 inline std::int32_t load_pair(const std::int16_t* p) noexcept {
   std::int32_t v;
@@ -378,26 +397,39 @@ inline void layer_single(const PackedWeights& P, const std::int16_t* x, std::int
 }
 
 // The peak-rate probe's work: `steps` rounds of kBurstChains independent
-// multiply-add chains (int32, wrapping) in registers, 16 MACs each. Returns
-// a value that depends on every chain, so none is optimised away.
-inline constexpr int kBurstChains = 12;
+// multiply-add chains (int32, wrapping) in registers, 16 MACs each. Each
+// chain multiplies its own accumulator, a += madd(a, w), so 11 live vectors
+// fit the 16 registers (a separate input per chain made GCC spill them to
+// the stack, which halved the measured peak on a Zen 3 core), and 10 chains
+// of 4 cycles' latency are enough for two multiply-adds a cycle. Returns a
+// value that depends on every chain, so none is optimised away.
+inline constexpr int kBurstChains = 10;
 inline std::int32_t madd_burst(long steps) noexcept {
-  __m256i acc[kBurstChains], xs[kBurstChains];
+  // Named variables, not an array: GCC 12 keeps an unrolled array's elements
+  // on the stack between iterations.
+  __m256i a0 = _mm256_set1_epi16(1), a1 = _mm256_set1_epi16(2), a2 = _mm256_set1_epi16(3),
+          a3 = _mm256_set1_epi16(4), a4 = _mm256_set1_epi16(5), a5 = _mm256_set1_epi16(6),
+          a6 = _mm256_set1_epi16(7), a7 = _mm256_set1_epi16(8), a8 = _mm256_set1_epi16(9),
+          a9 = _mm256_set1_epi16(10);
   __m256i w = _mm256_set1_epi16(3);
-  STAR_UNROLL
-  for (int k = 0; k < kBurstChains; ++k) {
-    acc[k] = _mm256_setzero_si256();
-    xs[k] = _mm256_set1_epi16(static_cast<short>(k + 1));
-  }
   for (long i = 0; i < steps; ++i) {
-    STAR_UNROLL
-    for (int k = 0; k < kBurstChains; ++k) acc[k] = dp_i16(acc[k], w, xs[k]);
+    a0 = dp_i16(a0, a0, w);
+    a1 = dp_i16(a1, a1, w);
+    a2 = dp_i16(a2, a2, w);
+    a3 = dp_i16(a3, a3, w);
+    a4 = dp_i16(a4, a4, w);
+    a5 = dp_i16(a5, a5, w);
+    a6 = dp_i16(a6, a6, w);
+    a7 = dp_i16(a7, a7, w);
+    a8 = dp_i16(a8, a8, w);
+    a9 = dp_i16(a9, a9, w);
     __asm__ volatile("" : "+x"(w));
   }
-  __m256i s = acc[0];
-  STAR_UNROLL
-  for (int k = 1; k < kBurstChains; ++k) s = _mm256_add_epi32(s, acc[k]);
-  return _mm256_extract_epi32(s, 0);
+  const __m256i s =
+      _mm256_add_epi32(_mm256_add_epi32(_mm256_add_epi32(a0, a1), _mm256_add_epi32(a2, a3)),
+                       _mm256_add_epi32(_mm256_add_epi32(a4, a5), _mm256_add_epi32(a6, a7)));
+  const __m256i t = _mm256_add_epi32(a8, a9);
+  return _mm256_extract_epi32(_mm256_add_epi32(s, t), 0);
 }
 
 // The same sums in float64 lanes, for a layer whose every partial sum is an
@@ -423,13 +455,43 @@ struct AccF64 {
   }
 };
 
+// The same sums as two int32 parts, for a layer where hi_lo_split() allows
+// it (every trained actor's hidden layers). After each chunk, whose sum c is
+// exact in its int32 lanes, lo += c (wrapping: lo = S mod 2^32) and
+// hi += c >> b (floor). Each floor loses less than 1, so with n chunks
+// S = hi 2^b + d, 0 <= d < (n + 1) 2^b, and d = (lo - hi 2^b) mod 2^32
+// exactly while (n + 1) 2^b <= 2^30. Requantising stays in int32:
+//   floor((S + 2^(s-1)) / 2^s) = (hi + ((d + 2^(s-1)) >> b)) >> (s - b),
+// and packs_epi32 saturates to int16. Per chunk this costs 3 integer
+// operations per 8 lanes, against 5 (two of them conversions) for AccF64.
+struct AccHL {
+  __m256i lo, hi;
+  __m128i b;
+  void reset(std::int64_t bias, int bits) noexcept {
+    lo = _mm256_set1_epi32(static_cast<std::int32_t>(static_cast<std::uint32_t>(bias)));
+    hi = _mm256_set1_epi32(static_cast<std::int32_t>(bias >> bits));
+    b = _mm_cvtsi32_si128(bits);
+  }
+  void add(__m256i a) noexcept {  // += 8 int32 lanes
+    lo = _mm256_add_epi32(lo, a);
+    hi = _mm256_add_epi32(hi, _mm256_sra_epi32(a, b));
+  }
+  // floor((S + half) / 2^s) in 8 int32 lanes, not yet saturated; rest = s - b.
+  __m256i requantize(__m256i half, __m128i rest) const noexcept {
+    const __m256i d = _mm256_sub_epi32(lo, _mm256_sll_epi32(hi, b));
+    const __m256i f = _mm256_add_epi32(hi, _mm256_srl_epi32(_mm256_add_epi32(d, half), b));
+    return _mm256_sra_epi32(f, rest);
+  }
+};
+
 // One layer of a block network, as the batched kernels see it.
 struct BlockLayer {
   const PackedWeights* w;
   const std::int64_t* bias_acc;
   int shift;
   bool tanh;
-  bool f64;  // exact in float64 lanes (AccF64)
+  bool f64;   // exact in float64 lanes (AccF64)
+  int hi_lo;  // > 0: exact as int32 parts split at this bit (AccHL), which wins
 };
 
 // Rows o..o+R-1 (o even) of a layer for the 8 samples of a block. Results go
@@ -439,29 +501,61 @@ template <class Acc, int R>
 inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, std::int16_t* nblk,
                            std::int16_t* y, int ystride) noexcept {
   const PackedWeights& P = *L.w;
+  static_assert(R <= 4, "rows of one call must share a group of 8");
   const std::int16_t* wrow[R];
   STAR_UNROLL
   for (int r = 0; r < R; ++r) wrow[r] = P.data() + P.index(o + r, 0);
   Acc T[R];
   STAR_UNROLL
-  for (int r = 0; r < R; ++r) T[r].reset(L.bias_acc[o + r]);
+  for (int r = 0; r < R; ++r) {
+    if constexpr (std::is_same_v<Acc, AccHL>) {
+      T[r].reset(L.bias_acc[o + r], L.hi_lo);
+    } else {
+      T[r].reset(L.bias_acc[o + r]);
+    }
+  }
   for (int c0 = 0, c = 0; c0 < P.np; c0 = P.chunk_end[std::size_t(c++)]) {
     const int c1 = P.chunk_end[std::size_t(c)];
     __m256i A[R];
     STAR_UNROLL
     for (int r = 0; r < R; ++r) A[r] = _mm256_setzero_si256();
-    for (int j = c0; j < c1; ++j) {
-      const __m256i xv = load256(blk + 16 * j);
+    // Rows o..o+R-1 lie in one group of 8 (o % 4 == 0, R <= 4), so row r's
+    // pair j is at wrow[0] + 16 j + 2 r: one pointer walks them all.
+    const std::int16_t* wp = wrow[0] + 16 * std::size_t(c0);
+    for (const std::int16_t *xp = blk + 16 * std::size_t(c0), *xe = blk + 16 * std::size_t(c1);
+         xp != xe; xp += 16, wp += 16) {
+      const __m256i xv = load256(xp);
       STAR_UNROLL
-      for (int r = 0; r < R; ++r)
-        A[r] = dp_i16(A[r], _mm256_set1_epi32(load_pair(wrow[r] + 16 * std::size_t(j))), xv);
+      for (int r = 0; r < R; ++r) A[r] = dp_i16(A[r], _mm256_set1_epi32(load_pair(wp + 2 * r)), xv);
     }
     STAR_UNROLL
     for (int r = 0; r < R; ++r) T[r].add(A[r]);
   }
   // Requantise: Z[r] = 8 int32 lanes, one per sample (tanh follows, on row pairs).
   __m256i Z[R];
-  if constexpr (std::is_same_v<Acc, AccF64>) {
+  if constexpr (std::is_same_v<Acc, AccHL>) {
+    const __m256i half = _mm256_set1_epi32(1 << (L.shift - 1));
+    const __m128i rest = _mm_cvtsi32_si128(L.shift - L.hi_lo);
+    STAR_UNROLL
+    for (int r = 0; r < R; ++r) Z[r] = T[r].requantize(half, rest);
+    if (nblk != nullptr) {
+      // packs saturates (sat16) and gives, per 128-bit half, rows r and r + 1
+      // of 4 samples one after the other; the byte shuffle interleaves them.
+      const __m256i inter = _mm256_setr_epi8(0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15,
+                                             0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15);
+      STAR_UNROLL
+      for (int r = 0; r < R; r += 2) {
+        const __m256i odd = (r + 1 < R) ? Z[r + 1] : _mm256_setzero_si256();
+        __m256i v = _mm256_shuffle_epi8(_mm256_packs_epi32(Z[r], odd), inter);
+        if (L.tanh) v = tanh_q15_epi16(v);
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(nblk + 16 * ((o + r) / 2)), v);
+      }
+      return;
+    }
+    const __m256i lo = _mm256_set1_epi32(kInt16Min), hi = _mm256_set1_epi32(kInt16Max);
+    STAR_UNROLL
+    for (int r = 0; r < R; ++r) Z[r] = _mm256_max_epi32(_mm256_min_epi32(Z[r], hi), lo);
+  } else if constexpr (std::is_same_v<Acc, AccF64>) {
     const __m256d scale = _mm256_set1_pd(std::ldexp(1.0, -L.shift));
     const __m256d h = _mm256_set1_pd(L.shift > 0 ? 0.5 : 0.0);
     STAR_UNROLL
@@ -510,15 +604,17 @@ inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, 
 template <int R>
 inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std::int16_t* nblk,
                        std::int16_t* y, int ystride) noexcept {
-  if (L.f64) {
+  if (L.hi_lo > 0) {
+    block_rows_acc<AccHL, R>(L, o, blk, nblk, y, ystride);
+  } else if (L.f64) {
     block_rows_acc<AccF64, R>(L, o, blk, nblk, y, ystride);
   } else {
     block_rows_acc<Acc8, R>(L, o, blk, nblk, y, ystride);
   }
 }
 
-// Rows per call of block_rows: R int32 and 2 R int64 (or float64)
-// accumulators stay in the 16 vector registers.
+// Rows per call of block_rows: R int32 chunk sums and 2 R running-sum
+// vectors (int32 parts, float64 or int64) stay in the 16 vector registers.
 inline constexpr int kBlockRows = 4;
 
 template <int R>

@@ -424,6 +424,7 @@ class Int16Mlp {
       }
       const double h = P.shift > 0 ? std::ldexp(1.0, P.shift - 1) : 0.0;
       P.exact_f64 = bound + h < std::ldexp(1.0, 52);  // a margin of 2x under 2^53
+      P.hi_lo = detail::hi_lo_split(P.shift, P.weight.chunk_end.size(), bound);
       packed_.push_back(std::move(P));
     }
   }
@@ -447,6 +448,15 @@ class Int16Mlp {
   LayerFormat format(int l) const {
     const Packed& P = packed_.at(static_cast<std::size_t>(l));
     return {P.in_frac, P.weight_frac, P.bias_frac, P.out_frac, P.shift, P.bias_shift};
+  }
+
+  // How the batched kernel holds layer l's exact sums (the results are the
+  // same; the tests use this to cover every path).
+  enum class BlockSums { int32_parts, float64, int64 };
+  BlockSums block_sums(int l) const {
+    const Packed& P = packed_.at(static_cast<std::size_t>(l));
+    if (P.hi_lo > 0) return BlockSums::int32_parts;
+    return P.exact_f64 ? BlockSums::float64 : BlockSums::int64;
   }
 
   // Copy of layer l as given.
@@ -562,6 +572,7 @@ class Int16Mlp {
     std::vector<std::int16_t> bias;
     std::vector<std::int64_t> bias_acc;  // bias << bias_shift
     bool exact_f64 = false;              // the block kernel may sum in float64 (AccF64)
+    int hi_lo = 0;                       // or in int32 parts split at this bit (AccHL)
   };
 
   static std::vector<LayerShape> shapes_of(const std::vector<Int16Layer>& layers) {
@@ -593,8 +604,8 @@ class Int16Mlp {
       detail::avx2::fill_block(xq + r0 * std::size_t(nin), m, nin, cur[0]);
       for (std::size_t l = 0; l < packed_.size(); ++l) {
         const Packed& P = packed_[l];
-        const detail::avx2::BlockLayer L{&P.weight, P.bias_acc.data(), P.shift,
-                                         shape_.layers()[l].tanh, P.exact_f64};
+        const detail::avx2::BlockLayer L{
+            &P.weight, P.bias_acc.data(), P.shift, shape_.layers()[l].tanh, P.exact_f64, P.hi_lo};
         const bool last = (l + 1 == packed_.size());
         detail::avx2::layer_block(L, cur[l % 2], last ? nullptr : cur[1 - l % 2], ytmp, nout);
       }
