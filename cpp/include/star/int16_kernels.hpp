@@ -501,10 +501,10 @@ template <class Acc, int R>
 inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, std::int16_t* nblk,
                            std::int16_t* y, int ystride) noexcept {
   const PackedWeights& P = *L.w;
+  // Rows o..o+R-1 lie in one group of 8 (o % 4 == 0, R <= 4), so row r's
+  // pair j is at w0 + 16 j + 2 r: one pointer walks them all.
   static_assert(R <= 4, "rows of one call must share a group of 8");
-  const std::int16_t* wrow[R];
-  STAR_UNROLL
-  for (int r = 0; r < R; ++r) wrow[r] = P.data() + P.index(o + r, 0);
+  const std::int16_t* w0 = P.data() + P.index(o, 0);
   Acc T[R];
   STAR_UNROLL
   for (int r = 0; r < R; ++r) {
@@ -519,9 +519,7 @@ inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, 
     __m256i A[R];
     STAR_UNROLL
     for (int r = 0; r < R; ++r) A[r] = _mm256_setzero_si256();
-    // Rows o..o+R-1 lie in one group of 8 (o % 4 == 0, R <= 4), so row r's
-    // pair j is at wrow[0] + 16 j + 2 r: one pointer walks them all.
-    const std::int16_t* wp = wrow[0] + 16 * std::size_t(c0);
+    const std::int16_t* wp = w0 + 16 * std::size_t(c0);
     for (const std::int16_t *xp = blk + 16 * std::size_t(c0), *xe = blk + 16 * std::size_t(c1);
          xp != xe; xp += 16, wp += 16) {
       const __m256i xv = load256(xp);
@@ -537,24 +535,7 @@ inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, 
     const __m256i half = _mm256_set1_epi32(1 << (L.shift - 1));
     const __m128i rest = _mm_cvtsi32_si128(L.shift - L.hi_lo);
     STAR_UNROLL
-    for (int r = 0; r < R; ++r) Z[r] = T[r].requantize(half, rest);
-    if (nblk != nullptr) {
-      // packs saturates (sat16) and gives, per 128-bit half, rows r and r + 1
-      // of 4 samples one after the other; the byte shuffle interleaves them.
-      const __m256i inter = _mm256_setr_epi8(0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15,
-                                             0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15);
-      STAR_UNROLL
-      for (int r = 0; r < R; r += 2) {
-        const __m256i odd = (r + 1 < R) ? Z[r + 1] : _mm256_setzero_si256();
-        __m256i v = _mm256_shuffle_epi8(_mm256_packs_epi32(Z[r], odd), inter);
-        if (L.tanh) v = tanh_q15_epi16(v);
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(nblk + 16 * ((o + r) / 2)), v);
-      }
-      return;
-    }
-    const __m256i lo = _mm256_set1_epi32(kInt16Min), hi = _mm256_set1_epi32(kInt16Max);
-    STAR_UNROLL
-    for (int r = 0; r < R; ++r) Z[r] = _mm256_max_epi32(_mm256_min_epi32(Z[r], hi), lo);
+    for (int r = 0; r < R; ++r) Z[r] = T[r].requantize(half, rest);  // saturated below
   } else if constexpr (std::is_same_v<Acc, AccF64>) {
     const __m256d scale = _mm256_set1_pd(std::ldexp(1.0, -L.shift));
     const __m256d h = _mm256_set1_pd(L.shift > 0 ? 0.5 : 0.0);
@@ -577,14 +558,18 @@ inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, 
       Z[r] = _mm256_load_si256(reinterpret_cast<const __m256i*>(z));
     }
   }
+  // Z may lie outside int16 (AccHL saturates here): both paths saturate.
   if (nblk != nullptr) {
     // Rows (o + r, o + r + 1) form feature pair (o + r) / 2 of the next block:
-    // int16 lanes [z_r(s0), z_r+1(s0), z_r(s1), ...].
-    const __m256i mask16 = _mm256_set1_epi32(0xFFFF);
+    // int16 lanes [z_r(s0), z_r+1(s0), z_r(s1), ...]. packs saturates (sat16)
+    // and gives, per 128-bit half, the two rows of 4 samples one after the
+    // other; the byte shuffle interleaves them.
+    const __m256i inter = _mm256_setr_epi8(0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15, 0,
+                                           1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15);
     STAR_UNROLL
     for (int r = 0; r < R; r += 2) {
       const __m256i odd = (r + 1 < R) ? Z[r + 1] : _mm256_setzero_si256();
-      __m256i v = _mm256_or_si256(_mm256_and_si256(Z[r], mask16), _mm256_slli_epi32(odd, 16));
+      __m256i v = _mm256_shuffle_epi8(_mm256_packs_epi32(Z[r], odd), inter);
       if (L.tanh) v = tanh_q15_epi16(v);
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(nblk + 16 * ((o + r) / 2)), v);
     }
@@ -594,7 +579,8 @@ inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, 
       alignas(32) std::int32_t z[8];
       _mm256_store_si256(reinterpret_cast<__m256i*>(z), Z[r]);
       for (int l = 0; l < 8; ++l) {
-        const auto q = static_cast<std::int16_t>(z[l]);
+        const auto q =
+            static_cast<std::int16_t>(std::clamp<std::int32_t>(z[l], kInt16Min, kInt16Max));
         y[std::size_t(l) * std::size_t(ystride) + std::size_t(o + r)] = L.tanh ? tanh_q15(q) : q;
       }
     }
