@@ -494,63 +494,166 @@ struct BlockLayer {
   int hi_lo;  // > 0: exact as int32 parts split at this bit (AccHL), which wins
 };
 
-// Rows o..o+R-1 (o even) of a layer for the 8 samples of a block. Results go
-// to the next layer's block (nblk) or, for the last layer, to
-// y[s * ystride + o + r].
-template <class Acc, int R>
-inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, std::int16_t* nblk,
-                           std::int16_t* y, int ystride) noexcept {
-  const PackedWeights& P = *L.w;
-  // Rows o..o+R-1 lie in one group of 8 (o % 4 == 0, R <= 4), so row r's
-  // pair j is at w0 + 16 j + 2 r: one pointer walks them all.
-  static_assert(R <= 4, "rows of one call must share a group of 8");
-  const std::int16_t* w0 = P.data() + P.index(o, 0);
-  Acc T[R];
+// One chunk of rows o..o+3 for the 8 samples of a block: T[r] += the int32
+// lane sums of madd(x pair j, w[o + r] pair j) over the chunk's pairs
+// [xp, xe) (at least one). wp: row o's weight pair at the chunk's first
+// pair; rows o..o+3 lie in one group of 8, so row r's pair is wp + 2 r and
+// the next pair 16 elements on.
+#if defined(__AVX512VNNI__) && defined(__AVX512VL__)
+template <class Acc>
+inline void add_chunk4(const std::int16_t* xp, const std::int16_t* xe, const std::int16_t* wp,
+                       Acc T[4]) noexcept {
+  // vpdpwssd accumulates in place: nothing for the compiler to copy.
+  __m256i A[4];
   STAR_UNROLL
-  for (int r = 0; r < R; ++r) {
+  for (int r = 0; r < 4; ++r) A[r] = _mm256_setzero_si256();
+  for (; xp != xe; xp += 16, wp += 16) {
+    const __m256i xv = load256(xp);
+    STAR_UNROLL
+    for (int r = 0; r < 4; ++r) A[r] = dp_i16(A[r], _mm256_set1_epi32(load_pair(wp + 2 * r)), xv);
+  }
+  STAR_UNROLL
+  for (int r = 0; r < 4; ++r) T[r].add(A[r]);
+}
+#else
+// Inline assembly, not intrinsics: from intrinsics GCC 12 made this loop
+// copy every accumulator once per step (vpaddd into the product's register,
+// then a move back) and spill some accumulators and running sums around it,
+// about 5 instructions more per 4 multiply-adds; the kernel ran 1.1-1.5x
+// faster in assembly (docs/fixed_point.md, "Kernels"). The chunk's sums go
+// to a0..a3; its first pair initialises them, so nothing needs zeroing.
+#define STAR_CHUNK_MADD4_ASM          \
+  "vmovdqu (%[xp]), %[x]\n\t"         \
+  "vpbroadcastd (%[wp]), %[a0]\n\t"   \
+  "vpmaddwd %[x], %[a0], %[a0]\n\t"   \
+  "vpbroadcastd 4(%[wp]), %[a1]\n\t"  \
+  "vpmaddwd %[x], %[a1], %[a1]\n\t"   \
+  "vpbroadcastd 8(%[wp]), %[a2]\n\t"  \
+  "vpmaddwd %[x], %[a2], %[a2]\n\t"   \
+  "vpbroadcastd 12(%[wp]), %[a3]\n\t" \
+  "vpmaddwd %[x], %[a3], %[a3]\n\t"   \
+  "add $32, %[xp]\n\t"                \
+  "add $32, %[wp]\n\t"                \
+  "cmp %[xe], %[xp]\n\t"              \
+  "je 2f\n"                           \
+  "1:\n\t"                            \
+  "vmovdqu (%[xp]), %[x]\n\t"         \
+  "vpbroadcastd (%[wp]), %[t]\n\t"    \
+  "vpmaddwd %[x], %[t], %[t]\n\t"     \
+  "vpaddd %[t], %[a0], %[a0]\n\t"     \
+  "vpbroadcastd 4(%[wp]), %[t]\n\t"   \
+  "vpmaddwd %[x], %[t], %[t]\n\t"     \
+  "vpaddd %[t], %[a1], %[a1]\n\t"     \
+  "vpbroadcastd 8(%[wp]), %[t]\n\t"   \
+  "vpmaddwd %[x], %[t], %[t]\n\t"     \
+  "vpaddd %[t], %[a2], %[a2]\n\t"     \
+  "vpbroadcastd 12(%[wp]), %[t]\n\t"  \
+  "vpmaddwd %[x], %[t], %[t]\n\t"     \
+  "vpaddd %[t], %[a3], %[a3]\n\t"     \
+  "add $32, %[xp]\n\t"                \
+  "add $32, %[wp]\n\t"                \
+  "cmp %[xe], %[xp]\n\t"              \
+  "jne 1b\n"                          \
+  "2:\n\t"
+
+template <class Acc>
+inline void add_chunk4(const std::int16_t* xp, const std::int16_t* xe, const std::int16_t* wp,
+                       Acc T[4]) noexcept {
+  __m256i x, t, a0, a1, a2, a3;
+  if constexpr (std::is_same_v<Acc, AccHL>) {
+    // AccHL::add of the four rows in the same block (from C++, GCC 12 kept
+    // register copies and a spill here too): lo += a, hi += a >> b. On local
+    // copies: with T's members as operands GCC stored T on every chunk.
+    __m256i l0 = T[0].lo, l1 = T[1].lo, l2 = T[2].lo, l3 = T[3].lo;
+    __m256i h0 = T[0].hi, h1 = T[1].hi, h2 = T[2].hi, h3 = T[3].hi;
+    __asm__(
+        STAR_CHUNK_MADD4_ASM
+        "vpaddd %[a0], %[l0], %[l0]\n\t"
+        "vpsrad %[b], %[a0], %[a0]\n\t"
+        "vpaddd %[a0], %[h0], %[h0]\n\t"
+        "vpaddd %[a1], %[l1], %[l1]\n\t"
+        "vpsrad %[b], %[a1], %[a1]\n\t"
+        "vpaddd %[a1], %[h1], %[h1]\n\t"
+        "vpaddd %[a2], %[l2], %[l2]\n\t"
+        "vpsrad %[b], %[a2], %[a2]\n\t"
+        "vpaddd %[a2], %[h2], %[h2]\n\t"
+        "vpaddd %[a3], %[l3], %[l3]\n\t"
+        "vpsrad %[b], %[a3], %[a3]\n\t"
+        "vpaddd %[a3], %[h3], %[h3]"
+        : [l0] "+x"(l0), [l1] "+x"(l1), [l2] "+x"(l2), [l3] "+x"(l3), [h0] "+x"(h0), [h1] "+x"(h1),
+          [h2] "+x"(h2), [h3] "+x"(h3), [a0] "=&x"(a0), [a1] "=&x"(a1), [a2] "=&x"(a2),
+          [a3] "=&x"(a3), [x] "=&x"(x), [t] "=&x"(t), [xp] "+r"(xp), [wp] "+r"(wp)
+        : [xe] "r"(xe), [b] "x"(T[0].b), "m"(*reinterpret_cast<const std::int16_t (*)[]>(xp)),
+          "m"(*reinterpret_cast<const std::int16_t (*)[]>(wp))
+        : "cc");
+    T[0].lo = l0;
+    T[1].lo = l1;
+    T[2].lo = l2;
+    T[3].lo = l3;
+    T[0].hi = h0;
+    T[1].hi = h1;
+    T[2].hi = h2;
+    T[3].hi = h3;
+  } else {
+    __asm__(STAR_CHUNK_MADD4_ASM
+            : [a0] "=&x"(a0), [a1] "=&x"(a1), [a2] "=&x"(a2), [a3] "=&x"(a3), [x] "=&x"(x),
+              [t] "=&x"(t), [xp] "+r"(xp), [wp] "+r"(wp)
+            : [xe] "r"(xe), "m"(*reinterpret_cast<const std::int16_t (*)[]>(xp)),
+              "m"(*reinterpret_cast<const std::int16_t (*)[]>(wp))
+            : "cc");
+    T[0].add(a0);
+    T[1].add(a1);
+    T[2].add(a2);
+    T[3].add(a3);
+  }
+}
+#undef STAR_CHUNK_MADD4_ASM
+#endif
+
+// Rows o..o+3 (o % 4 == 0) of a layer for the 8 samples of a block, of
+// which the first `rows` are stored: to the next layer's block (nblk) or,
+// for the last layer, to y[s * ystride + o + r]. Rows past the layer's
+// last are the zero rows that pad its last group of 8 (PackedWeights).
+template <class Acc>
+inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t* blk,
+                       std::int16_t* nblk, std::int16_t* y, int ystride) noexcept {
+  const PackedWeights& P = *L.w;
+  const std::int16_t* w0 = P.data() + P.index(o, 0);
+  Acc T[4];
+  STAR_UNROLL
+  for (int r = 0; r < 4; ++r) {
+    const std::int64_t bias = r < rows ? L.bias_acc[o + r] : 0;
     if constexpr (std::is_same_v<Acc, AccHL>) {
-      T[r].reset(L.bias_acc[o + r], L.hi_lo);
+      T[r].reset(bias, L.hi_lo);
     } else {
-      T[r].reset(L.bias_acc[o + r]);
+      T[r].reset(bias);
     }
   }
   for (int c0 = 0, c = 0; c0 < P.np; c0 = P.chunk_end[std::size_t(c++)]) {
     const int c1 = P.chunk_end[std::size_t(c)];
-    __m256i A[R];
-    STAR_UNROLL
-    for (int r = 0; r < R; ++r) A[r] = _mm256_setzero_si256();
-    const std::int16_t* wp = w0 + 16 * std::size_t(c0);
-    for (const std::int16_t *xp = blk + 16 * std::size_t(c0), *xe = blk + 16 * std::size_t(c1);
-         xp != xe; xp += 16, wp += 16) {
-      const __m256i xv = load256(xp);
-      STAR_UNROLL
-      for (int r = 0; r < R; ++r) A[r] = dp_i16(A[r], _mm256_set1_epi32(load_pair(wp + 2 * r)), xv);
-    }
-    STAR_UNROLL
-    for (int r = 0; r < R; ++r) T[r].add(A[r]);
+    add_chunk4(blk + 16 * std::size_t(c0), blk + 16 * std::size_t(c1), w0 + 16 * std::size_t(c0),
+               T);
   }
   // Requantise: Z[r] = 8 int32 lanes, one per sample (tanh follows, on row pairs).
-  __m256i Z[R];
+  __m256i Z[4];
   if constexpr (std::is_same_v<Acc, AccHL>) {
     const __m256i half = _mm256_set1_epi32(1 << (L.shift - 1));
     const __m128i rest = _mm_cvtsi32_si128(L.shift - L.hi_lo);
     STAR_UNROLL
-    for (int r = 0; r < R; ++r) Z[r] = T[r].requantize(half, rest);  // saturated below
+    for (int r = 0; r < 4; ++r) Z[r] = T[r].requantize(half, rest);  // saturated below
   } else if constexpr (std::is_same_v<Acc, AccF64>) {
     const __m256d scale = _mm256_set1_pd(std::ldexp(1.0, -L.shift));
     const __m256d h = _mm256_set1_pd(L.shift > 0 ? 0.5 : 0.0);
     STAR_UNROLL
-    for (int r = 0; r < R; ++r) Z[r] = T[r].requantize(scale, h);
+    for (int r = 0; r < 4; ++r) Z[r] = T[r].requantize(scale, h);
   } else if (L.shift > 0) {
     const __m128i cnt = _mm_cvtsi32_si128(L.shift);
     const std::int64_t half = std::int64_t(1) << (L.shift - 1);
     STAR_UNROLL
-    for (int r = 0; r < R; ++r) {
-      Z[r] = T[r].requantize(cnt, half);
-    }
+    for (int r = 0; r < 4; ++r) Z[r] = T[r].requantize(cnt, half);
   } else {
     STAR_UNROLL
-    for (int r = 0; r < R; ++r) {
+    for (int r = 0; r < 4; ++r) {
       std::int64_t t[8];
       alignas(32) std::int32_t z[8];
       T[r].store(t);
@@ -563,19 +666,21 @@ inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, 
     // Rows (o + r, o + r + 1) form feature pair (o + r) / 2 of the next block:
     // int16 lanes [z_r(s0), z_r+1(s0), z_r(s1), ...]. packs saturates (sat16)
     // and gives, per 128-bit half, the two rows of 4 samples one after the
-    // other; the byte shuffle interleaves them.
+    // other; the byte shuffle interleaves them. A pair whose second row is
+    // padding stores its zero, which meets a zero weight in the next layer.
     const __m256i inter = _mm256_setr_epi8(0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15, 0,
                                            1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15);
     STAR_UNROLL
-    for (int r = 0; r < R; r += 2) {
-      const __m256i odd = (r + 1 < R) ? Z[r + 1] : _mm256_setzero_si256();
-      __m256i v = _mm256_shuffle_epi8(_mm256_packs_epi32(Z[r], odd), inter);
+    for (int r = 0; r < 4; r += 2) {
+      if (r >= rows) break;
+      __m256i v = _mm256_shuffle_epi8(_mm256_packs_epi32(Z[r], Z[r + 1]), inter);
       if (L.tanh) v = tanh_q15_epi16(v);
       _mm256_storeu_si256(reinterpret_cast<__m256i*>(nblk + 16 * ((o + r) / 2)), v);
     }
   } else {
     STAR_UNROLL
-    for (int r = 0; r < R; ++r) {
+    for (int r = 0; r < 4; ++r) {
+      if (r >= rows) break;
       alignas(32) std::int32_t z[8];
       _mm256_store_si256(reinterpret_cast<__m256i*>(z), Z[r]);
       for (int l = 0; l < 8; ++l) {
@@ -587,41 +692,22 @@ inline void block_rows_acc(const BlockLayer& L, int o, const std::int16_t* blk, 
   }
 }
 
-template <int R>
-inline void block_rows(const BlockLayer& L, int o, const std::int16_t* blk, std::int16_t* nblk,
-                       std::int16_t* y, int ystride) noexcept {
-  if (L.hi_lo > 0) {
-    block_rows_acc<AccHL, R>(L, o, blk, nblk, y, ystride);
-  } else if (L.f64) {
-    block_rows_acc<AccF64, R>(L, o, blk, nblk, y, ystride);
-  } else {
-    block_rows_acc<Acc8, R>(L, o, blk, nblk, y, ystride);
-  }
-}
-
-// Rows per call of block_rows: R int32 chunk sums and 2 R running-sum
-// vectors (int32 parts, float64 or int64) stay in the 16 vector registers.
-inline constexpr int kBlockRows = 4;
-
-template <int R>
-inline void block_tail(const BlockLayer& L, int o, int left, const std::int16_t* blk,
-                       std::int16_t* nblk, std::int16_t* y, int ystride) noexcept {
-  if constexpr (R > 0) {
-    if (left == R) {
-      block_rows<R>(L, o, blk, nblk, y, ystride);
-    } else {
-      block_tail<R - 1>(L, o, left, blk, nblk, y, ystride);
-    }
-  }
-}
-
-// One layer for the 8 samples of a block.
+// One layer for the 8 samples of a block, 4 rows at a time: 4 int32 chunk
+// sums and 8 running-sum vectors (int32 parts, float64 or int64) stay in the
+// 16 vector registers.
 inline void layer_block(const BlockLayer& L, const std::int16_t* blk, std::int16_t* nblk,
                         std::int16_t* y, int ystride) noexcept {
-  int o = 0;
-  for (; o + kBlockRows <= L.w->out; o += kBlockRows)
-    block_rows<kBlockRows>(L, o, blk, nblk, y, ystride);
-  block_tail<kBlockRows - 1>(L, o, L.w->out - o, blk, nblk, y, ystride);
+  const int out = L.w->out;
+  for (int o = 0; o < out; o += 4) {
+    const int rows = std::min(4, out - o);
+    if (L.hi_lo > 0) {
+      block_rows<AccHL>(L, o, rows, blk, nblk, y, ystride);
+    } else if (L.f64) {
+      block_rows<AccF64>(L, o, rows, blk, nblk, y, ystride);
+    } else {
+      block_rows<Acc8>(L, o, rows, blk, nblk, y, ystride);
+    }
+  }
 }
 
 }  // namespace detail::avx2
