@@ -498,10 +498,10 @@ struct BlockLayer {
 // lane sums of madd(x pair j, w[o + r] pair j) over the chunk's pairs
 // [xp, xe) (at least one). wp: row o's weight pair at the chunk's first
 // pair; rows o..o+3 lie in one group of 8, so row r's pair is wp + 2 r and
-// the next pair 16 elements on.
+// the next pair 16 elements on. Returns with xp = xe and wp past the chunk.
 #if defined(__AVX512VNNI__) && defined(__AVX512VL__)
 template <class Acc>
-inline void add_chunk4(const std::int16_t* xp, const std::int16_t* xe, const std::int16_t* wp,
+inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const std::int16_t*& wp,
                        Acc T[4]) noexcept {
   // vpdpwssd accumulates in place: nothing for the compiler to copy.
   __m256i A[4];
@@ -557,7 +557,7 @@ inline void add_chunk4(const std::int16_t* xp, const std::int16_t* xe, const std
   "2:\n\t"
 
 template <class Acc>
-inline void add_chunk4(const std::int16_t* xp, const std::int16_t* xe, const std::int16_t* wp,
+inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const std::int16_t*& wp,
                        Acc T[4]) noexcept {
   __m256i x, t, a0, a1, a2, a3;
   if constexpr (std::is_same_v<Acc, AccHL>) {
@@ -618,7 +618,6 @@ template <class Acc>
 inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t* blk,
                        std::int16_t* nblk, std::int16_t* y, int ystride) noexcept {
   const PackedWeights& P = *L.w;
-  const std::int16_t* w0 = P.data() + P.index(o, 0);
   Acc T[4];
   STAR_UNROLL
   for (int r = 0; r < 4; ++r) {
@@ -629,11 +628,10 @@ inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t*
       T[r].reset(bias);
     }
   }
-  for (int c0 = 0, c = 0; c0 < P.np; c0 = P.chunk_end[std::size_t(c++)]) {
-    const int c1 = P.chunk_end[std::size_t(c)];
-    add_chunk4(blk + 16 * std::size_t(c0), blk + 16 * std::size_t(c1), w0 + 16 * std::size_t(c0),
-               T);
-  }
+  // Each chunk leaves xp and wp at the next one's first pair.
+  const std::int16_t* xp = blk;
+  const std::int16_t* wp = P.data() + P.index(o, 0);
+  for (const int c1 : P.chunk_end) add_chunk4(xp, blk + 16 * std::size_t(c1), wp, T);
   // Requantise: Z[r] = 8 int32 lanes, one per sample (tanh follows, on row pairs).
   __m256i Z[4];
   if constexpr (std::is_same_v<Acc, AccHL>) {
