@@ -372,6 +372,20 @@ static void test_int16_validation() {
   CHECK(throws_with([&] { star::Int16Mlp n(two, 10, 10); }, "does not match the previous layer"));
 }
 
+// The batched int16 kernel's vector tanh against tanh_q15, every input.
+static void test_tanh_q15_vec() {
+#if defined(STAR_HAVE_AVX2_KERNELS)
+  if (!star::cpu_has_avx2()) return;
+  std::vector<std::int16_t> z(65536 + 5), y(z.size());  // a tail of 5: a partial vector
+  for (std::size_t i = 0; i < z.size(); ++i)
+    z[i] = static_cast<std::int16_t>(int(i % 65536) - 32768);
+  star::detail::avx2::tanh_q15_vec(z.data(), z.size(), y.data());
+  std::size_t bad = 0;
+  for (std::size_t i = 0; i < z.size(); ++i) bad += (y[i] != star::tanh_q15(z[i]));
+  CHECK(bad == 0);
+#endif
+}
+
 // The AVX2 kernel's tanh against std::tanh in double.
 static void test_tanh_ps() {
 #if defined(STAR_HAVE_AVX2_KERNELS)
@@ -689,6 +703,7 @@ int main() {
   test_int16_kernels();
   test_int16_validation();
   test_fp32();
+  test_tanh_q15_vec();
   test_tanh_ps();
   if (star::cpu_has_avx2()) {  // the portable kernels, which other CPUs run
     star::set_avx2_allowed(false);

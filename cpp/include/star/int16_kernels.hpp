@@ -326,16 +326,31 @@ inline __m256i tanh_q15_epi16(__m256i z) noexcept {
   const __m256i r = _mm256_sub_epi16(a, _mm256_slli_epi16(k, kTanhSegmentShift));
   // One gather per row: k of row r in the low, of row r + 1 in the high 16 bits of a lane.
   const int* table = reinterpret_cast<const int*>(kTanhPacked.v);
-  const __m256i low = _mm256_set1_epi32(0xFFFF);
-  const __m256i e0 = _mm256_i32gather_epi32(table, _mm256_and_si256(k, low), 4);
+  const __m256i e0 =
+      _mm256_i32gather_epi32(table, _mm256_and_si256(k, _mm256_set1_epi32(0xFFFF)), 4);
   const __m256i e1 = _mm256_i32gather_epi32(table, _mm256_srli_epi32(k, 16), 4);
-  const __m256i base = _mm256_or_si256(_mm256_and_si256(e0, low), _mm256_slli_epi32(e1, 16));
-  const __m256i step = _mm256_or_si256(_mm256_srli_epi32(e0, 16), _mm256_andnot_si256(low, e1));
-  const __m256i t =
-      _mm256_srli_epi16(_mm256_add_epi16(_mm256_mullo_epi16(step, r),
-                                         _mm256_set1_epi16(1 << (kTanhSegmentShift - 1))),
-                        kTanhSegmentShift);
+  // Entry T[k] | step << 16: the base of row r + 1 comes from e1's low half, its step from e1's
+  // high.
+  const __m256i base = _mm256_blend_epi16(e0, _mm256_slli_epi32(e1, 16), 0xAA);
+  const __m256i step = _mm256_blend_epi16(_mm256_srli_epi32(e0, 16), e1, 0xAA);
+  // floor((step r + 32) / 64) = floor((step * 512 r + 2^14) / 2^15), vpmulhrsw's rounding.
+  // r = 64 (512 r = 2^15 wraps to -2^15) only where step = 0, so the product stays 0.
+  static_assert(kTanhSegmentShift == 6, "the rounding multiply assumes 64 codes a segment");
+  const __m256i t = _mm256_mulhrs_epi16(step, _mm256_slli_epi16(r, 15 - kTanhSegmentShift));
   return _mm256_sign_epi16(_mm256_add_epi16(base, t), z);  // z = 0 gives 0 = tanh(0)
+}
+
+// y[i] = tanh_q15(z[i]) for i < n through tanh_q15_epi16 (the tests' view of it).
+inline void tanh_q15_vec(const std::int16_t* z, std::size_t n, std::int16_t* y) noexcept {
+  alignas(32) std::int16_t t[16];
+  for (std::size_t i = 0; i < n; i += 16) {
+    const std::size_t m = std::min<std::size_t>(16, n - i);
+    std::fill_n(t, 16, std::int16_t(0));
+    std::copy_n(z + i, m, t);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(t),
+                       tanh_q15_epi16(_mm256_load_si256(reinterpret_cast<const __m256i*>(t))));
+    std::copy_n(t, m, y + i);
+  }
 }
 
 // The exact sums of one row for the 8 samples of a block, as int64 lanes.
@@ -460,8 +475,9 @@ struct AccF64 {
 // exact in its int32 lanes, lo += c (wrapping: lo = S mod 2^32) and
 // hi += c >> b (floor). Each floor loses less than 1, so with n chunks
 // S = hi 2^b + d, 0 <= d < (n + 1) 2^b, and d = (lo - hi 2^b) mod 2^32
-// exactly while (n + 1) 2^b <= 2^30. Requantising stays in int32:
-//   floor((S + 2^(s-1)) / 2^s) = (hi + ((d + 2^(s-1)) >> b)) >> (s - b),
+// exactly while (n + 1) 2^b <= 2^30. S starts at bias + 2^(s-1) (the
+// rounding half), so requantising stays in int32:
+//   floor(S / 2^s) = (hi + (d >> b)) >> (s - b),
 // and packs_epi32 saturates to int16. Per chunk this costs 3 integer
 // operations per 8 lanes, against 5 (two of them conversions) for AccF64.
 struct AccHL {
@@ -476,11 +492,11 @@ struct AccHL {
     lo = _mm256_add_epi32(lo, a);
     hi = _mm256_add_epi32(hi, _mm256_sra_epi32(a, b));
   }
-  // floor((S + half) / 2^s) in 8 int32 lanes, not yet saturated; rest = s - b.
-  __m256i requantize(__m256i half, __m128i rest) const noexcept {
+  // floor(S / 2^s) in 8 int32 lanes, not yet saturated; rest = s - b. The
+  // caller starts S at bias + 2^(s-1), so this is the requantised sum.
+  __m256i requantize(__m128i rest) const noexcept {
     const __m256i d = _mm256_sub_epi32(lo, _mm256_sll_epi32(hi, b));
-    const __m256i f = _mm256_add_epi32(hi, _mm256_srl_epi32(_mm256_add_epi32(d, half), b));
-    return _mm256_sra_epi32(f, rest);
+    return _mm256_sra_epi32(_mm256_add_epi32(hi, _mm256_srl_epi32(d, b)), rest);
   }
 };
 
@@ -623,7 +639,7 @@ inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t*
   for (int r = 0; r < 4; ++r) {
     const std::int64_t bias = r < rows ? L.bias_acc[o + r] : 0;
     if constexpr (std::is_same_v<Acc, AccHL>) {
-      T[r].reset(bias, L.hi_lo);
+      T[r].reset(bias + (std::int64_t(1) << (L.shift - 1)), L.hi_lo);  // + the rounding half
     } else {
       T[r].reset(bias);
     }
@@ -635,10 +651,9 @@ inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t*
   // Requantise: Z[r] = 8 int32 lanes, one per sample (tanh follows, on row pairs).
   __m256i Z[4];
   if constexpr (std::is_same_v<Acc, AccHL>) {
-    const __m256i half = _mm256_set1_epi32(1 << (L.shift - 1));
     const __m128i rest = _mm_cvtsi32_si128(L.shift - L.hi_lo);
     STAR_UNROLL
-    for (int r = 0; r < 4; ++r) Z[r] = T[r].requantize(half, rest);  // saturated below
+    for (int r = 0; r < 4; ++r) Z[r] = T[r].requantize(rest);  // saturated below
   } else if constexpr (std::is_same_v<Acc, AccF64>) {
     const __m256d scale = _mm256_set1_pd(std::ldexp(1.0, -L.shift));
     const __m256d h = _mm256_set1_pd(L.shift > 0 ? 0.5 : 0.0);
