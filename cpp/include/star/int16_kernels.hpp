@@ -627,9 +627,10 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
 #endif
 
 // Rows o..o+3 (o % 4 == 0) of a layer for the 8 samples of a block, of
-// which the first `rows` are stored: to the next layer's block (nblk) or,
-// for the last layer, to y[s * ystride + o + r]. Rows past the layer's
-// last are the zero rows that pad its last group of 8 (PackedWeights).
+// which the first `rows` count: to the next layer's block (nblk) or, for the
+// last layer, to y[s * ystride + o + r] (all four: ystride >= o + 4). Rows
+// past the layer's last are the zero rows that pad its last group of 8
+// (PackedWeights).
 template <class Acc>
 inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t* blk,
                        std::int16_t* nblk, std::int16_t* y, int ystride) noexcept {
@@ -674,40 +675,44 @@ inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t*
       Z[r] = _mm256_load_si256(reinterpret_cast<const __m256i*>(z));
     }
   }
-  // Z may lie outside int16 (AccHL saturates here): both paths saturate.
+  // Rows (o + r, o + r + 1) as int16 lanes [z_r(s0), z_r+1(s0), z_r(s1), ...]:
+  // packs saturates (sat16; AccHL's Z may lie outside int16) and gives, per
+  // 128-bit half, the two rows of 4 samples one after the other; the byte
+  // shuffle interleaves them. A pair of padding rows is left zero.
+  const __m256i inter = _mm256_setr_epi8(0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15, 0, 1,
+                                         8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15);
+  __m256i v[2] = {_mm256_setzero_si256(), _mm256_setzero_si256()};
+  STAR_UNROLL
+  for (int p = 0; p < 2; ++p) {
+    if (2 * p >= rows) break;
+    v[p] = _mm256_shuffle_epi8(_mm256_packs_epi32(Z[2 * p], Z[2 * p + 1]), inter);
+    if (L.tanh) v[p] = tanh_q15_epi16(v[p]);
+  }
   if (nblk != nullptr) {
-    // Rows (o + r, o + r + 1) form feature pair (o + r) / 2 of the next block:
-    // int16 lanes [z_r(s0), z_r+1(s0), z_r(s1), ...]. packs saturates (sat16)
-    // and gives, per 128-bit half, the two rows of 4 samples one after the
-    // other; the byte shuffle interleaves them. A pair whose second row is
-    // padding stores its zero, which meets a zero weight in the next layer.
-    const __m256i inter = _mm256_setr_epi8(0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15, 0,
-                                           1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15);
-    STAR_UNROLL
-    for (int r = 0; r < 4; r += 2) {
-      if (r >= rows) break;
-      __m256i v = _mm256_shuffle_epi8(_mm256_packs_epi32(Z[r], Z[r + 1]), inter);
-      if (L.tanh) v = tanh_q15_epi16(v);
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(nblk + 16 * ((o + r) / 2)), v);
-    }
+    // Feature pairs (o / 2, o / 2 + 1) of the next block; a padding row meets
+    // a zero weight there.
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(nblk + 8 * o), v[0]);
+    if (rows > 2) _mm256_storeu_si256(reinterpret_cast<__m256i*>(nblk + 8 * o + 16), v[1]);
   } else {
+    // Rows o..o+3 of each sample, 8 bytes (ystride leaves room for them):
+    // a holds samples 0, 1 | 4, 5 and b samples 2, 3 | 6, 7.
+    const __m256i a = _mm256_unpacklo_epi32(v[0], v[1]);
+    const __m256i b = _mm256_unpackhi_epi32(v[0], v[1]);
+    const __m128i q[4] = {_mm256_castsi256_si128(a), _mm256_castsi256_si128(b),
+                          _mm256_extracti128_si256(a, 1), _mm256_extracti128_si256(b, 1)};
     STAR_UNROLL
-    for (int r = 0; r < 4; ++r) {
-      if (r >= rows) break;
-      alignas(32) std::int32_t z[8];
-      _mm256_store_si256(reinterpret_cast<__m256i*>(z), Z[r]);
-      for (int l = 0; l < 8; ++l) {
-        const auto q =
-            static_cast<std::int16_t>(std::clamp<std::int32_t>(z[l], kInt16Min, kInt16Max));
-        y[std::size_t(l) * std::size_t(ystride) + std::size_t(o + r)] = L.tanh ? tanh_q15(q) : q;
-      }
+    for (int k = 0; k < 4; ++k) {
+      std::int16_t* ys = y + std::size_t(2 * k) * std::size_t(ystride) + std::size_t(o);
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(ys), q[k]);
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(ys + ystride), _mm_unpackhi_epi64(q[k], q[k]));
     }
   }
 }
 
 // One layer for the 8 samples of a block, 4 rows at a time: 4 int32 chunk
 // sums and 8 running-sum vectors (int32 parts, float64 or int64) stay in the
-// 16 vector registers.
+// 16 vector registers. The last layer (nblk null) writes y with a row stride
+// ystride of at least out rounded up to a multiple of 4.
 inline void layer_block(const BlockLayer& L, const std::int16_t* blk, std::int16_t* nblk,
                         std::int16_t* y, int ystride) noexcept {
   const int out = L.w->out;

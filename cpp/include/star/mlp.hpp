@@ -598,7 +598,8 @@ class Int16Mlp {
     std::int16_t* cur[2] = {ws.i16(0, blk), ws.i16(1, blk)};
     const int nin = input_dim();
     const int nout = output_dim();
-    std::int16_t* ytmp = ws.i16(2, std::size_t(B) * std::size_t(nout));
+    const int ystride = (nout + 3) / 4 * 4;  // layer_block writes rows 4 at a time
+    std::int16_t* ytmp = ws.i16(2, std::size_t(B) * std::size_t(ystride));
     for (std::size_t r0 = 0; r0 < n; r0 += B) {
       const int m = static_cast<int>(std::min<std::size_t>(B, n - r0));
       detail::avx2::fill_block(xq + r0 * std::size_t(nin), m, nin, cur[0]);
@@ -607,9 +608,12 @@ class Int16Mlp {
         const detail::avx2::BlockLayer L{
             &P.weight, P.bias_acc.data(), P.shift, shape_.layers()[l].tanh, P.exact_f64, P.hi_lo};
         const bool last = (l + 1 == packed_.size());
-        detail::avx2::layer_block(L, cur[l % 2], last ? nullptr : cur[1 - l % 2], ytmp, nout);
+        detail::avx2::layer_block(L, cur[l % 2], last ? nullptr : cur[1 - l % 2], ytmp, ystride);
       }
-      std::copy_n(ytmp, std::size_t(m) * std::size_t(nout), yq + r0 * std::size_t(nout));
+      for (int s = 0; s < m; ++s) {
+        std::copy_n(ytmp + std::size_t(s) * std::size_t(ystride), std::size_t(nout),
+                    yq + (r0 + std::size_t(s)) * std::size_t(nout));
+      }
     }
     return true;
 #endif
