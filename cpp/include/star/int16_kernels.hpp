@@ -535,8 +535,8 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
 // Inline assembly, not intrinsics: from intrinsics GCC 12 made this loop
 // copy every accumulator once per step (vpaddd into the product's register,
 // then a move back) and spill some accumulators and running sums around it,
-// about 5 instructions more per 4 multiply-adds; the kernel ran 1.1-1.5x
-// faster in assembly (docs/fixed_point.md, "Kernels"). The chunk's sums go
+// about 5 instructions more per 4 multiply-adds; the kernel ran 1.1-1.4x
+// faster in assembly (K = 22 .. 413, a Zen 3 core). The chunk's sums go
 // to a0..a3; its first pair initialises them, so nothing needs zeroing.
 #define STAR_CHUNK_MADD4_ASM          \
   "vmovdqu (%[xp]), %[x]\n\t"         \
