@@ -211,8 +211,9 @@ inline void finish_rows(const std::int64_t* acc, const std::int64_t* bias_acc, i
 // load gives every sample's pair and vpmaddwd against the broadcast weight
 // pair (w[2j], w[2j+1]) adds w[2j] x[2j] + w[2j+1] x[2j+1] to each sample's
 // lane. The lanes add pair products only over a chunk of pairs whose weights
-// prove the lane cannot overflow (PackedWeights::chunk_end), and are widened
-// to int64 after each chunk. Weights are read once per block.
+// prove the lane cannot overflow (PackedWeights::chunk_end), and are added
+// to a running sum that cannot after each chunk (AccHL, AccF64 or Acc8).
+// Weights are read once per block.
 
 inline constexpr int kBlock = 8;
 
