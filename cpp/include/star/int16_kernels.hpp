@@ -539,6 +539,9 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
 // about 5 instructions more per 4 multiply-adds; the kernel ran 1.1-1.4x
 // faster in assembly (K = 22 .. 413, a Zen 3 core). The chunk's sums go
 // to a0..a3; its first pair initialises them, so nothing needs zeroing.
+// The loop reads a run of memory whose length is known only at run time, so
+// the statements declare a "memory" clobber (clang refuses the unsized-array
+// memory operand GCC accepts; the two measured the same).
 #define STAR_CHUNK_MADD4_ASM          \
   "vmovdqu (%[xp]), %[x]\n\t"         \
   "vpbroadcastd (%[wp]), %[a0]\n\t"   \
@@ -600,9 +603,8 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
         : [l0] "+x"(l0), [l1] "+x"(l1), [l2] "+x"(l2), [l3] "+x"(l3), [h0] "+x"(h0), [h1] "+x"(h1),
           [h2] "+x"(h2), [h3] "+x"(h3), [a0] "=&x"(a0), [a1] "=&x"(a1), [a2] "=&x"(a2),
           [a3] "=&x"(a3), [x] "=&x"(x), [t] "=&x"(t), [xp] "+r"(xp), [wp] "+r"(wp)
-        : [xe] "r"(xe), [b] "x"(T[0].b), "m"(*reinterpret_cast<const std::int16_t (*)[]>(xp)),
-          "m"(*reinterpret_cast<const std::int16_t (*)[]>(wp))
-        : "cc");
+        : [xe] "r"(xe), [b] "x"(T[0].b)
+        : "cc", "memory");
     T[0].lo = l0;
     T[1].lo = l1;
     T[2].lo = l2;
@@ -615,9 +617,8 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
     __asm__(STAR_CHUNK_MADD4_ASM
             : [a0] "=&x"(a0), [a1] "=&x"(a1), [a2] "=&x"(a2), [a3] "=&x"(a3), [x] "=&x"(x),
               [t] "=&x"(t), [xp] "+r"(xp), [wp] "+r"(wp)
-            : [xe] "r"(xe), "m"(*reinterpret_cast<const std::int16_t (*)[]>(xp)),
-              "m"(*reinterpret_cast<const std::int16_t (*)[]>(wp))
-            : "cc");
+            : [xe] "r"(xe)
+            : "cc", "memory");
     T[0].add(a0);
     T[1].add(a1);
     T[2].add(a2);
@@ -631,10 +632,12 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
 // which the first `rows` count: to the next layer's block (nblk) or, for the
 // last layer, to y[s * ystride + o + r] (all four: ystride >= o + 4). Rows
 // past the layer's last are the zero rows that pad its last group of 8
-// (PackedWeights).
+// (PackedWeights). Forced inline: called once per 4 rows, and as a call (GCC
+// 12's choice in the portable build) the kernel ran 4-6% slower.
 template <class Acc>
-inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t* blk,
-                       std::int16_t* nblk, std::int16_t* y, int ystride) noexcept {
+[[gnu::always_inline]] inline void block_rows(const BlockLayer& L, int o, int rows,
+                                              const std::int16_t* blk, std::int16_t* nblk,
+                                              std::int16_t* y, int ystride) noexcept {
   const PackedWeights& P = *L.w;
   Acc T[4];
   STAR_UNROLL
