@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${PYTHON:-python}
 EIGEN=$($PY - <<'PY'
-import glob, sys, sysconfig
+import glob, sysconfig
 hits = glob.glob(sysconfig.get_paths()["purelib"] + "/cmeel.prefix/include/eigen3") or glob.glob("/usr/include/eigen3")
 print(hits[0] if hits else "")
 PY

@@ -117,6 +117,11 @@ struct PackedWeights {
   }
 };
 
+// How the batched kernel holds a layer's exact running sums: two int32 parts
+// (avx2::AccHL), float64 lanes (AccF64) or int64 lanes (Acc8). Chosen once
+// per layer when the network is built; the results are the same.
+enum class BlockSums { int32_parts, float64, int64 };
+
 // The bit b at which the batched kernel may split a layer's sums into int32
 // parts (avx2::AccHL), or 0 where it may not. shift: the requantising right
 // shift s; chunks: PackedWeights::chunk_end.size(); bound: the largest
@@ -507,8 +512,8 @@ struct BlockLayer {
   const std::int64_t* bias_acc;
   int shift;
   bool tanh;
-  bool f64;   // exact in float64 lanes (AccF64)
-  int hi_lo;  // > 0: exact as int32 parts split at this bit (AccHL), which wins
+  BlockSums sums;
+  int hi_lo;  // AccHL's split bit (sums == int32_parts)
 };
 
 // One chunk of rows o..o+3 for the 8 samples of a block: T[r] += the int32
@@ -722,12 +727,16 @@ inline void layer_block(const BlockLayer& L, const std::int16_t* blk, std::int16
   const int out = L.w->out;
   for (int o = 0; o < out; o += 4) {
     const int rows = std::min(4, out - o);
-    if (L.hi_lo > 0) {
-      block_rows<AccHL>(L, o, rows, blk, nblk, y, ystride);
-    } else if (L.f64) {
-      block_rows<AccF64>(L, o, rows, blk, nblk, y, ystride);
-    } else {
-      block_rows<Acc8>(L, o, rows, blk, nblk, y, ystride);
+    switch (L.sums) {
+      case BlockSums::int32_parts:
+        block_rows<AccHL>(L, o, rows, blk, nblk, y, ystride);
+        break;
+      case BlockSums::float64:
+        block_rows<AccF64>(L, o, rows, blk, nblk, y, ystride);
+        break;
+      case BlockSums::int64:
+        block_rows<Acc8>(L, o, rows, blk, nblk, y, ystride);
+        break;
     }
   }
 }

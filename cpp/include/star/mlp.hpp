@@ -423,8 +423,9 @@ class Int16Mlp {
         bound = std::max(bound, std::abs(double(P.bias_acc[std::size_t(o)])) + 32768.0 * l1);
       }
       const double h = P.shift > 0 ? std::ldexp(1.0, P.shift - 1) : 0.0;
-      P.exact_f64 = bound + h < std::ldexp(1.0, 52);  // a margin of 2x under 2^53
+      const bool f64 = bound + h < std::ldexp(1.0, 52);  // a margin of 2x under 2^53
       P.hi_lo = detail::hi_lo_split(P.shift, P.weight.chunk_end.size(), bound);
+      P.sums = P.hi_lo > 0 ? BlockSums::int32_parts : f64 ? BlockSums::float64 : BlockSums::int64;
       packed_.push_back(std::move(P));
     }
   }
@@ -452,12 +453,8 @@ class Int16Mlp {
 
   // How the batched kernel holds layer l's exact sums (the results are the
   // same; the tests use this to cover every path).
-  enum class BlockSums { int32_parts, float64, int64 };
-  BlockSums block_sums(int l) const {
-    const Packed& P = packed_.at(static_cast<std::size_t>(l));
-    if (P.hi_lo > 0) return BlockSums::int32_parts;
-    return P.exact_f64 ? BlockSums::float64 : BlockSums::int64;
-  }
+  using BlockSums = detail::BlockSums;
+  BlockSums block_sums(int l) const { return packed_.at(static_cast<std::size_t>(l)).sums; }
 
   // Copy of layer l as given.
   Int16Layer layer(int l) const {
@@ -570,9 +567,9 @@ class Int16Mlp {
     int in_frac = 0, out_frac = 0, weight_frac = 0, bias_frac = 0, shift = 0, bias_shift = 0;
     detail::PackedWeights weight;
     std::vector<std::int16_t> bias;
-    std::vector<std::int64_t> bias_acc;  // bias << bias_shift
-    bool exact_f64 = false;              // the block kernel may sum in float64 (AccF64)
-    int hi_lo = 0;                       // or in int32 parts split at this bit (AccHL)
+    std::vector<std::int64_t> bias_acc;                 // bias << bias_shift
+    detail::BlockSums sums = detail::BlockSums::int64;  // the block kernel's running sums
+    int hi_lo = 0;  // their split bit where they are int32 parts
   };
 
   static std::vector<LayerShape> shapes_of(const std::vector<Int16Layer>& layers) {
@@ -606,7 +603,7 @@ class Int16Mlp {
       for (std::size_t l = 0; l < packed_.size(); ++l) {
         const Packed& P = packed_[l];
         const detail::avx2::BlockLayer L{
-            &P.weight, P.bias_acc.data(), P.shift, shape_.layers()[l].tanh, P.exact_f64, P.hi_lo};
+            &P.weight, P.bias_acc.data(), P.shift, shape_.layers()[l].tanh, P.sums, P.hi_lo};
         const bool last = (l + 1 == packed_.size());
         detail::avx2::layer_block(L, cur[l % 2], last ? nullptr : cur[1 - l % 2], ytmp, ystride);
       }
