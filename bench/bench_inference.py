@@ -30,7 +30,7 @@ vpmaddwd + vpaddd on 256-bit vectors), 10 independent accumulator chains in
 registers, int32 wrap-around accumulation, no loads. No kernel computing exact
 int16 layers can beat it (STAR's exact kernels also add their int32 lanes into a
 running sum that cannot overflow after every chunk of features whose weights could
-otherwise overflow them, and requantise and take the table tanh of every activation).
+otherwise overflow them, and requantise and take the tanh of every activation).
 "batched / bound" is the C++ int16 batched MAC rate divided by that peak;
 the goal is >= 1/4. NumPy's int32 matmul rate is printed for comparison.
 

@@ -83,7 +83,7 @@ FUZZ = textwrap.dedent(
         lambda: spec[value()],
         lambda: getattr(spec, str(value())),
         lambda: _core.mac_rate_probe(float(rng.choice([-1.0, 0.0, float("nan"), 1e300, 1e-4]))),
-        lambda: _core.tanh_table(),
+        lambda: _core.tanh_coefficients(),
         lambda: _core.simd_kernel(),
         lambda: fp.layers(),
         lambda: iq.formats(),

@@ -32,23 +32,37 @@ def test_constants_match_the_core():
     assert Q.MAX_BIAS_SHIFT == _core.MAX_BIAS_SHIFT
 
 
-def test_tanh_table_is_the_cores():
-    t = Q.tanh_table()
-    assert t.dtype == np.int16 and t.shape == (513,)
-    assert np.array_equal(t, _core.tanh_table())
-    assert t[0] == 0 and t[-1] == 32767 and np.all(np.diff(t.astype(int)) >= 0)
+def test_tanh_coefficients_are_the_cores():
+    c = Q.TANH_COEFFICIENTS
+    assert c.dtype == np.int16 and c.shape == (5, 16)
+    assert np.array_equal(c, _core.tanh_coefficients())
+    assert np.all(np.diff(c[0].astype(int)) >= 0) and c[0, -1] == 32767
 
 
-def test_tanh_table_error():
+def test_tanh_unit_error():
     """Max error of the hardware tanh over every Q3.12 input, against float64 tanh."""
     err, worst = Q.tanh_max_error()
     assert err == pytest.approx(_core.TANH_MAX_ABS_ERROR, rel=1e-3)
-    assert err < 1.25 / 32768  # 3.713e-05 = 1.22 LSB of Q0.15 (docs/fixed_point.md)
+    assert err < 1.1 / 32768  # 3.284e-05 = 1.076 LSB of Q0.15 (docs/fixed_point.md)
     z = np.arange(-32768, 32768).astype(np.int16)
-    assert np.array_equal(Q.tanh_q15_reference(z), _core.tanh_q15(z))
-    # exactly odd, saturates at +-32767
-    assert np.array_equal(Q.tanh_q15_reference(z[1:]), -Q.tanh_q15_reference(-z[1:]))
-    assert Q.tanh_q15_reference(np.int16(-32768)) == -32767
+    y = Q.tanh_q15_reference(z)
+    assert np.array_equal(y, _core.tanh_q15(z))
+    # exactly odd, monotone, saturates at +-32767
+    assert np.array_equal(y[1:], -y[1:][::-1])
+    assert np.all(np.diff(y.astype(int)) >= 0)
+    assert y[0] == -32767 and y[-1] == 32767 and y[32768] == 0
+
+
+def test_tanh_unit_sums_fit_int16():
+    """The Horner sums stay in int16, so 16-bit vector lanes compute the same unit."""
+    a = np.arange(32768, dtype=np.int64)
+    s = a >> Q.TANH_SEGMENT_SHIFT
+    t = ((a & 2047) << 5) - 32768
+    c = Q.TANH_COEFFICIENTS.astype(np.int64)
+    p = c[4][s]
+    for k in (3, 2, 1):
+        p = c[k][s] + ((t * p + (1 << 14)) >> 15)
+        assert np.abs(p).max() <= 32767
 
 
 def test_rounding_rule_half_up_and_saturation():
@@ -76,7 +90,7 @@ def test_input_quantisation_matches_the_core():
         [
             rng.normal(0, 3, 50000),
             (rng.integers(-40000, 40000, 20000) + 0.5) / 4096,  # exact ties
-            [0.5 / 4096, -0.5 / 4096, 8.0, -8.0, 1e30, -1e30, 0.0, -0.0, 7.99988, 1e-40],
+            [0.5 / 4096, -0.5 / 4096, 8.0, -8.0, 1e30, -1e30, 0.0, -0.0, 7.99988, 1e-40, 3e38],
         ]
     ).astype(np.float32)
     for f in (0, 5, 12, 15, 30):

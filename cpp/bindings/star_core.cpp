@@ -371,13 +371,14 @@ PYBIND11_MODULE(_core, m) {
   m.attr("MAX_BIAS_SHIFT") = star::kMaxBiasShift;
   m.attr("TANH_MAX_ABS_ERROR") = star::kTanhMaxAbsError;
   m.def(
-      "tanh_table",
+      "tanh_coefficients",
       [] {
-        py::array_t<std::int16_t> t(star::kTanhTableSize);
-        std::copy(star::kTanhTable, star::kTanhTable + star::kTanhTableSize, t.mutable_data());
+        constexpr int rows = star::kTanhDegree + 1, cols = star::kTanhSegments;
+        py::array_t<std::int16_t> t({rows, cols});
+        std::copy(&star::kTanhCoef[0][0], &star::kTanhCoef[0][0] + rows * cols, t.mutable_data());
         return t;
       },
-      "The 513-entry Q0.15 table of the hardware tanh (a copy).");
+      "The hardware tanh's coefficients, int16 (5, 16): C_k of segment s at [k, s] (a copy).");
   m.def(
       "tanh_q15",
       [](py::array_t<std::int16_t, py::array::c_style | py::array::forcecast> z) {
@@ -405,14 +406,13 @@ PYBIND11_MODULE(_core, m) {
         if (frac < star::kMinFrac || frac > star::kMaxFrac)
           throw py::value_error("frac must lie in [0, 30]");
         py::array_t<std::int16_t> q(x.request().shape);
-        for (py::ssize_t i = 0; i < x.size(); ++i) {
-          if (star::quantize_input(x.data()[i], frac, q.mutable_data() + i) !=
-              star::QuantizeResult::ok) {
-            throw py::value_error("input element " + std::to_string(i) +
-                                  " is not finite (NaN or inf)");
-          }
-        }
-        return q;
+        // The networks' (vector) path; the scalar one only to name a bad element.
+        const auto n = static_cast<std::size_t>(x.size());
+        if (star::detail::quantize_floats(x.data(), n, frac, q.mutable_data())) return q;
+        std::size_t i = 0;
+        std::int16_t unused = 0;
+        while (star::quantize_input(x.data()[i], frac, &unused) == star::QuantizeResult::ok) ++i;
+        throw py::value_error("input element " + std::to_string(i) + " is not finite (NaN or inf)");
       },
       py::arg("x"), py::arg("frac"), "sat16(floor(x * 2^frac + 0.5)) of float32 x, elementwise.");
   m.def("simd_kernel", &star::simd_kernel_name,
@@ -454,7 +454,7 @@ PYBIND11_MODULE(_core, m) {
 
   auto i16 = py::class_<star::Int16Mlp>(m, "Int16Network",
                                         "int16 fixed-point MLP (docs/fixed_point.md): hidden "
-                                        "layers requantised to Q3.12, table tanh to Q0.15; "
+                                        "layers requantised to Q3.12, tanh unit to Q0.15; "
                                         "last layer linear to output_frac.");
   i16.def(py::init([](const py::sequence& layers, const std::vector<int>& weight_frac,
                       const std::vector<int>& bias_frac, int input_frac, int output_frac,

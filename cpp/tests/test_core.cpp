@@ -1,5 +1,5 @@
 // C++ tests of the accelerator core: fixed point (rounding, saturation), the
-// tanh table, the int16 kernels against the plain reference loops, the fp32
+// tanh unit, the int16 kernels against the plain reference loops, the fp32
 // network, hardware-spec validation and the emulator's residency, tiling and
 // cost accounting. No framework (CHECK: cpp/tests/check.hpp). CMake builds it
 // several ways: the build's SIMD kernels, STAR_NO_SIMD (the scalar fallback),
@@ -119,16 +119,30 @@ static void test_quantize_input() {
   CHECK(star::dequantize(1, 30) == std::ldexp(1.0f, -30));
 }
 
-// ---------------------------------------------------------------- tanh table
+// ---------------------------------------------------------------- tanh unit
 
-static void test_tanh_table() {
-  CHECK(star::kTanhTable[0] == 0);
-  CHECK(star::kTanhTable[star::kTanhTableSize - 1] == 32767);
-  for (int k = 1; k < star::kTanhTableSize; ++k)
-    CHECK(star::kTanhTable[k] >= star::kTanhTable[k - 1]);
+// Every input's Horner sums fit int16 (what lets the vector unit compute
+// them in 16-bit lanes) and the output stays in 0..32767.
+static bool tanh_sums_fit_int16() {
+  for (std::int32_t a = 0; a <= 32767; ++a) {
+    const std::int32_t s = a >> star::kTanhSegmentShift;
+    const std::int32_t t = ((a & 2047) << 5) - 32768;
+    std::int32_t p = star::kTanhCoef[star::kTanhDegree][s];
+    for (int k = star::kTanhDegree - 1; k >= 1; --k) {
+      p = star::kTanhCoef[k][s] + star::detail::mulhrs16(t, p);
+      if (p < -32767 || p > 32767) return false;
+    }
+    const std::int32_t y = star::kTanhCoef[0][s] + (star::detail::mulhrs16(t, p) >> 2);
+    if (y < 0 || y > 32767) return false;
+  }
+  return true;
+}
+
+static void test_tanh_unit() {
+  CHECK(tanh_sums_fit_int16());
   double max_err = 0.0;
   int worst = 0;
-  bool odd = true, packed_same = true, monotone = true;
+  bool odd = true, monotone = true;
   std::int16_t prev = star::tanh_q15(-32768);
   for (int z = -32768; z <= 32767; ++z) {
     const auto zi = static_cast<std::int16_t>(z);
@@ -139,7 +153,6 @@ static void test_tanh_table() {
       worst = z;
     }
     if (z > -32768 && star::tanh_q15(static_cast<std::int16_t>(-z)) != -y) odd = false;
-    if (star::detail::tanh_q15_i32(z) != y) packed_same = false;
     if (y < prev) monotone = false;
     prev = y;
   }
@@ -148,13 +161,14 @@ static void test_tanh_table() {
       "z=%d\n",
       max_err, max_err * 32768.0, worst);
   CHECK(max_err <= star::kTanhMaxAbsError + 1e-9);
-  CHECK(max_err < 1.5 / 32768.0);
+  CHECK(max_err < 1.1 / 32768.0);
   CHECK(odd);
-  CHECK(packed_same);
   CHECK(monotone);
   CHECK(star::tanh_q15(32767) == 32767);
   CHECK(star::tanh_q15(-32768) == -32767);
+  CHECK(star::tanh_q15(22528) == 32767);  // saturated from x = 5.5 on
   CHECK(star::tanh_q15(0) == 0);
+  CHECK(star::tanh_q15(1) == 8);  // tanh'(0) = 1: 1/4096 in is 8/32768 out
 }
 
 // ---------------------------------------------------------------- networks
@@ -383,6 +397,9 @@ static void test_tanh_q15_vec() {
   std::size_t bad = 0;
   for (std::size_t i = 0; i < z.size(); ++i) bad += (y[i] != star::tanh_q15(z[i]));
   CHECK(bad == 0);
+  std::vector<std::int16_t> w = z;  // in place, as the single-sample path calls it
+  star::detail::avx2::tanh_q15_vec(w.data(), w.size(), w.data());
+  CHECK(w == y);
 #endif
 }
 
@@ -699,7 +716,7 @@ int main() {
   test_rounding();
   test_saturation();
   test_quantize_input();
-  test_tanh_table();
+  test_tanh_unit();
   test_int16_kernels();
   test_int16_validation();
   test_fp32();

@@ -10,7 +10,7 @@ Arrays ``W0, b0, W1, b1, ...`` hold layer l's weights (out, in) and biases
      # int16 only (docs/fixed_point.md):
      "input_frac": fi, "output_frac": fo, "weight_frac": [...], "bias_frac": [...],
      "hidden_in_frac": 12, "hidden_frac": 15, "rounding": "half_up",
-     "tanh": "table513-q3.12-q0.15",
+     "tanh": "poly16x4-q3.12-q0.15",
      "user": {...}}          # free-form metadata (source, training run, calibration, ...)
 
 Files are read with ``allow_pickle=False`` and checked completely: a truncated
@@ -47,7 +47,7 @@ from star.layers import layers_npz, npz_arrays
 
 FORMAT = "star-network"
 VERSION = 1
-TANH_ID = "table513-q3.12-q0.15"
+TANH_ID = "poly16x4-q3.12-q0.15"
 
 _ARRAY_NAME = re.compile(r"^(W|b)(0|[1-9][0-9]*)$")
 

@@ -40,7 +40,7 @@
 
 #include "star/fixed_point.hpp"
 #include "star/simd.hpp"
-#include "star/tanh_lut.hpp"
+#include "star/tanh_unit.hpp"
 
 namespace star {
 
@@ -190,21 +190,9 @@ inline void gemv_groups(const PackedWeights& P, int g0, const std::int16_t* x,
 // y[o] = f(requantize(acc[o] + bias_acc[o], shift)), f = tanh_q15 or identity.
 inline void finish_rows(const std::int64_t* acc, const std::int64_t* bias_acc, int n, int shift,
                         bool tanh, std::int16_t* y) noexcept {
-  if (shift > 0) {
-    // The common case, written so that it vectorises (AVX-512 has 64-bit
-    // arithmetic shifts and min/max; elsewhere it runs as scalar code).
-    const std::int64_t half = std::int64_t(1) << (shift - 1);
-    for (int o = 0; o < n; ++o) {
-      std::int64_t v = (acc[o] + bias_acc[o] + half) >> shift;
-      v = v < kInt16Min ? kInt16Min : (v > kInt16Max ? kInt16Max : v);
-      const auto z = static_cast<std::int32_t>(v);
-      y[o] = static_cast<std::int16_t>(tanh ? tanh_q15_i32(z) : z);
-    }
-  } else {
-    for (int o = 0; o < n; ++o) {
-      const std::int16_t z = requantize(acc[o] + bias_acc[o], shift);
-      y[o] = tanh ? tanh_q15(z) : z;
-    }
+  for (int o = 0; o < n; ++o) {
+    const std::int16_t z = requantize(acc[o] + bias_acc[o], shift);
+    y[o] = tanh ? tanh_q15(z) : z;
   }
 }
 
@@ -240,33 +228,27 @@ inline __m256i dp_i16(__m256i acc, __m256i a, __m256i b) noexcept {
 }
 
 // q[i] = quantize_input(x[i], frac) for i < n; false if any x[i] is NaN or
-// inf (q is then unspecified). The same double arithmetic as quantize_input,
-// lane by lane.
+// inf (q is then unspecified). In float32, 8 lanes, with the same results as
+// quantize_input's double arithmetic: x 2^frac is exact in float too (a power
+// of two, frac >= 0) unless it overflows to inf, which clamps to 32767 as the
+// double would; after the clamp |v| <= 2^15, so v + 0.5 is exact.
 inline bool quantize_floats(const float* x, std::size_t n, int frac, std::int16_t* q) noexcept {
+  static_assert(kMinFrac >= 0, "the float32 scaling is exact only for frac >= 0");
   std::size_t i = 0;
-  const __m256d scale = _mm256_set1_pd(pow2(frac));
-  const __m256d lo = _mm256_set1_pd(-32768.0), hi = _mm256_set1_pd(32767.0),
-                half = _mm256_set1_pd(0.5);
-  const __m256d zero = _mm256_setzero_pd();
-  __m256d ok = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
-  for (; i + 4 <= n; i += 4) {
-    const __m256d v = _mm256_mul_pd(_mm256_cvtps_pd(_mm_loadu_ps(x + i)), scale);
-    ok = _mm256_and_pd(ok,
-                       _mm256_cmp_pd(_mm256_sub_pd(v, v), zero, _CMP_EQ_OQ));  // false for NaN, inf
-    const __m256d t = _mm256_add_pd(_mm256_min_pd(_mm256_max_pd(v, lo), hi), half);
-    __m128i k = _mm256_cvttpd_epi32(t);  // truncation towards zero
-    // floor: subtract 1 where the truncated value lies above t
-    const __m256d gt = _mm256_cmp_pd(_mm256_cvtepi32_pd(k), t, _CMP_GT_OQ);
-    // gt is 4 x 64-bit masks; narrow to 4 x 32-bit (-1 / 0) and add.
-    const __m256i g = _mm256_castpd_si256(gt);
-    const __m128i g32 = _mm_castps_si128(
-        _mm_shuffle_ps(_mm_castsi128_ps(_mm256_castsi256_si128(g)),
-                       _mm_castsi128_ps(_mm256_extracti128_si256(g, 1)), _MM_SHUFFLE(2, 0, 2, 0)));
-    k = _mm_add_epi32(k, g32);
-    const __m128i p = _mm_packs_epi32(k, k);
-    std::memcpy(q + i, &p, 8);
+  const __m256 scale = _mm256_set1_ps(static_cast<float>(pow2(frac)));
+  const __m256 lo = _mm256_set1_ps(-32768.0f), hi = _mm256_set1_ps(32767.0f),
+               half = _mm256_set1_ps(0.5f), zero = _mm256_setzero_ps();
+  __m256 ok = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+  for (; i + 8 <= n; i += 8) {
+    const __m256 v = _mm256_loadu_ps(x + i);
+    ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(v, v), zero, _CMP_EQ_OQ));  // NaN, inf
+    const __m256 t =
+        _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(v, scale), lo), hi), half);
+    const __m256i k = _mm256_cvttps_epi32(_mm256_floor_ps(t));
+    const __m128i p = _mm_packs_epi32(_mm256_castsi256_si128(k), _mm256_extracti128_si256(k, 1));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(q + i), p);
   }
-  bool finite = _mm256_movemask_pd(ok) == 0xF;
+  bool finite = _mm256_movemask_ps(ok) == 0xFF;
   for (; i < n; ++i) finite &= (quantize_input(x[i], frac, q + i) == QuantizeResult::ok);
   return finite;
 }
@@ -320,43 +302,70 @@ inline __m256i pack_epi64_epi32(__m256i a, __m256i b) noexcept {
   return _mm256_permute2x128_si256(_mm256_permutevar8x32_epi32(a, idx),
                                    _mm256_permutevar8x32_epi32(b, idx), 0x20);
 }
-// tanh_q15 of 16 int16 lanes, holding rows r and r + 1 of 8 samples
-// interleaved (element 2 s + t: sample s, row r + t), lane for lane the same
-// as tanh_q15. In 16 bits: |z| (32768 for -32768, as unsigned), segment k
-// and remainder r <= 64; the step d <= 512 (tanh_lut.hpp) and d r + 32 <=
-// 512 * 63 + 32 (r = 64 only in the last segment, where d = 0) fit.
-inline __m256i tanh_q15_epi16(__m256i z) noexcept {
-  const __m256i a = _mm256_abs_epi16(z);
-  const __m256i k = _mm256_min_epu16(_mm256_srli_epi16(a, kTanhSegmentShift),
-                                     _mm256_set1_epi16(kTanhTableSize - 2));
-  const __m256i r = _mm256_sub_epi16(a, _mm256_slli_epi16(k, kTanhSegmentShift));
-  // One gather per row: k of row r in the low, of row r + 1 in the high 16 bits of a lane.
-  const int* table = reinterpret_cast<const int*>(kTanhPacked.v);
-  const __m256i e0 =
-      _mm256_i32gather_epi32(table, _mm256_and_si256(k, _mm256_set1_epi32(0xFFFF)), 4);
-  const __m256i e1 = _mm256_i32gather_epi32(table, _mm256_srli_epi32(k, 16), 4);
-  // Entry T[k] | step << 16: the base of row r + 1 comes from e1's low half, its step from e1's
-  // high.
-  const __m256i base = _mm256_blend_epi16(e0, _mm256_slli_epi32(e1, 16), 0xAA);
-  const __m256i step = _mm256_blend_epi16(_mm256_srli_epi32(e0, 16), e1, 0xAA);
-  // floor((step r + 32) / 64) = floor((step * 512 r + 2^14) / 2^15), vpmulhrsw's rounding.
-  // r = 64 (512 r = 2^15 wraps to -2^15) only where step = 0, so the product stays 0.
-  static_assert(kTanhSegmentShift == 6, "the rounding multiply assumes 64 codes a segment");
-  const __m256i t = _mm256_mulhrs_epi16(step, _mm256_slli_epi16(r, 15 - kTanhSegmentShift));
-  return _mm256_sign_epi16(_mm256_add_epi16(base, t), z);  // z = 0 gives 0 = tanh(0)
+// The coefficients of tanh_unit.hpp as byte tables for vpshufb: for C_k,
+// lo[k] holds the low and hi[k] the high bytes of the 16 segments' values,
+// repeated in both 128-bit halves (vpshufb looks up within each half).
+struct TanhBytes {
+  alignas(32) std::uint8_t lo[kTanhDegree + 1][32];
+  alignas(32) std::uint8_t hi[kTanhDegree + 1][32];
+};
+inline constexpr TanhBytes make_tanh_bytes() noexcept {
+  TanhBytes b{};
+  for (int k = 0; k <= kTanhDegree; ++k) {
+    for (int i = 0; i < 32; ++i) {
+      const auto c = static_cast<std::uint16_t>(kTanhCoef[k][i % kTanhSegments]);
+      b.lo[k][i] = static_cast<std::uint8_t>(c & 0xFF);
+      b.hi[k][i] = static_cast<std::uint8_t>(c >> 8);
+    }
+  }
+  return b;
+}
+inline constexpr TanhBytes kTanhBytes = make_tanh_bytes();
+static_assert(kTanhSegments == 16, "one vpshufb per coefficient byte needs 16 segments");
+
+// C_k[s] for 16 lanes: il holds s in each lane's low byte (high byte 0x80, so
+// vpshufb writes 0 there), ih holds s in the high byte (low byte 0x80).
+inline __m256i tanh_coef(int k, __m256i il, __m256i ih) noexcept {
+  const __m256i lo = _mm256_load_si256(reinterpret_cast<const __m256i*>(kTanhBytes.lo[k]));
+  const __m256i hi = _mm256_load_si256(reinterpret_cast<const __m256i*>(kTanhBytes.hi[k]));
+  return _mm256_or_si256(_mm256_shuffle_epi8(lo, il), _mm256_shuffle_epi8(hi, ih));
 }
 
-// y[i] = tanh_q15(z[i]) for i < n through tanh_q15_epi16 (the tests' view of it).
+// tanh_q15 of 16 int16 lanes, lane for lane the same as tanh_q15 (the int16
+// arithmetic of tanh_unit.hpp is the lanes' own: vpmulhrsw, vpaddw, vpsraw).
+inline __m256i tanh_q15_epi16(__m256i z) noexcept {
+  // |z| clamped to 32767 (vpabsw leaves -32768 as 0x8000, 32768 unsigned).
+  const __m256i a = _mm256_min_epu16(_mm256_abs_epi16(z), _mm256_set1_epi16(32767));
+  const __m256i s = _mm256_srli_epi16(a, kTanhSegmentShift);
+  const __m256i il = _mm256_or_si256(s, _mm256_set1_epi16(static_cast<short>(0x8000)));
+  const __m256i ih = _mm256_or_si256(_mm256_slli_epi16(s, 8), _mm256_set1_epi16(0x0080));
+  // ((a & 2047) << 5) - 2^15: the shift drops the segment bits, the xor subtracts 2^15.
+  const __m256i t = _mm256_xor_si256(_mm256_slli_epi16(a, 15 - kTanhSegmentShift + 1),
+                                     _mm256_set1_epi16(static_cast<short>(0x8000)));
+  static_assert(kTanhDegree == 4, "the Horner steps below are written out for degree 4");
+  __m256i p = tanh_coef(4, il, ih);
+  p = _mm256_add_epi16(tanh_coef(3, il, ih), _mm256_mulhrs_epi16(t, p));
+  p = _mm256_add_epi16(tanh_coef(2, il, ih), _mm256_mulhrs_epi16(t, p));
+  p = _mm256_add_epi16(tanh_coef(1, il, ih), _mm256_mulhrs_epi16(t, p));
+  p = _mm256_add_epi16(tanh_coef(0, il, ih),
+                       _mm256_srai_epi16(_mm256_mulhrs_epi16(t, p), kTanhExtraBits));
+  return _mm256_sign_epi16(p, z);  // z = 0 gives 0 = tanh(0)
+}
+
+// y[i] = tanh_q15(z[i]) for i < n through tanh_q15_epi16 (z == y allowed):
+// the single-sample path's tanh, and the tests' view of the vector one.
 inline void tanh_q15_vec(const std::int16_t* z, std::size_t n, std::int16_t* y) noexcept {
-  alignas(32) std::int16_t t[16];
-  for (std::size_t i = 0; i < n; i += 16) {
-    const std::size_t m = std::min<std::size_t>(16, n - i);
-    std::fill_n(t, 16, std::int16_t(0));
-    std::copy_n(z + i, m, t);
-    _mm256_store_si256(reinterpret_cast<__m256i*>(t),
-                       tanh_q15_epi16(_mm256_load_si256(reinterpret_cast<const __m256i*>(t))));
-    std::copy_n(t, m, y + i);
+  std::size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    const __m256i v = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(z + i));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(y + i), tanh_q15_epi16(v));
   }
+  if (i == n) return;
+  alignas(32) std::int16_t t[16] = {};
+  std::copy_n(z + i, n - i, t);
+  _mm256_store_si256(reinterpret_cast<__m256i*>(t),
+                     tanh_q15_epi16(_mm256_load_si256(reinterpret_cast<const __m256i*>(t))));
+  std::copy_n(t, n - i, y + i);
 }
 
 // The exact sums of one row for the 8 samples of a block, as int64 lanes.
@@ -412,9 +421,10 @@ inline void layer_single(const PackedWeights& P, const std::int16_t* x, std::int
                          const std::int64_t* bias_acc, int shift, bool tanh,
                          std::int16_t* y) noexcept {
   for_row_groups(P.ng, [&](auto G, int g) { avx2::gemv_groups<decltype(G)::value>(P, g, x, acc); });
-  // Scalar finishing: for one sample, a vector version (requantise, gather
-  // tanh) measured twice as slow on a Zen 3 core.
-  finish_rows(acc, bias_acc, P.out, shift, tanh, y);
+  // Requantise as scalar code (64-bit shifts and clamps have no AVX2 form),
+  // then the vector tanh, 16 rows at a time.
+  finish_rows(acc, bias_acc, P.out, shift, false, y);
+  if (tanh) tanh_q15_vec(y, std::size_t(P.out), y);
 }
 
 // The peak-rate probe's work: `steps` rounds of kBurstChains independent

@@ -4,7 +4,7 @@
 //   Fp32Mlp   float32 weights, float32 arithmetic (Eigen).
 //   Int16Mlp  int16 weights and activations, exact integer arithmetic with the
 //             formats, rounding and saturation of star/fixed_point.hpp and the
-//             table tanh of star/tanh_lut.hpp; bit-exact with the NumPy
+//             tanh unit of star/tanh_unit.hpp; bit-exact with the NumPy
 //             reference in python/star/quantize.py and with the C header that
 //             python/star/export.py writes.
 //
@@ -32,7 +32,7 @@
 #include "star/fixed_point.hpp"
 #include "star/fp32_kernels.hpp"
 #include "star/int16_kernels.hpp"
-#include "star/tanh_lut.hpp"
+#include "star/tanh_unit.hpp"
 
 namespace star {
 

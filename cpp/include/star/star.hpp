@@ -7,4 +7,4 @@
 #include "star/int16_kernels.hpp"
 #include "star/mlp.hpp"
 #include "star/selector.hpp"
-#include "star/tanh_lut.hpp"
+#include "star/tanh_unit.hpp"

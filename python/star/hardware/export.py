@@ -3,7 +3,7 @@
     star export --network actor-int16.npz --header star_actor.h
 
 The header holds the weights as ``static const int16_t`` arrays, the formats
-(fractional bits and shifts) as constants, the tanh table, and ``static
+(fractional bits and shifts) as constants, the tanh unit's coefficients, and ``static
 inline`` inference functions using only <stdint.h> integer arithmetic: no
 malloc (activations live in two stack buffers of the widest layer), no libm,
 no Eigen. It compiles as C99 (-std=c99 -Wall -Wextra -Werror -pedantic) and as
@@ -51,13 +51,13 @@ import numpy as np
 from star.files import atomic_write_bytes, sha256_file
 from star.hardware.quantize import (
     HIDDEN_FRAC,
+    TANH_COEFFICIENTS,
+    TANH_EXTRA_BITS,
     TANH_IN_FRAC,
     TANH_SEGMENT_SHIFT,
-    TANH_TABLE_SIZE,
     FloatNetwork,
     QuantizedNetwork,
     quantize,
-    tanh_table,
 )
 from star.network_file import load_network
 
@@ -71,6 +71,11 @@ def _c_array(name: str, values: np.ndarray, per_line: int = 16) -> str:
         lines.append("    " + ", ".join(_c_int16(v) for v in flat[i : i + per_line]) + ",")
     body = "\n".join(lines) if lines else "    0,"
     return f"static const int16_t {name}[{max(len(flat), 1)}] = {{\n{body}\n}};\n"
+
+
+def _c_array2d(name: str, values: np.ndarray) -> str:
+    rows = ",\n".join("    {" + ", ".join(_c_int16(int(v)) for v in r) + "}" for r in values)
+    return f"static const int16_t {name}[{values.shape[0]}][{values.shape[1]}] = {{\n{rows}\n}};\n"
 
 
 def _c_int16(v: int) -> str:
@@ -212,7 +217,7 @@ def render_header(
         "    int32_t in, out;\n"
         "    int32_t shift;      /* accumulator -> output format (right shift; < 0: left) */\n"
         "    int32_t bias_shift; /* bias -> accumulator format (left shift) */\n"
-        "    int32_t tanh;       /* 1: table tanh after this layer */\n"
+        "    int32_t tanh;       /* 1: tanh after this layer */\n"
         f"}} {p}_layer_t;\n\n"
         "typedef struct {\n"
         f"    const {p}_layer_t *layers;\n"
@@ -223,15 +228,16 @@ def render_header(
 
     out.append(_networks_block(p, P, nets))
     out.append(
-        "/* tanh table: Q0.15 samples of tanh on [0, 8] every 1/64 (docs/fixed_point.md) */\n"
+        "/* tanh unit: C_k of segment s at [k][s], a degree-4 piecewise polynomial of a\n"
+        ' * Q3.12 input, 16 segments of 0.5 (docs/fixed_point.md, "The tanh unit") */\n'
     )
-    out.append(_c_array(f"{p}_tanh_table", tanh_table()))
+    out.append(_c_array2d(f"{p}_tanh_coef", TANH_COEFFICIENTS))
     out.append("\n")
     out.append(
         _ENGINE.replace("@p@", p)
         .replace("@P@", P)
         .replace("@SEG@", str(TANH_SEGMENT_SHIFT))
-        .replace("@TMAX@", str(TANH_TABLE_SIZE - 2))
+        .replace("@XB@", str(TANH_EXTRA_BITS))
     )
     if len(nets) == 1:
         out.append(_SINGLE.replace("@p@", p).replace("@P@", P))
@@ -259,16 +265,22 @@ static inline int16_t @p@_requantize(int64_t acc, int32_t s) {
     }
 }
 
-/* tanh of a Q3.12 value as Q0.15: table + linear interpolation, exactly odd. */
+/* (x y + 2^14) >> 15: the tanh unit's rounding multiply. */
+static inline int32_t @p@_mulhrs(int32_t x, int32_t y) {
+    return (x * y + (1 << 14)) >> 15;
+}
+
+/* tanh of a Q3.12 value as Q0.15: a = min(|z|, 32767), segment a >> @SEG@, place t in
+ * it as Q0.15 in [-1, 1), Horner with sums in int16 range; exactly odd, monotone. */
 static inline int16_t @p@_tanh_q15(int16_t z) {
-    const int32_t a = z < 0 ? -(int32_t)z : (int32_t)z;
-    int32_t k = a >> @SEG@;
-    int32_t r, lo, hi, y;
-    if (k > @TMAX@) k = @TMAX@;
-    r = a - (k << @SEG@);
-    lo = @p@_tanh_table[k];
-    hi = @p@_tanh_table[k + 1];
-    y = lo + (((hi - lo) * r + (1 << (@SEG@ - 1))) >> @SEG@);
+    int32_t a = z < 0 ? -(int32_t)z : (int32_t)z;
+    int32_t s, t, p, y, k;
+    if (a > 32767) a = 32767;
+    s = a >> @SEG@;
+    t = ((a & ((1 << @SEG@) - 1)) << (16 - @SEG@)) - 32768;
+    p = @p@_tanh_coef[4][s];
+    for (k = 3; k >= 1; --k) p = @p@_tanh_coef[k][s] + @p@_mulhrs(t, p);
+    y = @p@_tanh_coef[0][s] + (@p@_mulhrs(t, p) >> @XB@);
     return (int16_t)(z < 0 ? -y : y);
 }
 

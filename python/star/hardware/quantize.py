@@ -40,37 +40,48 @@ MIN_FRAC = 0
 MAX_FRAC = 30
 MAX_BIAS_SHIFT = 40
 WEIGHT_MAX = 32767  # weights are symmetric: -32768 is never used
-TANH_TABLE_SIZE = 513
-TANH_SEGMENT_SHIFT = 6  # 64 Q3.12 codes per table segment
+TANH_SEGMENT_SHIFT = 11  # 2048 Q3.12 codes per tanh segment (16 segments)
+TANH_EXTRA_BITS = 2  # of the tanh coefficients C1..C4
 
 
-# --------------------------------------------------------------------------- tanh table
+# --------------------------------------------------------------------------- tanh unit
+
+# The hardware tanh's coefficients, C_k of segment s at [k][s] (tanh_unit.hpp, which
+# holds the same literal; experiments/tanh/fit_tanh_poly.py found them).
+TANH_COEFFICIENTS = np.array(
+    [
+        [8026, 20813, 27797, 30847, 32048, 32502, 32670, 32732,
+         32755, 32763, 32766, 32767, 32767, 32767, 32767, 32767],
+        [30799, 19553, 9189, 3729, 1425, 529, 198, 71, 25, 8, 2, 0, 0, 0, 0, 0],
+        [-1887, -3105, -1950, -873, -344, -137, -47, -16, -7, 3, 6, 0, 0, 0, 0, 0],
+        [-514, 74, 219, 130, 55, 26, 6, 5, 4, 3, 3, 0, 0, 0, 0, 0],
+        [70, 51, -5, -16, -9, 1, -2, -2, 1, -3, -4, 0, 0, 0, 0, 0],
+    ],
+    dtype=np.int16,
+)  # fmt: skip
 
 
-def tanh_table() -> np.ndarray:
-    """The 513-entry Q0.15 table of the hardware tanh (see tanh_lut.hpp).
-
-    T[k] = min(32767, floor(32768 * (t + t (1 - t^2) h^2 / 8) + 0.5)), t = tanh(k h),
-    h = 1/64: tanh on [0, 8] lifted by half of the linear interpolation's worst sag.
-    """
-    h = 1.0 / 64.0
-    t = np.tanh(np.arange(TANH_TABLE_SIZE, dtype=np.float64) * h)
-    v = (t + t * (1.0 - t * t) * h * h / 8.0) * 32768.0
-    return np.minimum(np.floor(v + 0.5), 32767).astype(np.int16)
-
-
-_TABLE = tanh_table().astype(np.int64)
+def _mulhrs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The rounding multiply of the tanh unit (vpmulhrsw): (x y + 2^14) >> 15."""
+    return (x * y + (1 << 14)) >> 15
 
 
 def tanh_q15_reference(z: np.ndarray) -> np.ndarray:
-    """The hardware tanh on int16 Q3.12 input, as Q0.15 int16 (elementwise)."""
+    """The hardware tanh on int16 Q3.12 input, as Q0.15 int16 (elementwise).
+
+    a = min(|z|, 32767), segment s = a >> 11, t = ((a & 2047) << 5) - 2^15, then
+    p = C4; p = C_k + mulhrs(t, p) for k = 3, 2, 1; y = C0 + (mulhrs(t, p) >> 2);
+    sign(z) y. A degree-4 piecewise polynomial in int16 arithmetic (docs/fixed_point.md).
+    """
     z = np.asarray(z).astype(np.int64)
-    a = np.abs(z)
-    k = np.minimum(a >> TANH_SEGMENT_SHIFT, TANH_TABLE_SIZE - 2)
-    r = a - (k << TANH_SEGMENT_SHIFT)
-    lo = _TABLE[k]
-    hi = _TABLE[k + 1]
-    y = lo + (((hi - lo) * r + (1 << (TANH_SEGMENT_SHIFT - 1))) >> TANH_SEGMENT_SHIFT)
+    a = np.minimum(np.abs(z), 32767)
+    s = a >> TANH_SEGMENT_SHIFT
+    t = ((a & ((1 << TANH_SEGMENT_SHIFT) - 1)) << (16 - TANH_SEGMENT_SHIFT)) - 32768
+    c = TANH_COEFFICIENTS.astype(np.int64)
+    p = c[4][s]
+    for k in (3, 2, 1):
+        p = c[k][s] + _mulhrs(t, p)
+    y = c[0][s] + (_mulhrs(t, p) >> TANH_EXTRA_BITS)
     return np.where(z < 0, -y, y).astype(np.int16)
 
 
