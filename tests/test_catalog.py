@@ -9,6 +9,7 @@ import pytest
 from star.catalog import POOL_PATH_ENV, list_pools, record_evaluation, resolve_pool
 from star.cli import main
 from star.kinematics.robots import load_robot
+from star.network_file import TANH_ID
 
 SHIPPED = ("panda-32KiB-fp32-ppo-P128", "drv90l-8KiB-fp32-ppo-P512")
 
@@ -71,6 +72,14 @@ def test_eval_record_appends_to_pool_json(tmp_path, monkeypatch):
     record_evaluation(pool.path, {"partition": None, "precision": "fp32", "success": 0.25}, [])
     e = {x.name: x for x in list_pools()}["mine"]
     assert e.whole_space["success"] == 0.25  # only whole-space records count there
+    # int16 records carry the tanh unit they were measured with; another unit's do not count
+    record_evaluation(pool.path, {"partition": None, "precision": "int16", "success": 0.5}, [])
+    meta = json.loads((pool.path / "pool.json").read_text())
+    assert meta["evaluations"][-1]["tanh"] == TANH_ID
+    meta["evaluations"].append({**meta["evaluations"][-1], "tanh": "table513", "success": 0.1})
+    (pool.path / "pool.json").write_text(json.dumps(meta))
+    e = {x.name: x for x in list_pools()}["mine"]
+    assert e.whole_space["success_int16"] == 0.5
 
 
 def test_bare_star_prints_help_and_version(capsys):

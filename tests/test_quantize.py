@@ -125,6 +125,8 @@ SHAPES = [
     [1, 1],
     [16, 9, 17, 1],
     [20, 300, 7],  # > 254 inputs per row in the next layer: several int32 chunks
+    [33, 40, 17],  # odd input, 16 pairs (2 tiles of the block fill); 17 outputs (8 + 8 + 1)
+    [18, 12, 10],  # 9 pairs (8 + 1); 10 outputs (8 + 2)
 ]
 
 
@@ -135,7 +137,7 @@ def test_core_is_bit_exact_with_the_numpy_reference(dims):
     calib = rng.normal(0, 1.0, (2000, dims[0]))
     qnet = Q.quantize(actor, calib)
     core = qnet.to_core()
-    n = 100_000
+    n = 100_003  # not a multiple of the kernels' blocks (8 rows, 64 rows)
     # Mostly in-range inputs, 10% far outside the calibrated range (they saturate).
     x = rng.normal(0, 1.0, (n, dims[0])).astype(np.float32)
     x[: n // 10] *= 50.0

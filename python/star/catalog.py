@@ -131,9 +131,16 @@ def describe(path: Path, shipped: bool) -> PoolEntry:
 
 
 def whole_space_record(meta: dict[str, Any]) -> dict[str, Any] | None:
-    """The latest whole-space evaluations in pool.json, fp32 and int16 side by side."""
+    """The latest whole-space evaluations in pool.json, fp32 and int16 side by side.
+
+    An int16 record counts only if it was measured with this version's tanh unit (its
+    ``tanh`` field; records without one predate the field and used another unit)."""
+    from star.network_file import TANH_ID
+
     out: dict[str, Any] = {}
     for e in meta.get("evaluations", []):
+        if e.get("precision") == "int16" and e.get("tanh") != TANH_ID:
+            continue
         if e.get("partition") is None:
             key = "success" if e.get("precision") == "fp32" else f"success_{e.get('precision')}"
             out[key] = e.get("success")
@@ -187,6 +194,10 @@ def record_evaluation(path: Path, result: dict[str, Any], command: Sequence[str]
     with folder_lock(path, "weight pool"):
         pool = WeightPool.load(path, check_model=False)
         entry = {k: result.get(k) for k in keep}
+        if entry["precision"] == "int16":
+            from star.network_file import TANH_ID
+
+            entry["tanh"] = TANH_ID  # the integer arithmetic it was measured with
         entry["command"] = " ".join(command)
         entry["created_unix"] = time.time()
         pool.meta.setdefault("evaluations", []).append(entry)
