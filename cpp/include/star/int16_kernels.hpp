@@ -668,7 +668,7 @@ template <class Acc>
   const std::int16_t* xp = blk;
   const std::int16_t* wp = P.data() + P.index(o, 0);
   for (const int c1 : P.chunk_end) add_chunk4(xp, blk + 16 * std::size_t(c1), wp, T);
-  // Requantise: Z[r] = 8 int32 lanes, one per sample (tanh follows, on row pairs).
+  // Requantise: Z[r] = 8 int32 lanes, one per sample.
   __m256i Z[4];
   if constexpr (std::is_same_v<Acc, AccHL>) {
     const __m128i rest = _mm_cvtsi32_si128(L.shift - L.hi_lo);
@@ -705,7 +705,8 @@ template <class Acc>
   for (int p = 0; p < 2; ++p) {
     if (2 * p >= rows) break;
     v[p] = _mm256_shuffle_epi8(_mm256_packs_epi32(Z[2 * p], Z[2 * p + 1]), inter);
-    if (L.tanh) v[p] = tanh_q15_epi16(v[p]);
+    // Hidden layers' tanh: one pass in layer_block. (Int16Mlp's last layer is linear.)
+    if (L.tanh && nblk == nullptr) v[p] = tanh_q15_epi16(v[p]);
   }
   if (nblk != nullptr) {
     // Feature pairs (o / 2, o / 2 + 1) of the next block; a padding row meets
@@ -747,6 +748,16 @@ inline void layer_block(const BlockLayer& L, const std::int16_t* blk, std::int16
       case BlockSums::int64:
         block_rows<Acc8>(L, o, rows, blk, nblk, y, ystride);
         break;
+    }
+  }
+  // The tanh of the whole layer in one pass over the next block, one vector per
+  // row pair: interleaved with the multiply-adds (after each group of 4 rows)
+  // the kernel ran 1-5% slower (K = 413 .. 22, a Zen 3 core), its long
+  // dependency chain waiting among them.
+  if (L.tanh && nblk != nullptr) {
+    for (int k = 0; k < num_pairs(out); ++k) {
+      auto* q = reinterpret_cast<__m256i*>(nblk + 16 * k);
+      _mm256_storeu_si256(q, tanh_q15_epi16(_mm256_loadu_si256(q)));
     }
   }
 }
