@@ -25,7 +25,7 @@ import sys
 path, v = sys.argv[1:]
 s = open(path).read()
 edits = {
-    "no_tanh": [("if (L.tanh) v[p] = tanh_q15_epi16(v[p]);", "")],
+    "no_tanh": [("  if (L.tanh && nblk != nullptr) {", "  if (false) {")],
     "one_chunk": [("    chunk_end.push_back(np);\n  }", "    chunk_end.assign(1, np);\n  }")],
 }
 edits["both"] = edits["no_tanh"] + edits["one_chunk"]
