@@ -1,4 +1,4 @@
-"""How the hardware tanh's coefficients (cpp/include/star/tanh_lut.hpp) were found.
+"""How the hardware tanh's coefficients (cpp/include/star/tanh_unit.hpp) were found.
 
 The unit (docs/fixed_point.md, "The tanh unit"): a = min(|z|, 32767) of a Q3.12 input,
 segment s = a >> 11 (16 segments of 2048 codes, 0.5 wide), t = ((a & 2047) << 5) - 2^15
@@ -17,7 +17,7 @@ float64 tanh of the exact input value. Segments from x = 5.5 on are the constant
 
     python experiments/tanh/fit_tanh_poly.py      (about 15 minutes on one core)
 
-It printed a maximum error of 1.076 LSB of Q0.15 and the table in tanh_lut.hpp. The
+It printed a maximum error of 1.076 LSB of Q0.15 and the table in tanh_unit.hpp. The
 least-squares fits go through the BLAS, so another machine could round a start point
 differently; tests/test_quantize.py checks the shipped table's properties, not this run.
 """
