@@ -169,6 +169,15 @@ static void test_tanh_unit() {
   CHECK(star::tanh_q15(22528) == 32767);  // saturated from x = 5.5 on
   CHECK(star::tanh_q15(0) == 0);
   CHECK(star::tanh_q15(1) == 8);  // tanh'(0) = 1: 1/4096 in is 8/32768 out
+  // The scalar kernels' table is the function.
+  const std::int16_t* table = star::tanh_q15_table();
+  bool same = true;
+  for (int z = -32768; z <= 32767; ++z) {
+    const auto zi = static_cast<std::int16_t>(z);
+    same = same && star::tanh_q15_lookup(table, zi) == star::tanh_q15(zi);
+  }
+  CHECK(same);
+  CHECK(star::tanh_q15_table() == table);  // built once
 }
 
 // ---------------------------------------------------------------- networks

@@ -187,12 +187,14 @@ inline void gemv_groups(const PackedWeights& P, int g0, const std::int16_t* x,
 #endif
 }
 
-// y[o] = f(requantize(acc[o] + bias_acc[o], shift)), f = tanh_q15 or identity.
+// y[o] = f(requantize(acc[o] + bias_acc[o], shift)), f = tanh_q15 (looked
+// up) or identity.
 inline void finish_rows(const std::int64_t* acc, const std::int64_t* bias_acc, int n, int shift,
                         bool tanh, std::int16_t* y) noexcept {
+  const std::int16_t* table = tanh ? tanh_q15_table() : nullptr;
   for (int o = 0; o < n; ++o) {
     const std::int16_t z = requantize(acc[o] + bias_acc[o], shift);
-    y[o] = tanh ? tanh_q15(z) : z;
+    y[o] = table != nullptr ? tanh_q15_lookup(table, z) : z;
   }
 }
 
@@ -276,7 +278,7 @@ inline void fill_block(const std::int16_t* x, int m, int nin, std::int16_t* blk)
 }
 
 // Vector versions of the finishing arithmetic, lane for lane the same as
-// requantize() (shift > 0) and tanh_q15_i32().
+// requantize() (shift > 0).
 inline __m256i srai_epi64_var(__m256i v, __m128i count) noexcept {
 #if defined(__AVX512VL__)
   return _mm256_sra_epi64(v, count);

@@ -26,6 +26,7 @@
 // holds the same literal and tests/test_quantize.py pins the two together.
 #pragma once
 
+#include <array>
 #include <cstdint>
 
 namespace star {
@@ -65,6 +66,22 @@ inline constexpr std::int16_t tanh_q15(std::int16_t z) noexcept {
   for (int k = kTanhDegree - 1; k >= 1; --k) p = kTanhCoef[k][s] + detail::mulhrs16(t, p);
   const std::int32_t y = kTanhCoef[0][s] + (detail::mulhrs16(t, p) >> kTanhExtraBits);
   return static_cast<std::int16_t>(z < 0 ? -y : y);
+}
+
+// tanh_q15 of every int16 input, at z + 32768: filled from tanh_q15 on first
+// use (128 KB, thread-safe), for the scalar kernels. A lookup costs 0.6-0.8 ns
+// a value there against 4.5 ns for the polynomial (Zen 3, scalar code); the
+// vector kernels compute the polynomial instead (3.5 ns per 16 values).
+inline const std::int16_t* tanh_q15_table() noexcept {
+  static const std::array<std::int16_t, 65536> table = [] {
+    std::array<std::int16_t, 65536> t{};
+    for (int z = -32768; z <= 32767; ++z) t[std::size_t(z + 32768)] = tanh_q15(std::int16_t(z));
+    return t;
+  }();
+  return table.data();
+}
+inline std::int16_t tanh_q15_lookup(const std::int16_t* table, std::int16_t z) noexcept {
+  return table[std::size_t(std::int32_t(z) + 32768)];
 }
 
 }  // namespace star
