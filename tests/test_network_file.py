@@ -99,6 +99,8 @@ def meta_edit(**changes):
         (meta_edit(format="other"), "format is 'other'"),
         (meta_edit(version=9), "version 9"),
         (meta_edit(tanh="poly"), "'tanh' is 'poly'"),
+        # a file from before the polynomial tanh unit: refused, with what to do instead
+        (meta_edit(tanh="table513-q3.12-q0.15"), "quantise its float network again"),
         (meta_edit(input_frac=40), "input_frac=40"),
         (meta_edit(weight_frac=[1]), "one entry per layer"),
         (meta_edit(layer_sizes=[1, 2]), "layer_sizes"),

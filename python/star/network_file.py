@@ -227,7 +227,8 @@ def _parse(arrays: dict[str, np.ndarray]) -> FloatNetwork | QuantizedNetwork:
         if meta.get(key) != expect:
             raise NetworkFileError(
                 f"meta {key!r} is {meta.get(key)!r}; this STAR implements {expect!r} "
-                "(the file was made for different fixed-point arithmetic)"
+                "(the file was made for different fixed-point arithmetic: quantise its float "
+                "network again, star.hardware.quantize.quantize, to run it here)"
             )
     try:
         wf = [int(v) for v in meta["weight_frac"]]
