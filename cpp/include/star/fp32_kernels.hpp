@@ -46,33 +46,27 @@ namespace star::detail::avx2 {
 
 inline constexpr int kFp32Block = 16;
 
-// tanh(x) = -sign(x) m / (m + 2), m = expm1(-2 |x|), |x| clamped to 9
-// (tanh(9) rounds to 1 in float). expm1(y): y = n ln2 + r with |r| <= ln2 / 2,
-// e^r - 1 = q(r) by its Taylor series to r^7 / 7! (relative error < 1e-8
-// there), then 2^n q + (2^n - 1); computing e^r - 1 rather than e^r keeps
-// the small-|x| results accurate (no cancellation in 1 - e^y).
+// tanh(x) ~ c P(c^2) / Q(c^2), c = x clamped to [-8.5, 8.5]: a rational
+// minimax fit, P of degree 5 and Q of degree 3 in c^2
+// (experiments/tanh/fit_tanh_f32.py). At most 3.0e-7 from tanh (float64 fit
+// 3.1e-8; the rest is float32 rounding; tested over [-20, 20]); exactly odd,
+// 0 at 0. 13 instructions: against the expm1 form before it (24, with a
+// range reduction; 1.5e-7) the fp32 kernel ran 1.2-1.3x faster at K <= 69,
+// where tanh is a third of its work (Zen 3).
 inline __m256 tanh_ps(__m256 x) noexcept {
-  const __m256 sign = _mm256_set1_ps(-0.0f);
-  const __m256 a = _mm256_min_ps(_mm256_andnot_ps(sign, x), _mm256_set1_ps(9.0f));
-  const __m256 y = _mm256_mul_ps(a, _mm256_set1_ps(-2.0f));
-  const __m256 n = _mm256_round_ps(_mm256_mul_ps(y, _mm256_set1_ps(1.44269504088896341f)),
-                                   _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
-  // ln2 in two parts (the first exact in float with few bits) keeps y - n ln2 exact.
-  __m256 r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693145751953125f), y);
-  r = _mm256_fnmadd_ps(n, _mm256_set1_ps(1.428606820309417232e-06f), r);
-  __m256 p = _mm256_set1_ps(1.0f / 5040.0f);
-  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 720.0f));
-  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 120.0f));
-  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 24.0f));
-  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f / 6.0f));
-  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(0.5f));
-  p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(1.0f));
-  const __m256 q = _mm256_mul_ps(p, r);  // e^r - 1
-  const __m256 two_n = _mm256_castsi256_ps(
-      _mm256_slli_epi32(_mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)), 23));
-  const __m256 m = _mm256_fmadd_ps(two_n, q, _mm256_sub_ps(two_n, _mm256_set1_ps(1.0f)));
-  const __m256 t = _mm256_div_ps(m, _mm256_add_ps(m, _mm256_set1_ps(2.0f)));  // <= 0
-  return _mm256_or_ps(_mm256_andnot_ps(sign, t), _mm256_and_ps(sign, x));
+  const __m256 c = _mm256_max_ps(_mm256_min_ps(x, _mm256_set1_ps(8.5f)), _mm256_set1_ps(-8.5f));
+  const __m256 z = _mm256_mul_ps(c, c);
+  __m256 p = _mm256_set1_ps(2.0274625728289308e-11f);
+  p = _mm256_fmadd_ps(p, z, _mm256_set1_ps(-1.3530138787132273e-08f));
+  p = _mm256_fmadd_ps(p, z, _mm256_set1_ps(9.505911293672398e-06f));
+  p = _mm256_fmadd_ps(p, z, _mm256_set1_ps(0.0029459884390234947f));
+  p = _mm256_fmadd_ps(p, z, _mm256_set1_ps(0.1294233500957489f));
+  p = _mm256_fmadd_ps(p, z, _mm256_set1_ps(0.9999998211860657f));
+  __m256 q = _mm256_set1_ps(0.00023164154845289886f);
+  q = _mm256_fmadd_ps(q, z, _mm256_set1_ps(0.023865388706326485f));
+  q = _mm256_fmadd_ps(q, z, _mm256_set1_ps(0.46275606751441956f));
+  q = _mm256_fmadd_ps(q, z, _mm256_set1_ps(1.0f));
+  return _mm256_div_ps(_mm256_mul_ps(c, p), q);
 }
 
 // y[i] = tanh_ps(x[i]) for i < n (the tests' view of tanh_ps).
