@@ -52,7 +52,7 @@ inline constexpr int kFp32Block = 16;
 // 3.1e-8; the rest is float32 rounding; tested over [-20, 20]); exactly odd,
 // 0 at 0. 13 instructions: against the expm1 form before it (24, with a
 // range reduction; 1.5e-7) the fp32 kernel ran 1.2-1.3x faster at K <= 69,
-// where tanh is a third of its work (Zen 3).
+// where tanh was 32-47% of its time (Zen 3).
 inline __m256 tanh_ps(__m256 x) noexcept {
   const __m256 c = _mm256_max_ps(_mm256_min_ps(x, _mm256_set1_ps(8.5f)), _mm256_set1_ps(-8.5f));
   const __m256 z = _mm256_mul_ps(c, c);
