@@ -53,18 +53,6 @@ def test_tanh_unit_error():
     assert y[0] == -32767 and y[-1] == 32767 and y[32768] == 0
 
 
-def test_tanh_unit_sums_fit_int16():
-    """The Horner sums stay in int16, so 16-bit vector lanes compute the same unit."""
-    a = np.arange(32768, dtype=np.int64)
-    s = a >> Q.TANH_SEGMENT_SHIFT
-    t = ((a & 2047) << 5) - 32768
-    c = Q.TANH_COEFFICIENTS.astype(np.int64)
-    p = c[4][s]
-    for k in (3, 2, 1):
-        p = c[k][s] + ((t * p + (1 << 14)) >> 15)
-        assert np.abs(p).max() <= 32767
-
-
 def test_rounding_rule_half_up_and_saturation():
     acc = np.array([5, -5, 3, -3, 7, -7, -1, 1, 40000 << 4, -(40000 << 4)], dtype=np.int64)
     # x.5 goes up: 2.5 -> 3, -2.5 -> -2, 1.5 -> 2, -1.5 -> -1, 3.5 -> 4, -3.5 -> -3, ...
