@@ -272,12 +272,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     args.argv = list(argv if argv is not None else sys.argv[1:])  # for provenance records
+    from star.files import FolderBusyError, os_error_line
+
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
+    except (ValueError, FileNotFoundError, KeyError, FolderBusyError) as exc:
         # User errors (bad robot name, bad file, bad numbers) get one clear line.
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"star: error: {msg}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a full or read-only disk, no permission: the path, what to do
+        print(f"star: error: {os_error_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("star: interrupted", file=sys.stderr)

@@ -13,7 +13,9 @@ Arrays ``W0, b0, W1, b1, ...`` hold layer l's weights (out, in) and biases
      "tanh": "poly16x4-q3.12-q0.15",
      "user": {...}}          # free-form metadata (source, training run, calibration, ...)
 
-Files are read with ``allow_pickle=False`` and checked completely: a truncated
+Files are read through star.files.read_input (a regular file of at most 64 MiB: a
+FIFO or a device is refused at once) with ``allow_pickle=False``, and checked
+completely: a truncated
 or corrupted file, a missing or extra array, a wrong dtype or shape, or
 metadata that disagrees with the arrays raises NetworkFileError (a
 ValueError) naming the file and the problem. A weight-pool partition file
@@ -35,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from star.files import atomic_write_bytes
+from star.files import atomic_write_bytes, read_input
 from star.hardware.quantize import (
     HIDDEN_FRAC,
     TANH_IN_FRAC,
@@ -127,9 +129,9 @@ def load_network(path: str | os.PathLike) -> FloatNetwork | QuantizedNetwork:
     """Read and validate a network file (FloatNetwork for fp32, QuantizedNetwork for int16)."""
     path = Path(path)
     try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise NetworkFileError(f"network file {path} not found") from None
+        data = read_input(path, "network file", error=NetworkFileError)
+    except FileNotFoundError as exc:
+        raise NetworkFileError(str(exc)) from None
     except OSError as exc:
         raise NetworkFileError(f"network file {path} cannot be read: {exc}") from None
     try:

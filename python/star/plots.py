@@ -26,15 +26,16 @@ def pyplot():
 
 
 def save_figure(fig, path: str | os.PathLike) -> Path:
-    """Write the figure atomically: a killed run never leaves half a PNG."""
+    """Write the figure through star.files.atomic_output: a killed or failed run never
+    leaves half a PNG, nor a temporary file."""
+    from star.files import atomic_output
+
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
     try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format=out.suffix.lstrip(".") or "png")
+        with atomic_output(out, "figure") as tmp:
+            fig.savefig(tmp, dpi=120, bbox_inches="tight", format=out.suffix.lstrip(".") or "png")
     finally:
         pyplot().close(fig)
-    os.replace(tmp, out)
     return out
 
 
@@ -46,8 +47,10 @@ def plot_task_space(
     Samples are FK of joint configurations drawn uniformly inside the limits.
     Left: 3-D view; right: top view (x-y) with the sector boundaries.
     """
+    from star.files import check_output_file
     from star.kinematics.task_space import TWO_PI, fit_task_space, partition_of
 
+    check_output_file(path, "figure")  # before the work, not after it
     if n < 1:
         raise ValueError(f"number of samples must be >= 1, got {n}")
     rng = np.random.default_rng(seed)
@@ -97,6 +100,9 @@ def plot_pool_training(meta: dict, path: str | os.PathLike, title: str) -> Path:
     """Per partition of a pool (pool.json's metadata): the physics success it stored,
     and for partitions made by transfer the kinematic success of their turned start
     and after fine-tuning; seeds and fine-tuned partitions marked, rho drawn."""
+    from star.files import check_output_file
+
+    check_output_file(path, "figure")
     plt = pyplot()
     parts = meta["partitions"]
     idx = sorted(int(k) for k in parts)

@@ -44,7 +44,6 @@ import hashlib
 import json
 import os
 import re
-import stat
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -52,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from star.files import atomic_write_bytes, atomic_write_json
+from star.files import atomic_write_bytes, atomic_write_json, read_input
 from star.layers import Layers, layers_npz, npz_layers
 
 if TYPE_CHECKING:
@@ -135,10 +134,14 @@ def _read_meta(meta_path: Path) -> dict[str, Any]:
     """pool.json, checked field by field: one PoolError naming what is wrong."""
     if meta_path.is_symlink() or not meta_path.is_file():
         raise PoolError(f"{meta_path.parent} is not a weight pool: {META_FILE} not found")
-    if meta_path.stat().st_size > MAX_META_BYTES:
-        raise PoolError(f"{meta_path} is larger than {MAX_META_BYTES} bytes: not a pool file")
     try:
-        meta = json.loads(meta_path.read_bytes())
+        data = read_input(
+            meta_path, "pool file", MAX_META_BYTES, follow_links=False, error=PoolError
+        )
+    except FileNotFoundError:  # replaced between the check and the open
+        raise PoolError(f"{meta_path.parent} is not a weight pool: {META_FILE} not found") from None
+    try:
+        meta = json.loads(data)
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         what = "nested too deeply" if isinstance(exc, RecursionError) else f"not valid JSON: {exc}"
         raise PoolError(f"{meta_path} is corrupted ({what})") from None
@@ -193,22 +196,11 @@ def _read_partition_file(fpath: Path) -> bytes:
     """The bytes of a partition file: a regular file in the pool folder itself (no symlink,
     no device or pipe), at most MAX_PARTITION_BYTES; else PoolError before any read."""
     try:
-        fd = os.open(
-            fpath, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+        return read_input(
+            fpath, "partition file", MAX_PARTITION_BYTES, follow_links=False, error=PoolError
         )
     except FileNotFoundError:
         raise PoolError(f"partition file {fpath} is missing") from None
-    except OSError as exc:  # ELOOP: a symlink
-        raise PoolError(
-            f"partition file {fpath} cannot be opened as a plain file ({exc})"
-        ) from None
-    with os.fdopen(fd, "rb") as f:
-        st = os.fstat(f.fileno())
-        if not stat.S_ISREG(st.st_mode):
-            raise PoolError(f"partition file {fpath} is not a regular file")
-        if st.st_size > MAX_PARTITION_BYTES:
-            raise PoolError(f"partition file {fpath} is larger than {MAX_PARTITION_BYTES} bytes")
-        return f.read(MAX_PARTITION_BYTES + 1)
 
 
 class WeightPool:

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from star.files import atomic_write_bytes, sha256_file
+from star.files import atomic_write_bytes, check_output_file, load_npy, sha256_file
 from star.hardware.quantize import (
     HIDDEN_FRAC,
     TANH_COEFFICIENTS,
@@ -500,9 +500,7 @@ def export_header(
     text = render_header(
         nets if len(nets) > 1 else nets[0], prefix=prefix, source=source, partitions=partitions
     )
-    header = _header_path(header)
-    header.parent.mkdir(parents=True, exist_ok=True)
-    return atomic_write_bytes(header, text.encode())
+    return atomic_write_bytes(header, text.encode(), "--header")
 
 
 def add_export_parser(sub: Any) -> None:
@@ -583,17 +581,11 @@ def _pool_networks(
     return nets, P, source, robot, inner
 
 
-def _header_path(header: str | os.PathLike) -> Path:
-    path = Path(header)
-    if path.is_dir():
-        raise ValueError(f"--header {header} is a directory; give the header's file name")
-    return path
-
-
 def run_export_command(args: Any) -> int:
+    check_output_file(args.header, "--header")  # before any work
     calib = None
     if args.calibration:
-        calib = np.load(args.calibration, allow_pickle=False)
+        calib = load_npy(args.calibration, "--calibration file")
     if args.pool is not None:
         if args.partitions is not None:
             raise ValueError("--partitions comes from the pool; do not pass it with --pool")
@@ -610,9 +602,7 @@ def run_export_command(args: Any) -> int:
             joint_limits=robot.joint_limits,
             inner=inner,
         )
-        header = _header_path(args.header)
-        header.parent.mkdir(parents=True, exist_ok=True)
-        print(f"wrote {atomic_write_bytes(header, text.encode())}")
+        print(f"wrote {atomic_write_bytes(args.header, text.encode(), '--header')}")
         return 0
     if args.partition is not None:
         raise ValueError("--partition needs --pool")

@@ -308,6 +308,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
     check_ranges(args, _TRAIN_RANGES)
+    from star.files import check_output_dir
+
+    check_output_dir(args.out, "--out")
     for i in args.seeds or []:
         if args.partitions is not None and not 0 <= i < args.partitions:
             raise ValueError(f"--seeds {i}: must be a partition in [0, {args.partitions})")

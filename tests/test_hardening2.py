@@ -1,0 +1,186 @@
+"""Issue 28, "Hardening II": one section per class of the issue.
+
+Every test here failed on the code before the fix it names; each is fast (tiny pools,
+tmp_path) and needs no GPU, display or training run.
+"""
+
+import os
+import threading
+from pathlib import Path
+
+import pytest
+
+from star import files
+from star.cli import main
+from star.kinematics.robots import load_robot
+
+
+@pytest.fixture
+def drv(tmp_path):
+    """A tiny complete drv90l pool (P = 2, K = 4) at tmp_path/mine."""
+    from conftest import new_pool
+
+    return new_pool(tmp_path / "mine", load_robot("drv90l"), P=2, K=4, partitions=(0, 1))
+
+
+def _leftovers(folder: Path) -> list[str]:
+    """Temporary files a writer left in folder."""
+    return sorted(p.name for p in folder.iterdir() if p.name.endswith(".tmp"))
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+def _unblock_fifo_later(fifo: Path, seconds: float = 3.0) -> threading.Timer:
+    """Open and close fifo's write end after `seconds`, so a reader that blocks on it
+    fails the test instead of hanging it."""
+
+    def poke() -> None:
+        try:
+            fd = os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+            os.close(fd)
+        except OSError:
+            pass  # nobody is reading: the code under test did not block
+
+    t = threading.Timer(seconds, poke)
+    t.start()
+    return t
+
+
+# ------------------------------------------------ 1. nothing written where not asked
+
+
+def test_the_folder_lock_does_not_follow_a_symlink(tmp_path):
+    victim = tmp_path / "victim"
+    victim.write_text("keep me")
+    folder = tmp_path / "pool"
+    folder.mkdir()
+    (folder / ".star-lock").symlink_to(victim)
+    with pytest.raises(ValueError, match="not a plain file"):
+        with files.folder_lock(folder):
+            pass
+    assert victim.read_text() == "keep me"
+
+
+@pytest.mark.parametrize("command", ["plot-pool", "plot-task-space", "export"])
+def test_a_fifo_given_as_output_is_refused_not_replaced(tmp_path, drv, capsys, command):
+    fifo = tmp_path / "out.fifo"
+    os.mkfifo(fifo)
+    args = {
+        "plot-pool": ["plot-pool", "--pool", str(drv.path), "-o", str(fifo)],
+        "plot-task-space": [
+            *("plot-task-space", "--robot", "panda", "--samples", "50", "-o", str(fifo))
+        ],
+        "export": [*("export", "--pool", str(drv.path), "--partition", "0", "--header", str(fifo))],
+    }[command]
+    assert main(args) == 2
+    assert "not a regular file" in _one_line(capsys)
+    assert fifo.is_fifo() and _leftovers(tmp_path) == []
+
+
+def test_a_failed_figure_write_leaves_no_temporary_file(tmp_path, drv, capsys, monkeypatch):
+    import errno
+
+    from matplotlib.figure import Figure
+
+    def half_then_full(self, fname, **kw):
+        Path(fname).write_bytes(b"\x89PNG half")
+        raise OSError(errno.ENOSPC, "No space left on device", str(fname))
+
+    monkeypatch.setattr(Figure, "savefig", half_then_full)
+    out = tmp_path / "plots" / "pool.png"
+    assert main(["plot-pool", "--pool", str(drv.path), "-o", str(out)]) == 2
+    err = _one_line(capsys)
+    assert str(out) in err and "free some space" in err
+    assert not out.exists() and _leftovers(out.parent) == []
+
+
+# ------------------------------------------------ 2. every input read bounded
+
+
+def test_a_fifo_as_network_file_is_refused_at_once(tmp_path):
+    from star.network_file import NetworkFileError, load_network
+
+    fifo = tmp_path / "net.npz"
+    os.mkfifo(fifo)
+    timer = _unblock_fifo_later(fifo)
+    try:
+        with pytest.raises(NetworkFileError, match="not a regular file"):
+            load_network(fifo)
+    finally:
+        timer.cancel()
+
+
+def test_an_oversized_network_file_is_refused_before_it_is_read(tmp_path):
+    from star.network_file import NetworkFileError, load_network
+
+    big = tmp_path / "big.npz"
+    with open(big, "wb") as f:
+        f.truncate(files.MAX_INPUT_BYTES + 1)  # sparse: no disk used
+    with pytest.raises(NetworkFileError, match="larger than"):
+        load_network(big)
+
+
+def test_a_fifo_as_calibration_file_is_refused(tmp_path, capsys):
+    from conftest import random_actor
+    from star.network_file import save_network
+
+    net = tmp_path / "net.npz"
+    save_network(net, random_actor(6, 4, 0))
+    fifo = tmp_path / "calib.npy"
+    os.mkfifo(fifo)
+    timer = _unblock_fifo_later(fifo)
+    try:
+        args = ["export", "--network", str(net), "--calibration", str(fifo)]
+        assert main([*args, "--header", str(tmp_path / "n.h")]) == 2
+    finally:
+        timer.cancel()
+    assert "not a regular file" in _one_line(capsys)
+    assert not (tmp_path / "n.h").exists()
+
+
+# ------------------------------------------------ 9. odd output folders
+
+
+@pytest.fixture
+def no_training(monkeypatch):
+    """train_pool replaced: a test that reaches it has not refused its --out."""
+    import star.learning.search as search
+
+    def refuse(*a, **k):
+        raise AssertionError("train_pool was called: --out was not checked first")
+
+    monkeypatch.setattr(search, "train_pool", refuse)
+
+
+@pytest.mark.parametrize("out", ["", "file", "file/pool"])
+def test_train_refuses_an_odd_out_before_training(tmp_path, capsys, monkeypatch, no_training, out):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "file").write_text("x")
+    args = ["train", "--robot", "panda", "--budget", "1KiB", "--partitions", "2"]
+    assert main([*args, "--out", out]) == 2
+    assert "--out" in _one_line(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+@pytest.mark.parametrize("where", ["file/x.h", "dir"])
+def test_export_header_under_a_file_or_at_a_folder_is_one_line(tmp_path, drv, capsys, where):
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "dir").mkdir()
+    args = ["export", "--pool", str(drv.path), "--partition", "0"]
+    assert main([*args, "--header", str(tmp_path / where)]) == 2
+    _one_line(capsys)
+    assert (tmp_path / "file").read_text() == "x"
+
+
+@pytest.mark.parametrize("where", ["file/x.png", "dir", ""])
+def test_plot_output_under_a_file_at_a_folder_or_empty_is_one_line(tmp_path, capsys, where):
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "dir").mkdir()
+    out = str(tmp_path / where) if where else ""
+    assert main(["plot-task-space", "--robot", "panda", "--samples", "50", "-o", out]) == 2
+    _one_line(capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dir", "file"]
