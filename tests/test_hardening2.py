@@ -8,6 +8,7 @@ import os
 import threading
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from star import files
@@ -184,3 +185,91 @@ def test_plot_output_under_a_file_at_a_folder_or_empty_is_one_line(tmp_path, cap
     assert main(["plot-task-space", "--robot", "panda", "--samples", "50", "-o", out]) == 2
     _one_line(capsys)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dir", "file"]
+
+
+# ------------------------------------------------ 4. no silent wrong answer, no poisoned state
+
+
+def _home_target(robot) -> np.ndarray:
+    return robot.fk(robot.q_home[None])[0]
+
+
+@pytest.mark.parametrize("precision", ["fp32", "int16"])
+def test_predict_refuses_a_target_too_far_to_compute(drv, precision):
+    from star.deploy.policy import PoolPolicy
+
+    with pytest.raises(ValueError, match="within 1000 m"):
+        PoolPolicy(drv, precision).predict([1e155, 0.0, 0.0])
+
+
+def test_a_refused_reach_leaves_the_controller_as_it_was(drv):
+    from star.deploy.runtime import Controller
+
+    robot = load_robot("drv90l")
+    ctrl = Controller.from_pool(robot, drv, settle_seconds=0.2, max_inferences=1)
+    tar = _home_target(robot)
+    before = ctrl.data.qpos.copy()
+    with pytest.raises(ValueError, match="joint limits"):
+        ctrl.reach(tar, q_start=np.full(robot.dof, 1e300))
+    np.testing.assert_array_equal(ctrl.data.qpos, before)
+    assert np.isfinite(ctrl.reach(tar).final_distance_m)
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        ({"tau": float("nan")}, "tau"),
+        ({"tau": -1.0}, "tau"),
+        ({"settle_seconds": float("inf")}, "settle_seconds"),
+    ],
+)
+def test_controller_settings_are_checked_where_they_enter(drv, kw, message):
+    from star.deploy.runtime import Controller
+
+    with pytest.raises(ValueError, match=message):
+        Controller.from_pool(load_robot("drv90l"), drv, **kw)
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        ({"episode_steps": 0}, "episode_steps"),
+        ({"tau": float("nan")}, "tau"),
+        ({"settle_seconds": float("inf")}, "settle_seconds"),
+    ],
+)
+def test_reach_env_settings_are_checked(kw, message):
+    from star.learning.envs import ReachEnv
+
+    with pytest.raises(ValueError, match=message):
+        ReachEnv(robot="drv90l", **kw)
+
+
+def test_a_refused_env_reset_leaves_the_env_as_it_was():
+    from star.learning.envs import ReachEnv
+
+    env = ReachEnv(robot="drv90l")
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="joint limits"):
+        env.reset(options={"q": [1e300] * 6})
+    with pytest.raises(ValueError, match="target"):
+        env.reset(options={"q": env.robot.q_home, "target": [np.nan, 0, 0]})
+    np.testing.assert_array_equal(env._obs(), obs)
+
+
+def test_policy_reach_refuses_a_nan_tau(drv):
+    from star.deploy.policy import PoolPolicy
+
+    with pytest.raises(ValueError, match="tau"):
+        PoolPolicy(drv).reach([0.3, 0.0, 0.3], tau=float("nan"))
+
+
+def test_a_robot_that_does_not_match_the_pool_is_refused_by_name(drv):
+    from star.deploy.evaluate import evaluate_pool
+    from star.deploy.runtime import Controller
+
+    panda = load_robot("panda")
+    with pytest.raises(ValueError, match="made for robot 'drv90l'"):
+        Controller.from_pool(panda, drv)
+    with pytest.raises(ValueError, match="made for robot 'drv90l'"):
+        evaluate_pool(drv, panda, n_targets=1)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from star.learning.envs import calibration_observations, observation
+from star.learning.envs import calibration_observations, check_task_settings, observation
 from star.pool import WeightPool, layers_forward
 
 PRECISIONS = ("fp32", "int16")
@@ -85,6 +85,9 @@ def evaluate_pool(
     and lets the weight selector (pool.select) pick each task's actor; it needs
     a complete pool.
     """
+    from star.deploy.runtime import check_pool_robot
+
+    check_pool_robot(pool, robot)
     head = {
         "robot": robot.name,
         "pool": str(pool.path),
@@ -139,6 +142,7 @@ def run_tasks(
     aggregate the results."""
     if max_inferences < 1:
         raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
+    check_task_settings(tau, settle_seconds)
     n = len(tar)
     one_shot = np.zeros(n)
     final = np.zeros(n)

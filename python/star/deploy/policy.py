@@ -63,22 +63,20 @@ class PoolPolicy:
         return self._nets[key]
 
     def _targets(self, xyz: Any) -> tuple[np.ndarray, bool]:
-        a = np.asarray(xyz, dtype=np.float64)
-        single = a.ndim == 1
-        a = np.atleast_2d(a)
-        if a.ndim != 2 or a.shape[1] != 3 or not np.all(np.isfinite(a)):
-            raise ValueError(f"targets must be (3,) or (N, 3) finite metres, got shape {a.shape}")
-        return a, single
+        from star.learning.envs import check_targets
+
+        a = check_targets(xyz)
+        return np.atleast_2d(a), a.ndim == 1
 
     def predict(self, xyz: Any, q_cur: Any = None) -> np.ndarray:
         """Joint angles (rad, within the limits) for target(s) xyz (m): (3,) -> (dof,),
         (N, 3) -> (N, dof). q_cur: the current joints ((dof,) or (N, dof); default the
         home pose); actors trained on p_tar alone ignore it."""
-        from star.learning.envs import observation
+        from star.learning.envs import check_start_q, observation
 
         tar, single = self._targets(xyz)
         n, dof = len(tar), self.robot.dof
-        q0 = self.robot.q_home if q_cur is None else np.asarray(q_cur, dtype=np.float64)
+        q0 = self.robot.q_home if q_cur is None else check_start_q(self.robot, q_cur, "q_cur")
         q0 = np.broadcast_to(q0, (n, dof)).astype(np.float64)
         obs = observation(q0, self.robot.fk(q0), tar)
         part = np.atleast_1d(self.pool.select(tar))
@@ -86,6 +84,8 @@ class PoolPolicy:
         for i in np.unique(part):
             rows = part == i
             out[rows] = self._net(int(i))(obs[rows])
+        if not np.isfinite(out).all():  # never a NaN joint angle, clipped or not
+            raise ValueError("the actor's output is not finite for these targets and joints")
         out = self.robot.clip_q(out)
         return out[0] if single else out
 
@@ -95,9 +95,12 @@ class PoolPolicy:
         """The runtime's closed loop, kinematically: infer, move (FK), infer again from
         there while farther than tau (m), at most max_inferences times. Returns the final
         joints (rad), distances (m) and inferences used (one row per target)."""
+        from star.learning.envs import check_task_settings
+
         tar, single = self._targets(xyz)
         if max_inferences < 1:
             raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
+        check_task_settings(tau)
         q = self.predict(tar, q_cur)
         d = np.linalg.norm(self.robot.fk(q) - tar, axis=1)
         used = np.ones(len(tar), dtype=np.int64)

@@ -46,7 +46,12 @@ import numpy as np
 from star import _core
 from star.hardware.accelerator import make_accelerator
 from star.layers import Layers
-from star.learning.envs import calibration_observations, observation
+from star.learning.envs import (
+    calibration_observations,
+    check_start_q,
+    check_task_settings,
+    observation,
+)
 
 ABSOLUTE = "absolute"
 RELATIVE = "relative"
@@ -60,6 +65,7 @@ __all__ = [
     "RELATIVE",
     "Controller",
     "MissingPartitionError",
+    "check_pool_robot",
     "Network",
     "TaskTrace",
     "Usage",
@@ -360,6 +366,7 @@ class Controller:
 
         if max_inferences < 1:
             raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
+        check_task_settings(tau, settle_seconds)
         self.robot = robot
         self.chooser = chooser
         self.P = int(P)
@@ -398,6 +405,7 @@ class Controller:
         """
         from star.kinematics.task_space import SphericalBounds
 
+        check_pool_robot(pool, robot)
         prec = precision or pool.precision
         P = pool.P
         cache: dict[int, Network] = {}
@@ -436,7 +444,10 @@ class Controller:
         return self._calib
 
     def reset_arm(self, q: np.ndarray | None = None) -> None:
-        """Put the arm at rest at q (default: home)."""
+        """Put the arm at rest at q (rad, within the joint limits; default: home). A
+        refused q leaves the arm where it was."""
+        if q is not None:
+            q = check_start_q(self.robot, q, "q_start")
         self.data = self.robot.new_data(q)
 
     def reach(
@@ -530,6 +541,17 @@ class Controller:
         for j, t in enumerate(targets):
             out.append(self.reach(t, None if starts is None else starts[j]))
         return out
+
+
+def check_pool_robot(pool: Any, robot: Any) -> None:
+    """ValueError unless `robot` is the one `pool` was made for (by name and DoF): the
+    actors of another arm would fail far from the cause, or answer nonsense."""
+    names = {robot.name, getattr(robot, "ref", robot.name)}
+    if pool.robot_name not in names or robot.dof != pool.dof:
+        raise ValueError(
+            f"pool {pool.path} was made for robot {pool.robot_name!r} ({pool.dof} DoF), not "
+            f"{robot.name!r} ({robot.dof} DoF); use load_robot({pool.robot_name!r})"
+        )
 
 
 class MissingPartitionError(LookupError):

@@ -96,6 +96,56 @@ def obs_dim(dof: int) -> int:
     return dof + 7
 
 
+#: targets farther than this from the base (m) are refused: far beyond any arm, and
+#: near enough that Eq. (2)'s distance cannot overflow (1e155 m squared is inf)
+MAX_TARGET_M = 1e3
+# a start state may lie this far outside the joint limits (rad): the servo overshoots
+Q_SLACK = 1e-3
+
+
+def check_task_settings(
+    tau: float | None = None,
+    settle_seconds: float | None = None,
+    episode_steps: int | None = None,
+) -> None:
+    """ValueError naming the first setting that is not a task's: tau (success distance,
+    m) and settle_seconds (servo time per step, s) finite and > 0, episode_steps an
+    integer >= 1. None is not checked."""
+    for name, v in (("tau", tau), ("settle_seconds", settle_seconds)):
+        if v is not None and not (isinstance(v, (int, float, np.number)) and 0 < v < np.inf):
+            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+    if episode_steps is not None and (
+        isinstance(episode_steps, bool)
+        or not isinstance(episode_steps, (int, np.integer))
+        or episode_steps < 1
+    ):
+        raise ValueError(f"episode_steps must be an integer >= 1, got {episode_steps!r}")
+
+
+def check_targets(xyz: Any) -> np.ndarray:
+    """Targets (m) as float64 (N, 3) or (3,): finite and within MAX_TARGET_M of the
+    base, else ValueError."""
+    a = np.asarray(xyz, dtype=np.float64)
+    if a.ndim not in (1, 2) or a.shape[-1] != 3:
+        raise ValueError(f"targets must be (3,) or (N, 3) metres, got shape {a.shape}")
+    if not (np.isfinite(a).all() and (np.abs(a) <= MAX_TARGET_M).all()):
+        raise ValueError(f"targets must be finite metres within {MAX_TARGET_M:g} m of the base")
+    return a
+
+
+def check_start_q(robot: Any, q: Any, what: str = "q") -> np.ndarray:
+    """Joint angles (rad) as float64 (..., dof) within the robot's joint limits (give or
+    take Q_SLACK), else ValueError: a start state elsewhere is not one the arm can be
+    in, and MuJoCo cannot simulate from 1e300 rad."""
+    a = np.asarray(q, dtype=np.float64)
+    if a.ndim == 0 or a.shape[-1] != robot.dof:
+        raise ValueError(f"{what} must end in dof = {robot.dof} joint angles, got shape {a.shape}")
+    lo, hi = robot.joint_limits
+    if not (np.isfinite(a).all() and (a >= lo - Q_SLACK).all() and (a <= hi + Q_SLACK).all()):
+        raise ValueError(f"{what} (rad) must be finite and within the joint limits of {robot.name}")
+    return a
+
+
 class TargetBank:
     """A fixed, seeded bank of reachable targets of one partition, drawn from in batches.
 
@@ -399,6 +449,7 @@ if gym is not None:
                     f"render_mode must be one of {self.metadata['render_modes']} or None, "
                     f"got {render_mode!r}"
                 )
+            check_task_settings(tau, settle_seconds, episode_steps)
             self.robot = load_robot(robot)
             self.P, self.partition = int(P), int(partition)
             self.cfg = ReachConfig(tau=tau, c=c, alpha=alpha, episode_steps=episode_steps)
@@ -454,16 +505,16 @@ if gym is not None:
             unknown = set(opts) - {"target", "q"}
             if unknown:
                 raise ValueError(f"reset options are 'target' and 'q', got {sorted(unknown)}")
+            # every option checked, and the new state built, before any is changed: a
+            # refused reset leaves the environment as it was
             q0 = self.robot.sample_q(1, self.np_random)[0]
             if opts.get("q") is not None:
-                q0 = self._vector(opts["q"], self.robot.dof, "q (rad)")
-            self.data = self.robot.new_data(q0)
+                q0 = check_start_q(self.robot, self._vector(opts["q"], self.robot.dof, "q (rad)"))
             if opts.get("target") is not None:
-                self._tar = self._vector(opts["target"], 3, "target (m)")
+                tar = check_targets(self._vector(opts["target"], 3, "target (m)"))
             else:
-                self._tar = sample_targets(self.robot, self.P, self.partition, 1, self.np_random)[
-                    0
-                ][0]
+                tar = sample_targets(self.robot, self.P, self.partition, 1, self.np_random)[0][0]
+            self.data, self._tar = self.robot.new_data(q0), tar
             self._t = 0
             d = self._distance()
             return self._obs(), {"distance": d, "is_success": d <= self.cfg.tau}
