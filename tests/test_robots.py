@@ -5,6 +5,7 @@ from docs/sources.md independently of the MJCF files:
 - Panda: Franka's modified (Craig) DH table and joint limits.
 - DRV90L: the joint-origin chain of Delta's ROS-Industrial drv90l description, and the
   equivalent standard DH table given there (mm, deg).
+- UR5e: Universal Robots' published standard DH table and its q = 0 flange position.
 """
 
 from __future__ import annotations
@@ -123,6 +124,24 @@ def drv_sdh_fk(q: np.ndarray, frames: int = 6) -> np.ndarray:
     return t[:3, 3]
 
 
+# Universal Robots UR5e, standard DH: (d_i m, a_i m, alpha_i rad).
+UR5E_SDH = [
+    (0.1625, 0.0, PI / 2),
+    (0.0, -0.425, 0.0),
+    (0.0, -0.3922, 0.0),
+    (0.1333, 0.0, PI / 2),
+    (0.0997, 0.0, -PI / 2),
+    (0.0996, 0.0, 0.0),
+]
+
+
+def ur5e_sdh_fk(q: np.ndarray) -> np.ndarray:
+    t = np.eye(4)
+    for qi, (d, a, alpha) in zip(q, UR5E_SDH, strict=True):
+        t = t @ _rz(qi) @ _tr(0, 0, d) @ _tr(a, 0, 0) @ _rx(alpha)
+    return t[:3, 3]
+
+
 # ----------------------------------------------------------------------------- fixtures
 
 
@@ -136,7 +155,7 @@ def robot(request: pytest.FixtureRequest) -> Robot:
 
 def test_load_and_metadata(robot: Robot) -> None:
     assert load_robot(robot.name) is robot  # cached
-    assert robot.dof == {"panda": 7, "drv90l": 6}[robot.name]
+    assert robot.dof == {"panda": 7, "drv90l": 6, "ur5e": 6}[robot.name]
     assert robot.model.nq == robot.dof == robot.model.nu
     assert robot.ee_site == "ee"
     assert len(robot.joint_names) == robot.dof
@@ -146,6 +165,8 @@ def test_load_and_metadata(robot: Robot) -> None:
     assert lo.dtype == hi.dtype == np.float64 and lo.shape == hi.shape == (robot.dof,)
     if robot.name == "panda":
         expect = np.array(PANDA_LIMITS)
+    elif robot.name == "ur5e":
+        expect = np.array([(-2 * PI, 2 * PI)] * 6)
     else:
         expect = np.radians(np.array(DRV_LIMITS_DEG, dtype=float))
     np.testing.assert_allclose(lo, expect[:, 0], rtol=0, atol=1e-12)
@@ -156,9 +177,9 @@ def test_load_and_metadata(robot: Robot) -> None:
 
 def test_unknown_robot_lists_known_names() -> None:
     with pytest.raises(ValueError) as err:
-        load_robot("ur5")
+        load_robot("ur10")
     msg = str(err.value)
-    assert "ur5" in msg and "panda" in msg and "drv90l" in msg
+    assert "ur10" in msg and "panda" in msg and "drv90l" in msg and "ur5e" in msg
 
 
 def test_collisions_off(robot: Robot) -> None:
@@ -191,6 +212,9 @@ def test_check_poses() -> None:
     np.testing.assert_allclose(drv.fk(np.zeros(6)), [0.534, 0, 0.854], atol=1e-12)
     np.testing.assert_allclose(drv_chain_fk(np.zeros(6)), [0.534, 0, 0.854], atol=1e-12)
     np.testing.assert_allclose(drv_sdh_fk(np.zeros(6)), [0.534, 0, 0.854], atol=1e-12)
+    ur5e = load_robot("ur5e")  # the vendor's check value for its DH table
+    np.testing.assert_allclose(ur5e.fk(np.zeros(6)), [-0.8172, -0.2329, 0.0628], atol=1e-12)
+    np.testing.assert_allclose(ur5e_sdh_fk(np.zeros(6)), [-0.8172, -0.2329, 0.0628], atol=1e-12)
     # Wrist centre: origin of the J5 frame in the chain, of frame 4 in the standard DH.
     np.testing.assert_allclose(drv_chain_fk(np.zeros(6), upto=4), [0.46, 0, 0.854], atol=1e-12)
     np.testing.assert_allclose(drv_sdh_fk(np.zeros(6), frames=4), [0.46, 0, 0.854], atol=1e-12)
@@ -206,6 +230,9 @@ def test_fk_matches_independent_dh() -> None:
     for q in drv.sample_q(20, rng):
         np.testing.assert_allclose(drv.fk(q), drv_chain_fk(q), rtol=0, atol=1e-12)
         np.testing.assert_allclose(drv.fk(q), drv_sdh_fk(q), rtol=0, atol=1e-12)
+    ur5e = load_robot("ur5e")
+    for q in ur5e.sample_q(1000, rng):
+        np.testing.assert_allclose(ur5e.fk(q), ur5e_sdh_fk(q), rtol=0, atol=1e-12)
     # Signs: positive J2 tips the upper arm forward (+x), positive J3 lowers the forearm.
     q = np.zeros(6)
     q[1] = 0.3
@@ -372,8 +399,10 @@ def test_settle_reaches_target_with_gravity(robot: Robot) -> None:
     for _ in range(4):
         q_start, q_target = robot.sample_q(2, rng)
         data = robot.new_data(q_start)
-        t = robot.settle(data, q_target)
-        assert math.isfinite(t) and 0 < t <= 3.0
+        # the UR5e's joints span 4 pi rad, so its moves are up to twice as long
+        limit = 4.0 if robot.name == "ur5e" else 3.0
+        t = robot.settle(data, q_target, max_seconds=limit)
+        assert math.isfinite(t) and 0 < t <= limit
         assert np.abs(data.qvel).max() < 1e-4
         err = np.linalg.norm(robot.ee_pos(data) - robot.fk(q_target))
         assert err < 0.5e-3, f"{robot.name}: residual {err * 1e3:.3f} mm"

@@ -23,13 +23,75 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or ""
 
 
+def add_robot_args(p: argparse.ArgumentParser, *, required: bool = True) -> None:
+    """--robot NAME|PATH, --ee, --lock, --floor / --no-floor (robot_from_args reads them)."""
+    p.add_argument(
+        "--robot",
+        required=required,
+        default=None,
+        help="a shipped arm (panda, drv90l, ur5e, drv90l-5dof, drv90l-4dof) or the path of "
+        "an MJCF (.xml) or URDF (.urdf) file",
+    )
+    p.add_argument(
+        "--ee", default=None, help="end-effector site, body or URDF link of a robot file"
+    )
+    p.add_argument(
+        "--lock",
+        action="append",
+        default=None,
+        metavar="JOINT=RAD",
+        help="hold JOINT at RAD radians (removed from the arm); repeat for more joints",
+    )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--floor",
+        type=float,
+        default=0.0,
+        metavar="Z",
+        help="height (m) of the table the arm stands on: targets below it are outside the "
+        "task space",
+    )
+    g.add_argument("--no-floor", action="store_true", help="no floor: the whole sphere")
+
+
+def add_pool_robot_arg(p: argparse.ArgumentParser) -> None:
+    """--robot on a command that reads a pool: the pool says its arm (file, ee, locks,
+    floor); this names the arm's file anew, say where it moved (its sha256 must match)."""
+    p.add_argument(
+        "--robot",
+        default=None,
+        help="the pool's arm: a shipped name or the file path (default: the one the pool "
+        "recorded); a different arm or model file is refused",
+    )
+
+
+def robot_from_args(args: argparse.Namespace) -> Any:
+    """The Robot named by add_robot_args' options; what loading assumed goes to stderr."""
+    from star.kinematics.robots import load_robot
+
+    lock = {}
+    for item in args.lock or []:
+        joint, sep, val = item.partition("=")
+        try:
+            lock[joint] = float(val)
+        except ValueError:
+            sep = ""
+        if not (sep and joint):
+            raise ValueError(f"--lock takes JOINT=RADIANS, got {item!r}")
+    floor = None if args.no_floor else args.floor
+    robot = load_robot(args.robot, ee=args.ee, lock=lock or None, floor=floor)
+    for note in robot.notes:
+        print(f"star: {robot.name}: {note}", file=sys.stderr)
+    return robot
+
+
 def _add_info(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "info",
         help="robot DoF, joint limits and fitted task-space bounds",
         formatter_class=HelpFormatter,
     )
-    p.add_argument("--robot", required=True, help="robot name (panda, drv90l)")
+    add_robot_args(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=_cmd_info)
 
@@ -37,15 +99,18 @@ def _add_info(sub: argparse._SubParsersAction) -> None:
 def _cmd_info(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from star.kinematics.robots import load_robot
     from star.kinematics.task_space import fit_task_space
 
-    robot = load_robot(args.robot)
+    robot = robot_from_args(args)
     bounds = fit_task_space(robot)
     lo, hi = robot.joint_limits
     info: dict[str, Any] = {
         "robot": robot.name,
+        "ref": robot.ref,
         "dof": robot.dof,
+        "ee": robot.ee_site,
+        "floor_z_m": robot.floor_z,
+        "notes": list(robot.notes),
         "model_path": str(robot.model_path),
         "model_sha256": robot.model_sha256,
         "joints": [
@@ -58,6 +123,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
         print(json.dumps(info, indent=2))
         return 0
     print(f"robot        {robot.name}  ({robot.dof} DoF)  model {robot.model_path}")
+    print(f"reference    {robot.ref}  (ee {robot.ee_site})")
     print("joint limits (rad / deg)")
     for j in info["joints"]:
         lo_d, hi_d = np.degrees(j["lo_rad"]), np.degrees(j["hi_rad"])
@@ -73,6 +139,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
         print("  phi    [0, 2pi) rad (full circle)")
     else:
         print(f"  phi    [{b.phi_min:.4f}, {b.phi_max:.4f}] rad")
+    print("  floor  " + ("none" if b.z_min is None else f"z >= {b.z_min:.4f} m"))
     return 0
 
 
@@ -82,7 +149,7 @@ def _add_plot_task_space(sub: argparse._SubParsersAction) -> None:
         help="draw reachable samples coloured by partition (paper Fig. 5)",
         formatter_class=HelpFormatter,
     )
-    p.add_argument("--robot", required=True)
+    add_robot_args(p)
     p.add_argument("--partitions", type=int, default=32, help="number of azimuth sectors P")
     p.add_argument("--samples", type=int, default=20_000, help="reachable points to draw")
     p.add_argument("--seed", type=int, default=0)
@@ -91,11 +158,10 @@ def _add_plot_task_space(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_plot_task_space(args: argparse.Namespace) -> int:
-    from star.kinematics.robots import load_robot
     from star.plots import plot_task_space
 
     path = plot_task_space(
-        load_robot(args.robot), args.partitions, args.output, n=args.samples, seed=args.seed
+        robot_from_args(args), args.partitions, args.output, n=args.samples, seed=args.seed
     )
     print(f"wrote {path}")
     return 0
@@ -177,6 +243,7 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int, default=480)
     p.add_argument("--height", type=int, default=360)
     p.add_argument("-o", "--output", required=True, help=".gif (animation) or .png file")
+    add_pool_robot_arg(p)
     p.set_defaults(func=_cmd_render)
 
 
@@ -187,15 +254,14 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
     from star.catalog import resolve_pool
     from star.deploy.render import GLUnavailableError, reach_frames, write_animation
-    from star.kinematics.robots import load_robot
     from star.pool import WeightPool
 
     if not (1 <= args.targets <= 50 and 1 <= args.fps <= 60 and 0 < args.seconds <= 10):
         raise ValueError("--targets must be 1-50, --fps 1-60 and --seconds in (0, 10]")
     if Path(args.output).suffix.lower() not in (".gif", ".png"):
         raise ValueError(f"{args.output}: write a .gif (animation) or a .png (last frame)")
-    pool = WeightPool.load(resolve_pool(args.pool))
-    robot = load_robot(pool.robot_name)
+    pool = WeightPool.load(resolve_pool(args.pool), check_model=False)
+    robot = pool.robot(args.robot)
     rng = np.random.default_rng(args.seed)
     done = pool.finished()  # targets in trained partitions only (a partial pool too)
     from star.kinematics.task_space import sample_targets

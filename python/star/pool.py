@@ -237,7 +237,7 @@ class WeightPool:
         meta: dict[str, Any] = {
             "format": POOL_FORMAT,
             "version": POOL_VERSION,
-            "robot": robot.name,
+            "robot": robot.ref,
             "dof": int(robot.dof),
             "model_file": Path(robot.model_path).name,
             "model_sha256": robot.model_sha256,
@@ -312,35 +312,53 @@ class WeightPool:
     def load(
         cls, path: str | os.PathLike, robot: Any | str | None = None, check_model: bool = True
     ) -> WeightPool:
-        """Open a pool; `robot` (name or Robot) must match the one it was made for.
+        """Open a pool; `robot` (a name, path, ref or Robot) must be the arm it was made for.
 
-        With check_model, the robot's current MJCF file must have the sha256
-        recorded in the pool (a pool trained on another model file is refused).
+        With check_model, the robot's model file must have the sha256 recorded in the
+        pool (a pool trained on another model file is refused).
         """
         path = Path(path)
         meta_path = path / META_FILE
         if not meta_path.is_file():
             raise PoolError(f"{path} is not a weight pool: {META_FILE} not found")
-        meta = _read_meta(meta_path)
-        if robot is not None:
-            name = robot if isinstance(robot, str) else robot.name
-            if name != meta["robot"]:
-                raise PoolError(f"pool {path} was made for robot {meta['robot']!r}, not {name!r}")
-        if check_model:
-            from star.kinematics.robots import load_robot
+        pool = cls(path, _read_meta(meta_path))
+        if robot is not None or check_model:
+            pool.robot(robot, check_model=check_model)
+        return pool
 
-            r = (
-                robot
-                if (robot is not None and not isinstance(robot, str))
-                else load_robot(meta["robot"])
+    def robot(self, robot: Any | str | None = None, check_model: bool = True) -> Any:
+        """The Robot this pool was made for, with the pool's floor: rebuilt from its
+        recorded ref, or `robot` (a name, path or ref of the same arm, say its file moved
+        elsewhere; or a Robot). PoolError when it is another arm or another model file."""
+        from star.kinematics.robots import load_robot, parse_ref
+
+        meta = self.meta
+        src, ee, lock, floor = parse_ref(meta["robot"])
+        try:
+            if robot is None:
+                r = load_robot(meta["robot"])
+            elif isinstance(robot, str):
+                r = load_robot(robot, floor=floor)
+            else:
+                r = robot
+        except (OSError, ValueError) as exc:
+            raise PoolError(
+                f"pool {self.path} was made for robot {meta['robot']!r}, which cannot be "
+                f"loaded ({exc}); pass the arm's file with --robot PATH"
+            ) from None
+        r_src, r_ee, r_lock, _ = parse_ref(r.ref)
+        same_source = r_src == src or (
+            r.model_sha256 == meta["model_sha256"] and Path(r_src).name == Path(src).name
+        )
+        if not (same_source and (r_ee, r_lock) == (ee, lock) and r.dof == int(meta["dof"])):
+            raise PoolError(f"pool {self.path} was made for robot {meta['robot']!r}, not {r.ref!r}")
+        if check_model and r.model_sha256 != meta["model_sha256"]:
+            raise PoolError(
+                f"pool {self.path} was trained on a different model file for {r.name} "
+                f"(sha256 {meta['model_sha256'][:12]}..., current {r.model_path} has "
+                f"{r.model_sha256[:12]}...); retrain the pool for this model"
             )
-            if r.model_sha256 != meta["model_sha256"]:
-                raise PoolError(
-                    f"pool {path} was trained on a different model file for {meta['robot']} "
-                    f"(sha256 {meta['model_sha256'][:12]}..., current {r.model_path} has "
-                    f"{r.model_sha256[:12]}...); retrain the pool for this model"
-                )
-        return cls(path, meta)
+        return r
 
     @property
     def robot_name(self) -> str:

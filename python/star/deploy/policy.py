@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from star.kinematics.task_space import SphericalBounds, fit_task_space
 from star.pool import WeightPool
 
 
@@ -37,12 +38,14 @@ class PoolPolicy:
     """STAR's inference for one pool: one actor per target, chosen by the selector."""
 
     def __init__(self, pool: WeightPool, precision: str = "fp32") -> None:
-        from star.kinematics.robots import load_robot
-
         if precision not in ("fp32", "int16"):
             raise ValueError(f"precision must be 'fp32' or 'int16', got {precision!r}")
         self.pool, self.precision = pool, precision
-        self.robot = load_robot(pool.robot_name)
+        self.robot = pool.robot()
+        #: the task space the pool was trained for (shell and floor): predict and reach
+        #: refuse a target outside it (UnreachableTargetError), in_task_space tells first
+        ts = pool.meta.get("task_space")
+        self.bounds = SphericalBounds.from_dict(ts) if ts else fit_task_space(self.robot)
         self._nets: dict[int, Callable[[np.ndarray], np.ndarray]] = {}
 
     @classmethod
@@ -66,7 +69,17 @@ class PoolPolicy:
         from star.learning.envs import check_targets
 
         a = check_targets(xyz)
+        self.bounds.check(a)
         return np.atleast_2d(a), a.ndim == 1
+
+    def in_task_space(self, xyz: Any) -> np.ndarray | bool:
+        """Whether each target (m) lies in the pool's task space (inside the fitted shell
+        and on or above its floor), where predict and reach answer."""
+        from star.learning.envs import check_targets
+
+        a = check_targets(xyz)
+        inside = self.bounds.contains(a)
+        return bool(inside[0]) if a.ndim == 1 else inside
 
     def predict(self, xyz: Any, q_cur: Any = None) -> np.ndarray:
         """Joint angles (rad, within the limits) for target(s) xyz (m): (3,) -> (dof,),

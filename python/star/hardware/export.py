@@ -505,7 +505,7 @@ def export_header(
 
 def add_export_parser(sub: Any) -> None:
     """Register `star export` on an argparse subparsers object (used by star.cli)."""
-    from star.cli import HelpFormatter
+    from star.cli import HelpFormatter, add_pool_robot_arg
 
     p = sub.add_parser(
         "export",
@@ -534,6 +534,7 @@ def add_export_parser(sub: Any) -> None:
         help="with --pool: export partition I only",
     )
     p.add_argument("--header", required=True, metavar="OUT.h", help="header file to write")
+    add_pool_robot_arg(p)
     p.add_argument("--prefix", default="star", help="prefix of every C symbol (default: star)")
     p.add_argument(
         "--calibration",
@@ -550,17 +551,19 @@ def add_export_parser(sub: Any) -> None:
 
 
 def _pool_networks(
-    pool_dir: str | os.PathLike, partition: int | None, calib: np.ndarray | None
+    pool_dir: str | os.PathLike,
+    partition: int | None,
+    calib: np.ndarray | None,
+    robot_arg: str | None = None,
 ) -> tuple[list[QuantizedNetwork], int | None, str, Any, list[tuple[int, float]]]:
     """The int16 networks of a weight pool (all partitions and inner actors, or one), its
-    P, a source line, its robot and its inner actors (partition, r_xy_max m)."""
-    from star.kinematics.robots import load_robot
+    P, a source line, its robot (the recorded one, or `robot_arg` naming the same arm's
+    file) and its inner actors (partition, r_xy_max m)."""
     from star.learning.envs import calibration_observations
     from star.pool import WeightPool
 
-    pool = WeightPool.load(pool_dir)
-    robot = load_robot(pool.robot_name)
-    pool = WeightPool.load(pool_dir, robot)  # now also checks the model file's sha256
+    pool = WeightPool.load(pool_dir, check_model=False)
+    robot = pool.robot(robot_arg)  # checks the model file's sha256
     if partition is None:
         if not pool.is_complete():
             raise ValueError(
@@ -592,7 +595,7 @@ def run_export_command(args: Any) -> int:
         from star.catalog import resolve_pool
 
         nets, P, source, robot, inner = _pool_networks(
-            resolve_pool(args.pool), args.partition, calib
+            resolve_pool(args.pool), args.partition, calib, args.robot
         )
         text = render_header(
             nets if len(nets) > 1 else nets[0],

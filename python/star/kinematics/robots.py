@@ -3,7 +3,11 @@
 Units: metres, radians, seconds (simulated seconds for :meth:`Robot.settle`).
 
 ``load_robot(name)`` compiles ``models/<name>.xml`` once and returns a cached
-:class:`Robot`. Forward kinematics (:meth:`Robot.fk`) is built by walking the compiled
+:class:`Robot`; ``load_robot(path, ee=..., lock=..., floor=...)`` imports a user's MJCF or
+URDF arm (star.kinematics.arm_import) and locks joints. Every robot carries ``ref``, the
+one string ``load_robot`` rebuilds it from (recorded in pools and train specs).
+
+Forward kinematics (:meth:`Robot.fk`) is built by walking the compiled
 ``MjModel``'s own kinematic tree (``body_pos``, ``body_quat``, ``jnt_pos``, ``jnt_axis``,
 ``qpos0``, ``site_pos``), so it cannot drift from the MJCF file: there is no second,
 hand-typed table. The chain is reduced at load time to
@@ -32,9 +36,17 @@ import torch
 
 from star.paths import models_dir
 
-__all__ = ["ROBOT_NAMES", "Robot", "load_robot"]
+__all__ = ["ROBOT_NAMES", "ROBOT_VARIANTS", "Robot", "load_robot", "robot_ref"]
 
-ROBOT_NAMES: tuple[str, ...] = ("panda", "drv90l")
+#: The arms written by this project, models/<name>.xml.
+ROBOT_NAMES: tuple[str, ...] = ("panda", "drv90l", "ur5e")
+#: Shipped names for locked-joint variants (the paper's Fig. 3 DoF study): name ->
+#: (arm, {joint: angle (rad)}). J6 turns the DRV90L's flange about its own axis, so locking
+#: it leaves the reachable positions unchanged; J4 is the forearm roll.
+ROBOT_VARIANTS: dict[str, tuple[str, dict[str, float]]] = {
+    "drv90l-5dof": ("drv90l", {"J6": 0.0}),
+    "drv90l-4dof": ("drv90l", {"J4": 0.0, "J6": 0.0}),
+}
 
 _EE_SITE = "ee"
 _ArrayT = TypeVar("_ArrayT", np.ndarray, torch.Tensor)
@@ -227,7 +239,10 @@ class Robot:
     """A serial arm: compiled MuJoCo model, joint limits (rad), batched FK (m), PD servo.
 
     Joint vectors ``q`` are ordered root to tip (``joint_names``), in radians.
-    Build with :func:`load_robot`, not directly.
+    Build with :func:`load_robot`, not directly. ``ref`` is the string ``load_robot``
+    rebuilds this robot from (file or name, ee, locked joints, floor); ``floor_z`` (m, or
+    None) is the plane targets must not lie below; ``notes`` say what loading assumed
+    (default ranges, held joints, an added servo), for a command to print.
     """
 
     name: str
@@ -242,6 +257,9 @@ class Robot:
     _qpos_adr: np.ndarray = field(repr=False)
     _ctrl_idx: np.ndarray = field(repr=False)
     _site_id: int = field(repr=False)
+    ref: str = ""
+    floor_z: float | None = None
+    notes: tuple[str, ...] = ()
     _limits_t: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -334,6 +352,29 @@ class Robot:
             raise ValueError(f"n must be a non-negative integer, got {n!r}")
         lo, hi = self.joint_limits
         return lo + (hi - lo) * rng.random((int(n), self.dof))
+
+    def sample_reachable(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """n targets (m, (n, 3)) reached by joint angles (rad, (n, dof)) drawn uniformly
+        inside the limits, keeping only targets at or above ``floor_z`` (the whole task
+        space, as Fig. 3 and whole-space evaluations draw it)."""
+        if self.floor_z is None:
+            q = self.sample_q(n, rng)
+            return self.fk(q), q
+        xs, qs, have = [], [], 0
+        for _ in range(1000):
+            if have >= n:
+                break
+            q = self.sample_q(max(256, 2 * (n - have)), rng)
+            x = self.fk(q)
+            keep = x[:, 2] >= self.floor_z
+            xs.append(x[keep])
+            qs.append(q[keep])
+            have += int(keep.sum())
+        else:
+            raise RuntimeError(f"{self.name}: almost no reachable target is above the floor")
+        if n == 0:
+            return np.zeros((0, 3)), np.zeros((0, self.dof))
+        return np.concatenate(xs)[:n], np.concatenate(qs)[:n]
 
     def clip_q(self, q: _ArrayT) -> _ArrayT:
         """q (rad, (..., dof)) clipped into the joint limits; NumPy -> float64 NumPy,
@@ -441,13 +482,66 @@ class Robot:
 _CACHE: dict[str, Robot] = {}
 
 
-def _build(name: str) -> Robot:
-    path = models_dir() / f"{name}.xml"
-    sha = hashlib.sha256(path.read_bytes()).hexdigest()
-    model = mujoco.MjModel.from_xml_path(str(path))
-    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, _EE_SITE) < 0:
-        raise ValueError(f"{path} has no site named {_EE_SITE!r}")
-    chain = _Chain.from_model(model, _EE_SITE)
+def robot_ref(
+    source: str,
+    ee: str | None = None,
+    lock: dict[str, float] | None = None,
+    floor: float | None = None,
+) -> str:
+    """The canonical reference string of a robot: ``SOURCE[?ee=NAME&lock=J:A,..&floor=Z]``
+    (angles in rad, floor in m). ``load_robot(ref)`` rebuilds the same robot."""
+    opts = []
+    if ee:
+        opts.append(f"ee={ee}")
+    if lock:
+        opts.append("lock=" + ",".join(f"{j}:{float(a)!r}" for j, a in sorted(lock.items())))
+    if floor is not None:
+        opts.append(f"floor={float(floor)!r}")
+    return source + ("?" + "&".join(opts) if opts else "")
+
+
+def parse_ref(ref: str) -> tuple[str, str | None, dict[str, float], float | None]:
+    """(source, ee, lock, floor) of a robot reference (robot_ref's inverse)."""
+    if not isinstance(ref, str) or not ref:
+        raise ValueError(f"robot must be a name or a file path, got {ref!r}")
+    source, _, query = ref.partition("?")
+    ee, lock, floor = None, {}, None
+    for opt in filter(None, query.split("&")):
+        key, _, val = opt.partition("=")
+        try:
+            if key == "ee" and val:
+                ee = val
+            elif key == "lock":
+                for item in filter(None, val.split(",")):
+                    j, _, a = item.rpartition(":")
+                    lock[j] = float(a)
+            elif key == "floor":
+                floor = float(val)
+            else:
+                raise ValueError(key)
+        except ValueError:
+            raise ValueError(
+                f"robot {ref!r}: cannot read option {opt!r} (ee=NAME, lock=JOINT:RAD,..., floor=Z)"
+            ) from None
+    return source, ee, lock, floor
+
+
+def _finish(
+    model: mujoco.MjModel,
+    *,
+    name: str,
+    ref: str,
+    path: Path,
+    sha: str,
+    site: str,
+    floor: float | None,
+    notes: tuple[str, ...] = (),
+) -> Robot:
+    """The Robot of a compiled model whose every joint is an arm joint on the chain from
+    the world to `site`, each driven by one position actuator."""
+    if floor is not None and not math.isfinite(floor):
+        raise ValueError(f"floor must be a finite height in metres, got {floor}")
+    chain = _Chain.from_model(model, site)
     jids = chain.joint_ids
     if not all(model.jnt_limited[j] for j in jids):
         raise ValueError(f"{path}: every arm joint must be limited")
@@ -461,25 +555,95 @@ def _build(name: str) -> Robot:
         model=model,
         model_path=path,
         model_sha256=sha,
-        ee_site=_EE_SITE,
+        ee_site=site,
         joint_names=tuple(model.joint(j).name for j in jids),
         joint_limits=(lo, hi),
-        q_home=_readonly(home),
+        q_home=_readonly(np.clip(home, lo, hi)),
         _chain=chain,
         _qpos_adr=qpos_adr,
         _ctrl_idx=_position_actuators(model, jids),
-        _site_id=int(model.site(_EE_SITE).id),
+        _site_id=int(model.site(site).id),
+        ref=ref,
+        floor_z=None if floor is None else float(floor),
+        notes=notes,
     )
 
 
-def load_robot(name: str) -> Robot:
-    """The robot ``name`` (one of ``ROBOT_NAMES``), compiled once and cached.
+def _build(ref: str) -> Robot:
+    source, ee, lock, floor = parse_ref(ref)
+    if source in ROBOT_VARIANTS:
+        if lock:
+            raise ValueError(
+                f"{source} already locks {ROBOT_VARIANTS[source][1]}; lock {source}'s "
+                f"arm ({ROBOT_VARIANTS[source][0]}) instead"
+            )
+        arm, lock = ROBOT_VARIANTS[source]
+        path = models_dir() / f"{arm}.xml"
+        name = source
+    elif source in ROBOT_NAMES:
+        path = models_dir() / f"{source}.xml"
+        name = source
+    else:
+        path = Path(source).expanduser()
+        if not (path.suffix.lower() in (".xml", ".urdf", ".mjcf") or path.exists()):
+            known = ", ".join((*ROBOT_NAMES, *ROBOT_VARIANTS))
+            raise ValueError(
+                f"unknown robot {source!r}; known robots: {known}, or the path of an MJCF "
+                "(.xml) or URDF (.urdf) file"
+            )
+        name = path.stem
+    if source in ROBOT_NAMES and not (ee or lock):
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+        model = mujoco.MjModel.from_xml_path(str(path))
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, _EE_SITE) < 0:
+            raise ValueError(f"{path} has no site named {_EE_SITE!r}")
+        return _finish(model, name=name, ref=ref, path=path, sha=sha, site=_EE_SITE, floor=floor)
+    from star.kinematics.arm_import import import_arm
 
-    Raises ValueError, listing the known names, for any other name.
+    arm = import_arm(path, ee=ee, lock=lock)
+    return _finish(
+        arm.model,
+        name=name,
+        ref=ref,
+        path=arm.path,
+        sha=arm.sha256,
+        site=arm.site,
+        floor=floor,
+        notes=arm.notes,
+    )
+
+
+def load_robot(
+    name: str,
+    ee: str | None = None,
+    lock: dict[str, float] | None = None,
+    floor: float | None = None,
+) -> Robot:
+    """A robot, compiled once and cached.
+
+    `name` is a shipped arm (``ROBOT_NAMES``), a locked variant (``ROBOT_VARIANTS``), the
+    path of an MJCF or URDF file, or a reference string (``Robot.ref``) that carries the
+    options. `ee`: the site, body or URDF link whose origin is the end effector (default:
+    the "ee" site of a shipped arm, else the last body of the chain). `lock`: joints held
+    at fixed angles (rad), removed from the arm. `floor` (m): targets below this height
+    are outside the task space (None: no floor). Raises ValueError saying what is wrong
+    (an unknown name lists the known ones).
     """
-    if name not in ROBOT_NAMES:
-        raise ValueError(f"unknown robot {name!r}; known robots: {', '.join(ROBOT_NAMES)}")
-    robot = _CACHE.get(name)
+    src, ee0, lock0, floor0 = parse_ref(name)
+    if lock is not None and any(not math.isfinite(float(a)) for a in lock.values()):
+        raise ValueError(f"lock angles must be finite radians, got {lock}")
+    ref = robot_ref(
+        src,
+        ee if ee is not None else ee0,
+        {**lock0, **(lock or {})},
+        floor if floor is not None else floor0,
+    )
+    if src not in ROBOT_NAMES and src not in ROBOT_VARIANTS:
+        # a file is keyed by its absolute path, so the ref means the same from any folder
+        p = Path(src).expanduser()
+        if p.exists():
+            ref = robot_ref(str(p.resolve()), *parse_ref(ref)[1:])
+    robot = _CACHE.get(ref)
     if robot is None:
-        robot = _CACHE[name] = _build(name)
+        robot = _CACHE[ref] = _build(ref)
     return robot

@@ -133,7 +133,8 @@ class SphericalBounds:
     """Fitted spherical shell of a robot's reachable space (metres, radians).
 
     r in [r_min, r_max], theta in [theta_min, theta_max], and phi either the
-    whole circle (phi_full) or the arc [phi_min, phi_max] (which may wrap past 0).
+    whole circle (phi_full) or the arc [phi_min, phi_max] (which may wrap past 0); with a
+    floor, z >= z_min (m) too (the table the arm stands on; None: no floor).
     """
 
     robot: str
@@ -146,6 +147,7 @@ class SphericalBounds:
     phi_full: bool
     n_samples: int
     seed: int
+    z_min: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -159,6 +161,8 @@ class SphericalBounds:
         r, theta, phi = to_spherical(xyz)
         inside = (r >= self.r_min) & (r <= self.r_max)
         inside &= (theta >= self.theta_min) & (theta <= self.theta_max)
+        if self.z_min is not None:
+            inside &= _as_points(xyz)[:, 2] >= self.z_min
         if not self.phi_full:
             if self.phi_min <= self.phi_max:
                 inside &= (phi >= self.phi_min) & (phi <= self.phi_max)
@@ -179,6 +183,7 @@ class SphericalBounds:
                 f"r in [{self.r_min:.4f}, {self.r_max:.4f}] m, "
                 f"theta in [{self.theta_min:.4f}, {self.theta_max:.4f}] rad"
                 + ("" if self.phi_full else f", phi in [{self.phi_min:.4f}, {self.phi_max:.4f}]")
+                + ("" if self.z_min is None else f", z >= {self.z_min:.4f} m (the floor)")
             )
 
 
@@ -209,12 +214,12 @@ def _phi_arc(phi: np.ndarray, n_bins: int = 3600) -> tuple[bool, float, float]:
 
 
 @functools.lru_cache(maxsize=16)
-def _fit_cached(robot_name: str, n_samples: int, seed: int) -> SphericalBounds:
+def _fit_cached(robot_ref: str, n_samples: int, seed: int) -> SphericalBounds:
     from star.kinematics.robots import load_robot
 
-    robot = load_robot(robot_name)
+    robot = load_robot(robot_ref)
     rng = np.random.default_rng(seed)
-    xyz = robot.fk(robot.sample_q(n_samples, rng))
+    xyz, _ = robot.sample_reachable(n_samples, rng)
     r, theta, phi = to_spherical(xyz)
     full, phi_min, phi_max = _phi_arc(phi)
     return SphericalBounds(
@@ -228,6 +233,7 @@ def _fit_cached(robot_name: str, n_samples: int, seed: int) -> SphericalBounds:
         phi_full=full,
         n_samples=n_samples,
         seed=seed,
+        z_min=robot.floor_z,
     )
 
 
@@ -239,12 +245,13 @@ def fit_task_space(
     Joint configurations are drawn uniformly inside the joint limits
     (n_samples of them, numpy seed `seed`); the bounds are the extremes of the
     resulting end-effector positions' r and theta, and the smallest azimuth arc
-    that holds them all (the whole circle for both shipped robots).
+    that holds them all (the whole circle for both shipped robots). With the robot's
+    floor, samples below it are dropped and the shell is cut there (z_min).
     """
     if n_samples < 1000:
         raise ValueError(f"n_samples must be >= 1000 for a meaningful fit, got {n_samples}")
-    name = robot if isinstance(robot, str) else robot.name
-    return _fit_cached(name, int(n_samples), int(seed))
+    ref = robot if isinstance(robot, str) else robot.ref
+    return _fit_cached(ref, int(n_samples), int(seed))
 
 
 def _joint1_is_base_yaw(robot: Robot) -> float:
@@ -252,7 +259,7 @@ def _joint1_is_base_yaw(robot: Robot) -> float:
     import mujoco
 
     m = robot.model
-    j = 0
+    j = robot._chain.joint_ids[0]
     if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
         return 0.0
     d = mujoco.MjData(m)
@@ -325,6 +332,8 @@ def sample_targets(
             continue
         xyz = robot.fk(q)
         keep = np.asarray(partition_of(xyz, P)) == i
+        if robot.floor_z is not None:
+            keep &= xyz[:, 2] >= robot.floor_z
         if r_xy_max is not None:
             keep &= np.hypot(xyz[:, 0], xyz[:, 1]) < r_xy_max
         out_xyz.append(xyz[keep])

@@ -574,6 +574,11 @@ def _open_pool(
 
     if (pool_dir / "pool.json").is_file():
         pool = WeightPool.load(pool_dir, robot)
+        if pool.meta["robot"] != robot.ref:
+            raise PoolError(
+                f"{pool_dir} holds a pool for robot {pool.meta['robot']!r}, this command asks "
+                f"for {robot.ref!r} (another floor, end effector or lock); use another --out"
+            )
         pool.remove_strays()
         want = {
             "P": P,

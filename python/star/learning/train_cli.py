@@ -12,6 +12,7 @@ import json
 import math
 import shlex
 import sys
+from pathlib import Path
 
 # Far beyond any useful split (the paper's largest is 512) and small enough that a
 # pool's bookkeeping stays in memory.
@@ -72,7 +73,7 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
 
 
 def add_train_parser(sub: argparse._SubParsersAction) -> None:
-    from star.cli import HelpFormatter
+    from star.cli import HelpFormatter, add_robot_args
     from star.learning.config_flags import add_config_flags
     from star.learning.envs import ReachConfig
     from star.learning.ppo import PPOConfig
@@ -84,7 +85,7 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
         "budget; the critic is not counted. Budgets: KiB/MiB = 1024-based, KB/MB = 1000-based.",
         formatter_class=HelpFormatter,
     )
-    p.add_argument("--robot", required=True, help="panda or drv90l")
+    add_robot_args(p)
     p.add_argument("--budget", required=True, help="actor memory budget, e.g. 32KiB, 16KB, 4096")
     p.add_argument(
         "--precision", default="fp32", choices=["fp32", "int16"], help="actor arithmetic"
@@ -163,7 +164,7 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def add_eval_parser(sub: argparse._SubParsersAction) -> None:
-    from star.cli import HelpFormatter
+    from star.cli import HelpFormatter, add_pool_robot_arg
 
     p = sub.add_parser(
         "eval",
@@ -171,7 +172,7 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
         formatter_class=HelpFormatter,
     )
     p.add_argument("--pool", required=True, help="weight pool: a name (star pools) or a folder")
-    p.add_argument("--robot", default=None, help="check the pool is for this robot")
+    add_pool_robot_arg(p)
     p.add_argument(
         "--partition",
         type=int,
@@ -315,12 +316,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         if args.partitions is not None and not 0 <= i < args.partitions:
             raise ValueError(f"--seeds {i}: must be a partition in [0, {args.partitions})")
 
+    from star.cli import robot_from_args
     from star.hardware.sizing import actor_bytes
-    from star.kinematics.robots import load_robot
     from star.learning.search import TransferSpec, train_pool
 
     torch.set_num_threads(args.threads)
-    robot = load_robot(args.robot)
+    robot = robot_from_args(args)
+    args.robot = robot.ref  # the spec, the pool and the workers name the robot by its ref
     spec, budget = build_spec(args, robot.dof)
     used = actor_bytes(robot.dof, spec.K, args.precision)
     if used > budget:
@@ -332,6 +334,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     from concurrent.futures.process import BrokenProcessPool
 
+    from star.kinematics.task_space import _joint1_is_base_yaw
+
+    if args.transfer and _joint1_is_base_yaw(robot) == 0.0:
+        print(
+            f"star train: {robot.name}'s first joint ({robot.joint_names[0]}) is not a yaw "
+            "about the vertical axis through the base, so sectors are not turns of each "
+            "other: each partition trains from its own start (no transfer)",
+            file=sys.stderr,
+        )
+        args.transfer = False
     try:
         pool = train_pool(
             spec,
@@ -351,8 +363,9 @@ def cmd_train(args: argparse.Namespace) -> int:
             )
             if args.transfer
             else None,
+            # `star train` and `python -m star train` record the same command
             command="star " + shlex.join(sys.argv[1:])
-            if sys.argv and sys.argv[0].endswith("star")
+            if sys.argv and Path(sys.argv[0]).name in ("star", "__main__.py")
             else shlex.join(sys.argv),
         )
     except BrokenProcessPool:
@@ -383,7 +396,6 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from star.deploy.evaluate import evaluate_pool
-    from star.kinematics.robots import load_robot
     from star.pool import WeightPool
 
     check_ranges(
@@ -393,8 +405,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     from star.catalog import record_evaluation, resolve_pool
 
-    pool = WeightPool.load(resolve_pool(args.pool), args.robot)
-    robot = load_robot(pool.robot_name)
+    pool = WeightPool.load(resolve_pool(args.pool), check_model=False)
+    robot = pool.robot(args.robot)
     res = evaluate_pool(
         pool,
         robot,
