@@ -4,6 +4,7 @@ Every test here failed on the code before the fix it names; each is fast (tiny p
 tmp_path) and needs no GPU, display or training run.
 """
 
+import json
 import os
 import threading
 from pathlib import Path
@@ -273,3 +274,73 @@ def test_a_robot_that_does_not_match_the_pool_is_refused_by_name(drv):
         Controller.from_pool(panda, drv)
     with pytest.raises(ValueError, match="made for robot 'drv90l'"):
         evaluate_pool(drv, panda, n_targets=1)
+
+
+# ------------------------------------------------ 8. a malformed optional field skips one pool
+
+
+def _edit_meta(pool_dir: Path, edit) -> None:
+    meta = json.loads((pool_dir / "pool.json").read_text())
+    edit(meta)
+    (pool_dir / "pool.json").write_text(json.dumps(meta))
+
+
+BAD_FIELDS = {
+    "budget null": lambda m: m.update(budget_bytes=None),
+    "evaluations a string": lambda m: m.update(evaluations="many"),
+    "an evaluation's success a string": lambda m: m.update(
+        evaluations=[{"partition": None, "precision": "fp32", "success": "0.9"}]
+    ),
+    "success_rate a string": lambda m: m["partitions"]["0"].update(success_rate="0.5"),
+    "transfer a list": lambda m: m.update(transfer=[1]),
+}
+
+
+@pytest.mark.parametrize("edit", BAD_FIELDS.values(), ids=BAD_FIELDS.keys())
+def test_a_malformed_optional_field_is_a_pool_error(drv, edit):
+    from star.pool import PoolError, WeightPool
+
+    _edit_meta(drv.path, edit)
+    with pytest.raises(PoolError, match=str(drv.path)):
+        WeightPool.load(drv.path, check_model=False)
+
+
+@pytest.mark.parametrize("edit", BAD_FIELDS.values(), ids=BAD_FIELDS.keys())
+def test_star_pools_skips_and_names_a_malformed_pool(tmp_path, drv, capsys, edit):
+    from conftest import new_pool
+
+    new_pool(tmp_path / "good", load_robot("drv90l"), P=2, K=4, partitions=(0,))
+    _edit_meta(drv.path, edit)
+    assert main(["pools", "--dir", str(tmp_path), "--json"]) == 0
+    out = capsys.readouterr()
+    names = {r["name"] for r in json.loads(out.out)}
+    assert "good (user)" in names and "mine (user)" not in names
+    assert f"skipped {drv.path}" in out.err
+
+
+# ------------------------------------------------ 6. names resolve as documented
+
+SHIPPED_NAME = "drv90l-8KiB-fp32-ppo-P512"
+
+
+def test_a_user_pool_with_a_shipped_name_is_said_to_be_shadowed_and_stays_reachable(
+    tmp_path, monkeypatch, capsys
+):
+    from conftest import new_pool
+
+    from star.catalog import POOL_PATH_ENV, resolve_pool, shipped_pools_dir
+
+    mine = new_pool(tmp_path / SHIPPED_NAME, load_robot("drv90l"), P=2, K=4, partitions=(0,))
+    monkeypatch.setenv(POOL_PATH_ENV, str(tmp_path))
+    assert resolve_pool(SHIPPED_NAME) == shipped_pools_dir() / SHIPPED_NAME
+    err = capsys.readouterr().err
+    assert "shipped pool" in err and str(mine.path) in err  # which wins, and the other
+    assert resolve_pool(mine.path) == mine.path
+    assert main(["pools", "--json"]) == 0
+    rows = [r for r in json.loads(capsys.readouterr().out) if r["path"] == str(mine.path)]
+    assert len(rows) == 1 and rows[0]["shadowed"] and str(mine.path) in rows[0]["name"]
+
+
+def test_a_300_character_pool_name_is_one_line(capsys):
+    assert main(["eval", "--pool", "x" * 300, "--targets", "1"]) == 2
+    assert "no weight pool named" in _one_line(capsys)

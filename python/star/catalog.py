@@ -6,11 +6,18 @@ names (separated by os.pathsep) or that a caller passes. ``resolve_pool`` turns
 a name or a folder into a folder (``star eval --pool NAME`` and the rest);
 ``list_pools`` describes each pool found (``star pools``, star-bench), so there
 is one notion of "the shipped pools".
+
+A name is looked up in the shipped pools first, then in each folder in order: the
+first match wins, so a shipped pool's name always means the shipped pool. A user's
+pool of the same name is shadowed, not lost: resolve_pool says so on stderr, `star
+pools` lists it by its folder (``shadowed``), and its folder reaches it. A folder of
+the path whose pool.json cannot be read is skipped, and named (``skipped``).
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,22 +44,46 @@ def resolve_pool(name_or_dir: str | os.PathLike, extra: Iterable[str | os.PathLi
     """The folder of a pool given by folder or by name; FileNotFoundError saying what
     was wrong (no pool.json there, or no pool of that name, with the known names)."""
     p = Path(name_or_dir)
-    if (p / META_FILE).is_file():
+    if _is_pool(p):
         return p
-    if p.exists():
+    if _exists(p):
         raise FileNotFoundError(f"{p} is not a weight pool: {META_FILE} not found")
     name = str(name_or_dir)
     if "/" in name or os.sep in name or name in ("", ".", ".."):
         raise FileNotFoundError(f"no weight pool at {p}")
     roots = pool_roots(extra)
-    for root in roots:
-        if (root / name / META_FILE).is_file():
-            return root / name
+    found = [root / name for root in roots if _is_pool(root / name)]
+    if found:
+        if len(found) > 1:  # say which wins, and how to reach the others
+            print(
+                f"star: pool name {name!r}: using {found[0]} (the "
+                f"{'shipped pool' if found[0].parent == roots[0] else 'first on the path'}); "
+                f"give the folder to use {', '.join(map(str, found[1:]))}",
+                file=sys.stderr,
+            )
+        return found[0]
     known = sorted({d.name for root in roots for d in _pool_folders(root)})
+    shown = name if len(name) <= 80 else name[:77] + "..."
     raise FileNotFoundError(
-        f"no weight pool named {name!r} (and no folder of that name); known pools: "
+        f"no weight pool named {shown!r} (and no folder of that name); known pools: "
         f"{', '.join(known) or 'none'} (`star pools` describes them)"
     )
+
+
+def _exists(p: Path) -> bool:
+    """p exists; False where the name cannot be a file's (too long, ...)."""
+    try:
+        return p.exists()
+    except OSError:
+        return False
+
+
+def _is_pool(p: Path) -> bool:
+    """p is a folder holding a pool.json (False for a name no file can have)."""
+    try:
+        return (p / META_FILE).is_file()
+    except OSError:
+        return False
 
 
 @dataclass
@@ -71,6 +102,7 @@ class PoolEntry:
     trained: int
     partition_success: float | None  # mean of the partitions' recorded physics checks
     whole_space: dict[str, Any] | None  # the latest `star eval --record` of the whole space
+    shadowed: bool = False  # an earlier pool on the path has its name: reach it by path
 
     @property
     def complete(self) -> bool:
@@ -78,8 +110,9 @@ class PoolEntry:
 
     def row(self) -> dict[str, Any]:
         ws = self.whole_space or {}
+        name = self.name if self.shipped else f"{self.name} (user)"
         return {
-            "name": self.name if self.shipped else f"{self.name} (user)",
+            "name": str(self.path) if self.shadowed else name,  # the way to reach it
             "robot": self.robot,
             "budget": f"{self.budget_bytes // 1024} KiB",
             "P": self.P,
@@ -100,7 +133,7 @@ def _fmt(v: float | None) -> str:
 def _pool_folders(root: Path) -> list[Path]:
     if not root.is_dir():
         return []
-    return sorted(d for d in root.iterdir() if (d / META_FILE).is_file())
+    return sorted(d for d in root.iterdir() if _is_pool(d))
 
 
 def describe(path: Path, shipped: bool) -> PoolEntry:
@@ -149,13 +182,16 @@ def whole_space_record(meta: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def list_pools(
-    extra: Iterable[str | os.PathLike] = (), robot: str | None = None
+    extra: Iterable[str | os.PathLike] = (),
+    robot: str | None = None,
+    skipped: list[str] | None = None,
 ) -> list[PoolEntry]:
-    """Every pool in pool_roots(extra), shipped first; a folder whose pool.json cannot
-    be read is skipped (it is not a pool this version can use)."""
+    """Every pool in pool_roots(extra), shipped first; a pool whose name an earlier one
+    has is marked shadowed. A folder whose pool.json cannot be read is skipped (it is
+    not a pool this version can use), with a line saying why added to `skipped`."""
     from star.pool import PoolError
 
-    out, seen = [], set()
+    out, seen, names = [], set(), set()
     for k, root in enumerate(pool_roots(extra)):
         for d in _pool_folders(root):
             if d.resolve() in seen:
@@ -163,8 +199,12 @@ def list_pools(
             seen.add(d.resolve())
             try:
                 e = describe(d, shipped=k == 0)
-            except (PoolError, ValueError, OSError):
+            except (PoolError, ValueError, OSError) as exc:
+                if skipped is not None:
+                    skipped.append(f"skipped {d}: {exc}")
                 continue
+            e.shadowed = e.name in names
+            names.add(e.name)
             if robot is None or e.robot == robot:
                 out.append(e)
     return out

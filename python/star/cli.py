@@ -207,15 +207,19 @@ def _add_pools(sub: argparse._SubParsersAction) -> None:
 def _cmd_pools(args: argparse.Namespace) -> int:
     from star.catalog import list_pools
 
-    entries = list_pools(args.dir, args.robot)
-    rows = [e.row() | {"path": str(e.path), "shipped": e.shipped} for e in entries]
+    skipped: list[str] = []
+    entries = list_pools(args.dir, args.robot, skipped)
+    for line in skipped:  # a pool this version cannot read: named, not silently gone
+        print(f"star: {line}", file=sys.stderr)
+    extra = [{"path": str(e.path), "shipped": e.shipped, "shadowed": e.shadowed} for e in entries]
+    rows = [e.row() | x for e, x in zip(entries, extra, strict=True)]
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
     if not rows:
         print("no weight pools found")
         return 0
-    cols = [c for c in rows[0] if c not in ("path", "shipped")]
+    cols = [c for c in rows[0] if c not in ("path", "shipped", "shadowed")]
     width = {c: max(len(c), *(len(str(r[c])) for r in rows)) for c in cols}
     print("  ".join(c.ljust(width[c]) for c in cols).rstrip())
     for r in rows:

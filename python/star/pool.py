@@ -178,7 +178,77 @@ def _read_meta(meta_path: Path) -> dict[str, Any]:
                     f"{meta_path}: partition {k}'s inner actor needs r_xy_max_m, a radius in "
                     f"metres > 0, got {r!r}"
                 )
+    _check_optional(meta_path, "", meta, _OPTIONAL_TOP)
+    evaluations = meta.get("evaluations", [])
+    for n, ev in enumerate(evaluations):
+        if not isinstance(ev, dict):
+            raise PoolError(f"{meta_path}: evaluation {n} must be an object, got {ev!r}")
+        _check_optional(meta_path, f"evaluation {n}'s ", ev, _OPTIONAL_EVALUATION)
     return meta
+
+
+# The optional fields readers use (star pools, star-bench, plot-pool, --record), each
+# with the kind it must have when present: a malformed one is a PoolError like a
+# malformed required field, so a reader skips that pool and names it, never crashes.
+_KINDS: dict[str, tuple[str, Any]] = {
+    "count": ("an integer >= 0", lambda v: _is_int(v) and v >= 0),
+    "int": ("an integer or null", lambda v: v is None or _is_int(v)),
+    "rate": ("a number in [0, 1] or null", lambda v: v is None or (_is_num(v) and 0 <= v <= 1)),
+    "number": ("a finite number or null", lambda v: v is None or _is_num(v)),
+    "str": ("a string", lambda v: isinstance(v, str)),
+    "object": ("an object", lambda v: isinstance(v, dict)),
+    "list": ("a list", lambda v: isinstance(v, list)),
+}
+_OPTIONAL_TOP = {
+    "budget_bytes": "count",
+    "trainer": "str",
+    "command": "str",
+    "model_file": "str",
+    "created_unix": "number",
+    "task_space": "object",
+    "train_config": "object",
+    "transfer": "object",
+    "rho": "rate",
+    "evaluations": "list",
+    "train_wall_seconds_this_run": "number",
+    "train_wall_seconds_total": "number",
+}
+_OPTIONAL_ENTRY = {
+    "success_rate": "rate",
+    "success_one_shot": "rate",
+    "kinematic_success_before": "rate",
+    "kinematic_success_after": "rate",
+    "ppo_iterations": "count",
+    "eval_targets": "count",
+    "train_seconds": "number",
+    "start_from": "object",
+    "trainer": "str",
+}
+_OPTIONAL_EVALUATION = {
+    "partition": "int",
+    "precision": "str",
+    "targets": "int",
+    "success": "rate",
+    "success_one_shot": "rate",
+    "median_distance_m": "number",
+    "tanh": "str",
+    "command": "str",
+}
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+
+
+def _check_optional(meta_path: Path, what: str, obj: dict, schema: dict[str, str]) -> None:
+    for key, kind in schema.items():
+        desc, ok = _KINDS[kind]
+        if key in obj and not ok(obj[key]):
+            raise PoolError(f"{meta_path}: {what}{key} must be {desc}, got {obj[key]!r}")
 
 
 def _check_entry(meta_path: Path, what: str, e: Any, i: int, inner: bool) -> None:
@@ -190,6 +260,7 @@ def _check_entry(meta_path: Path, what: str, e: Any, i: int, inner: bool) -> Non
         )
     if not isinstance(e.get("sha256"), str) or not _SHA256.fullmatch(e["sha256"]):
         raise PoolError(f"{meta_path}: {what} has no valid sha256")
+    _check_optional(meta_path, f"{what}'s ", e, _OPTIONAL_ENTRY)
 
 
 def _read_partition_file(fpath: Path) -> bytes:
