@@ -344,3 +344,50 @@ def test_a_user_pool_with_a_shipped_name_is_said_to_be_shadowed_and_stays_reacha
 def test_a_300_character_pool_name_is_one_line(capsys):
     assert main(["eval", "--pool", "x" * 300, "--targets", "1"]) == 2
     assert "no weight pool named" in _one_line(capsys)
+
+
+# ------------------------------------------------ 5. readers beside a writer
+
+
+def test_a_reader_sees_the_new_pair_while_a_writer_rewrites_partitions(drv):
+    from conftest import random_actor
+
+    from star.pool import WeightPool
+
+    reader = WeightPool.load(drv.path, check_model=False)
+    writer = WeightPool.load(drv.path, check_model=False)
+    for seed in (7, 8, 9):  # the first rewrite removes the reader's file, the second reuses it
+        new = random_actor(6, 4, seed)
+        writer.write_partition(0, new, success_rate=0.5)
+        np.testing.assert_array_equal(reader.actor(0)[0][0], new[0][0])
+    assert reader.info(0)["sha256"] == writer.info(0)["sha256"]
+
+
+def test_a_long_lived_policy_survives_a_retrain(drv):
+    from conftest import random_actor
+
+    from star.deploy.policy import PoolPolicy
+    from star.pool import WeightPool
+
+    pol = PoolPolicy(WeightPool.load(drv.path, check_model=False))
+    tar = np.array([[0.0, 0.5, 0.4], [0.0, -0.5, 0.4]])  # one target in each sector
+    pol.predict(tar[:1])
+    writer = WeightPool.load(drv.path, check_model=False)
+    for seed in (3, 4):
+        for i in (0, 1):
+            writer.write_partition(i, random_actor(6, 4, seed + 10 * i), success_rate=0.5)
+    assert np.isfinite(pol.predict(tar)).all()
+
+
+def test_a_pool_replaced_by_another_says_reload(drv, tmp_path):
+    from conftest import new_pool, random_actor
+
+    from star.pool import PoolError, WeightPool
+
+    reader = WeightPool.load(drv.path, check_model=False)
+    for f in drv.path.glob("partition_*"):
+        f.unlink()
+    other = new_pool(drv.path, load_robot("drv90l"), P=4, K=4)
+    other.write_partition(0, random_actor(6, 4, 5), success_rate=0.5)
+    with pytest.raises(PoolError, match="changed since it was loaded.*load it again"):
+        reader.actor(0)

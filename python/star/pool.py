@@ -126,6 +126,8 @@ def layers_forward(layers: Layers, obs: np.ndarray) -> np.ndarray:
 # far below what would exhaust memory: a bigger file is not one we wrote.
 MAX_PARTITION_BYTES = 64 << 20
 MAX_META_BYTES = 64 << 20
+# times WeightPool.actor reads pool.json again while a writer switches files under it
+_READ_TRIES = 5
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 _PARTITION_NAME = re.compile(r"partition_[0-9]{4,}(\.inner)?(\.b)?\.npz")
 
@@ -509,8 +511,37 @@ class WeightPool:
 
     def actor(self, key: int) -> Layers:
         """The actor of key (partition i, or P + i for its inner actor) as
-        [(W (out, in) float32, b (out,) float32)] x 5."""
-        entry = self.info(key)
+        [(W (out, in) float32, b (out,) float32)] x 5.
+
+        A writer beside us (star train --retrain) may have switched pool.json to a new
+        file since we read it, removing or reusing the file our copy names: then we read
+        pool.json again and load the new pair. Only a file that fails its check against
+        the current pool.json is an error."""
+        for _ in range(_READ_TRIES):
+            try:
+                return self._read_actor(self.info(key))
+            except PoolError:
+                if not self._reread_meta():
+                    raise
+        raise PoolError(f"pool {self.path} kept changing while it was read; load it again")
+
+    def _reread_meta(self) -> bool:
+        """Take pool.json's current partitions; False if they are the ones we hold.
+        PoolError if the pool itself changed (another robot, P, K or precision)."""
+        meta = _read_meta(self.path / META_FILE)
+        if meta["partitions"] == self.meta["partitions"]:
+            return False
+        same = ("robot", "dof", "model_sha256", "P", "K", "precision")
+        changed = [k for k in same if meta[k] != self.meta[k]]
+        if changed:
+            raise PoolError(
+                f"pool {self.path} changed since it was loaded ({', '.join(changed)}); "
+                "load it again"
+            )
+        self.meta, self._radii = meta, None
+        return True
+
+    def _read_actor(self, entry: dict[str, Any]) -> Layers:
         fpath = self.path / entry["file"]
         data = _read_partition_file(fpath)
         if hashlib.sha256(data).hexdigest() != entry["sha256"]:
