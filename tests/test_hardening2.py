@@ -391,3 +391,45 @@ def test_a_pool_replaced_by_another_says_reload(drv, tmp_path):
     other.write_partition(0, random_actor(6, 4, 5), success_rate=0.5)
     with pytest.raises(PoolError, match="changed since it was loaded.*load it again"):
         reader.actor(0)
+
+
+# ------------------------------------------------ 3. sizes that cannot fit are refused
+
+
+@pytest.fixture
+def no_rendering(monkeypatch):
+    """Scene replaced: a test that reaches it did not refuse the size first."""
+    import star.deploy.render as render
+
+    def refuse(*a, **k):
+        raise AssertionError("rendering started: the size was not checked first")
+
+    monkeypatch.setattr(render, "Scene", refuse)
+
+
+def test_a_film_that_cannot_fit_in_memory_is_refused_up_front(drv, no_rendering):
+    from star.deploy.render import reach_frames
+
+    robot = load_robot("drv90l")
+    tar = np.tile(_home_target(robot), (50, 1))
+    with pytest.raises(ValueError, match=r"GB.*limit"):
+        reach_frames(robot, drv, tar, fps=60, seconds_per_target=10.0)
+
+
+def test_a_frame_beyond_the_models_framebuffer_says_so():
+    from star.deploy.render import Scene
+
+    robot = load_robot("drv90l")
+    wide = int(robot.model.vis.global_.offwidth) + 1
+    with pytest.raises(ValueError, match="offscreen framebuffer"):
+        Scene(robot, width=wide, height=100)
+
+
+def test_eval_refuses_a_target_count_that_cannot_fit(drv, capsys, monkeypatch):
+    def boom(*a, **k):
+        raise AssertionError("targets drawn: the count was not checked first")
+
+    monkeypatch.setattr(type(load_robot("drv90l")), "sample_q", boom)
+    assert main(["eval", "--pool", str(drv.path), "--targets", str(10**9)]) == 2
+    err = _one_line(capsys)
+    assert "--targets 1000000000" in err and "limit" in err

@@ -264,6 +264,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
         raise ValueError("--targets must be 1-50, --fps 1-60 and --seconds in (0, 10]")
     if Path(args.output).suffix.lower() not in (".gif", ".png"):
         raise ValueError(f"{args.output}: write a .gif (animation) or a .png (last frame)")
+    from star.files import check_output_file
+
+    check_output_file(args.output, "-o")  # before the filming, not after it
     pool = WeightPool.load(resolve_pool(args.pool), check_model=False)
     robot = pool.robot(args.robot)
     rng = np.random.default_rng(args.seed)
@@ -281,6 +284,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
             seconds_per_target=args.seconds,
             width=args.width,
             height=args.height,
+            last_only=Path(args.output).suffix.lower() == ".png",
         )
     except GLUnavailableError as exc:
         raise ValueError(str(exc)) from exc

@@ -26,6 +26,24 @@ from star.pool import WeightPool, layers_forward
 
 PRECISIONS = ("fp32", "int16")
 
+# Memory an evaluation's per-task arrays may take (bytes): targets, starts and results
+# are drawn and kept for every task at once.
+MAX_EVAL_BYTES = 1 << 30
+
+
+def check_eval_size(n_targets: int, dof: int) -> None:
+    """ValueError, with the estimate and the limit, if n_targets tasks' arrays (target,
+    start joints, the draw's candidates and the results, float64) would not fit in
+    MAX_EVAL_BYTES."""
+    per_task = 8 * (4 * (3 + dof) + 6)
+    if n_targets * per_task > MAX_EVAL_BYTES:
+        top = MAX_EVAL_BYTES // per_task
+        raise ValueError(
+            f"--targets {n_targets}: must be 1 to {top} (about "
+            f"{n_targets * per_task / 1e9:.1f} GB of task arrays, over the limit of "
+            f"{MAX_EVAL_BYTES / 1e9:.1f} GB); run several evaluations with other --seed values"
+        )
+
 
 def policy(robot: Any, layers: list[tuple[np.ndarray, np.ndarray]], precision: str) -> Any:
     """obs (1, n + 7) -> joint targets (1, n) rad: the float actor ("fp32", float64
@@ -58,6 +76,7 @@ def evaluate_actor(
     with r_xy_max (m), on the partition's inner band only."""
     from star.kinematics.task_space import sample_targets
 
+    check_eval_size(n_targets, robot.dof)
     act = policy(robot, layers, precision)
     rng = np.random.default_rng([seed, 99])
     tar, _ = sample_targets(robot, P, partition, n_targets, rng, r_xy_max)
@@ -88,6 +107,7 @@ def evaluate_pool(
     from star.deploy.runtime import check_pool_robot
 
     check_pool_robot(pool, robot)
+    check_eval_size(n_targets, robot.dof)
     head = {
         "robot": robot.name,
         "pool": str(pool.path),

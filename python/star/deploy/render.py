@@ -25,14 +25,39 @@ class GLUnavailableError(RuntimeError):
     """MuJoCo could not open an OpenGL context (no EGL / OSMesa / display)."""
 
 
+# Frames a film may hold in memory (bytes): each frame is kept as an RGB array and, for
+# a GIF, once more by the encoder; a film beyond this is refused before it is rendered.
+MAX_FILM_BYTES = 2 << 30
+
+
+def check_film_size(n_frames: int, width: int, height: int) -> None:
+    """ValueError, with the estimate and the limit, if n_frames frames of width x height
+    pixels would not fit in MAX_FILM_BYTES."""
+    need = 2 * 3 * n_frames * width * height
+    if need > MAX_FILM_BYTES:
+        raise ValueError(
+            f"{n_frames} frames of {width} x {height} need about {need / 1e9:.1f} GB in "
+            f"memory, over the limit of {MAX_FILM_BYTES / 1e9:.1f} GB; film fewer targets, "
+            "seconds or frames per second, smaller frames, or write a .png (the last frame)"
+        )
+
+
 class Scene:
     """An offscreen renderer for one robot, its camera aimed at the task space."""
 
     def __init__(self, robot: Any, width: int = 480, height: int = 360) -> None:
         import mujoco
 
-        if not (16 <= width <= 4096 and 16 <= height <= 4096):
-            raise ValueError(f"frame size must be 16-4096 pixels, got {width} x {height}")
+        # MuJoCo renders into the model's offscreen framebuffer (<visual><global offwidth
+        # offheight>): a bigger frame is a size error, not a missing OpenGL
+        vis = robot.model.vis.global_
+        top_w, top_h = int(vis.offwidth), int(vis.offheight)
+        if not (16 <= width <= top_w and 16 <= height <= top_h):
+            raise ValueError(
+                f"frame size must be 16-{top_w} x 16-{top_h} pixels ({robot.name}'s offscreen "
+                f"framebuffer, <visual><global offwidth offheight> in its model), got "
+                f"{width} x {height}"
+            )
         try:
             self.renderer = mujoco.Renderer(robot.model, height, width)
         except Exception as exc:  # no GL context: say how to get one
@@ -83,17 +108,24 @@ def reach_frames(
     width: int = 480,
     height: int = 360,
     q_start: np.ndarray | None = None,
+    last_only: bool = False,
 ) -> tuple[list[np.ndarray], list[float]]:
     """Frames of the arm reaching each target in turn (m, (N, 3)) with the pool's
     actor of the target's partition (one inference, then the servo moves the arm),
-    and each task's final distance (m)."""
+    and each task's final distance (m). With last_only, only the last frame is kept
+    (any length then fits in memory); else a film over MAX_FILM_BYTES is refused."""
     import mujoco
 
-    from star.learning.envs import observation
+    from star.deploy.runtime import check_pool_robot
+    from star.learning.envs import check_start_q, check_targets, observation
     from star.pool import layers_forward
 
-    targets = np.atleast_2d(np.asarray(targets, dtype=np.float64))
-    data = robot.new_data(q_start)
+    check_pool_robot(pool, robot)
+    targets = np.atleast_2d(check_targets(targets))
+    per_target = max(1, round(seconds_per_target * fps))
+    if not last_only:
+        check_film_size(len(targets) * per_target, width, height)
+    data = robot.new_data(None if q_start is None else check_start_q(robot, q_start))
     scene = Scene(robot, width, height)
     steps_per_frame = max(1, round(1.0 / (fps * robot.model.opt.timestep)))
     frames, dist = [], []
@@ -103,10 +135,12 @@ def reach_frames(
             obs = observation(q[None], robot.ee_pos(data)[None], tar[None])
             q_tar = robot.clip_q(layers_forward(pool.actor(int(pool.select(tar))), obs)[0])
             robot.command(data, q_tar)
-            for _ in range(max(1, round(seconds_per_target * fps))):
+            for _ in range(per_target):
                 for _ in range(steps_per_frame):
                     mujoco.mj_step(robot.model, data)
                 mujoco.mj_forward(robot.model, data)
+                if last_only:
+                    frames.clear()
                 frames.append(scene.frame(data, tar))
             dist.append(float(np.linalg.norm(robot.ee_pos(data) - tar)))
     finally:
@@ -118,18 +152,27 @@ def write_animation(frames: list[np.ndarray], path: str | Path, fps: int = 20) -
     """Frames as an animated GIF (.gif), or the last frame as a PNG (.png)."""
     from PIL import Image
 
+    from star.files import atomic_output
+
     path = Path(path)
+    kind = path.suffix.lower()
     if not frames:
         raise ValueError("no frames to write")
-    images = [Image.fromarray(f) for f in frames]
-    if path.suffix.lower() == ".png":
-        images[-1].save(path)
-    elif path.suffix.lower() == ".gif":
-        images[0].save(
-            path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0
-        )
-    else:
+    if kind not in (".gif", ".png"):
         raise ValueError(f"{path}: write a .gif (animation) or a .png (last frame)")
+    images = [Image.fromarray(f) for f in (frames if kind == ".gif" else frames[-1:])]
+    with atomic_output(path, "-o") as tmp:  # no half a GIF, no temporary file left
+        if kind == ".png":
+            images[-1].save(tmp, format="PNG")
+        else:
+            images[0].save(
+                tmp,
+                format="GIF",
+                save_all=True,
+                append_images=images[1:],
+                duration=round(1000 / fps),
+                loop=0,
+            )
     return path
 
 
