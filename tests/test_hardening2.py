@@ -327,7 +327,6 @@ def test_a_user_pool_with_a_shipped_name_is_said_to_be_shadowed_and_stays_reacha
     tmp_path, monkeypatch, capsys
 ):
     from conftest import new_pool
-
     from star.catalog import POOL_PATH_ENV, resolve_pool, shipped_pools_dir
 
     mine = new_pool(tmp_path / SHIPPED_NAME, load_robot("drv90l"), P=2, K=4, partitions=(0,))
@@ -351,7 +350,6 @@ def test_a_300_character_pool_name_is_one_line(capsys):
 
 def test_a_reader_sees_the_new_pair_while_a_writer_rewrites_partitions(drv):
     from conftest import random_actor
-
     from star.pool import WeightPool
 
     reader = WeightPool.load(drv.path, check_model=False)
@@ -365,7 +363,6 @@ def test_a_reader_sees_the_new_pair_while_a_writer_rewrites_partitions(drv):
 
 def test_a_long_lived_policy_survives_a_retrain(drv):
     from conftest import random_actor
-
     from star.deploy.policy import PoolPolicy
     from star.pool import WeightPool
 
@@ -381,7 +378,6 @@ def test_a_long_lived_policy_survives_a_retrain(drv):
 
 def test_a_pool_replaced_by_another_says_reload(drv, tmp_path):
     from conftest import new_pool, random_actor
-
     from star.pool import PoolError, WeightPool
 
     reader = WeightPool.load(drv.path, check_model=False)
@@ -433,3 +429,83 @@ def test_eval_refuses_a_target_count_that_cannot_fit(drv, capsys, monkeypatch):
     assert main(["eval", "--pool", str(drv.path), "--targets", str(10**9)]) == 2
     err = _one_line(capsys)
     assert "--targets 1000000000" in err and "limit" in err
+
+
+# ------------------------------------------------ 7. full and read-only disks, locked pools
+
+
+def _read_only(monkeypatch) -> None:
+    """Every new file in star.files fails as on a read-only file system."""
+    import errno
+
+    def refuse(*a, dir=None, **k):
+        raise OSError(errno.EROFS, "Read-only file system", str(dir))
+
+    monkeypatch.setattr(files.tempfile, "mkstemp", refuse)
+
+
+@pytest.fixture
+def no_evaluation(monkeypatch):
+    import star.deploy.evaluate as evaluate
+
+    def refuse(*a, **k):
+        raise AssertionError("the evaluation ran: --record was not checked first")
+
+    monkeypatch.setattr(evaluate, "evaluate_pool", refuse)
+
+
+def test_record_into_a_read_only_pool_is_refused_before_the_work(
+    drv, capsys, monkeypatch, no_evaluation
+):
+    _read_only(monkeypatch)
+    assert main(["eval", "--pool", str(drv.path), "--targets", "1", "--record"]) == 2
+    err = _one_line(capsys)
+    assert str(drv.path) in err and "read-only" in err and "cp -r" in err
+
+
+def test_record_into_a_pool_another_process_holds_is_refused_before_the_work(
+    drv, capsys, no_evaluation
+):
+    with files.folder_lock(drv.path, "weight pool"):  # another open file: flock refuses
+        assert main(["eval", "--pool", str(drv.path), "--targets", "1", "--record"]) == 2
+    assert "is writing the weight pool" in _one_line(capsys)
+
+
+def test_an_evaluation_whose_record_fails_is_still_printed(drv, capsys, monkeypatch):
+    import errno
+
+    import star.catalog as catalog
+
+    def full(path, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path / "pool.json"))
+
+    monkeypatch.setattr(catalog, "record_evaluation", full)
+    args = ["eval", "--pool", str(drv.path), "--partition", "0", "--targets", "1"]
+    assert main([*args, "--max-inferences", "1", "--record"]) == 2
+    out = capsys.readouterr()
+    assert "success one-shot" in out.out and "free some space" in out.err
+
+
+def test_train_into_a_read_only_folder_is_one_line(tmp_path, capsys, monkeypatch, no_training):
+    _read_only(monkeypatch)
+    args = ["train", "--robot", "panda", "--budget", "1KiB", "--partitions", "2"]
+    assert main([*args, "--out", str(tmp_path / "pool")]) == 2
+    assert "read-only" in _one_line(capsys)
+
+
+@pytest.mark.parametrize("case", ["a file", "read-only"])
+def test_star_bench_out_is_checked_before_the_work(tmp_path, capsys, monkeypatch, case):
+    import star.paper.bench as bench
+
+    def refuse(*a, **k):
+        raise AssertionError("the benchmark ran: --out was not checked first")
+
+    monkeypatch.setattr(bench, "bench_robot", refuse)
+    out = tmp_path / "out"
+    if case == "a file":
+        out.write_text("x")
+    else:
+        _read_only(monkeypatch)
+    assert bench.main(["--quick", "--robot", "panda", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err and "Traceback" not in err

@@ -210,6 +210,25 @@ def list_pools(
     return out
 
 
+def check_recordable(path: Path) -> None:
+    """ValueError saying what to do unless an evaluation can be recorded in the pool at
+    path (its folder writable: a read-only install's shipped pools are not), and
+    FolderBusyError if another process holds the pool: checked before the evaluation
+    runs, so no work is thrown away."""
+    from star.files import folder_lock, os_error_line, probe_writable
+
+    try:
+        probe_writable(path)
+        with folder_lock(path, "weight pool"):
+            pass
+    except OSError as exc:
+        raise ValueError(
+            f"--record cannot write {path / META_FILE} ({os_error_line(exc)}); copy the "
+            f"pool to a folder of yours (cp -r {path} DIR) and evaluate DIR, or leave out "
+            "--record"
+        ) from None
+
+
 def record_evaluation(path: Path, result: dict[str, Any], command: Sequence[str]) -> None:
     """Append an evaluation (star eval's result) to pool.json, under the folder lock and
     atomically, so the pool carries the success it was measured at and how."""
@@ -247,6 +266,7 @@ def record_evaluation(path: Path, result: dict[str, Any], command: Sequence[str]
 __all__ = [
     "POOL_PATH_ENV",
     "PoolEntry",
+    "check_recordable",
     "describe",
     "list_pools",
     "pool_roots",

@@ -124,6 +124,19 @@ def atomic_output(path: str | os.PathLike, what: str = "output") -> Iterator[Pat
         raise
 
 
+def probe_writable(folder: str | os.PathLike) -> None:
+    """OSError naming folder (read-only, no permission, ...) unless a file can be made
+    in it, or in its nearest existing ancestor while it does not exist yet: a command
+    checks this before its work, not after. Nothing is left behind."""
+    where, _ = _nearest_existing(Path(folder))
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".star-probe.", suffix=".tmp", dir=where)
+    except OSError as exc:
+        raise _naming(exc, Path(folder)) from None
+    os.close(fd)
+    _unlink_quietly(tmp)
+
+
 def _unlink_quietly(path: str) -> None:
     with contextlib.suppress(FileNotFoundError):
         os.unlink(path)

@@ -309,9 +309,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
     check_ranges(args, _TRAIN_RANGES)
-    from star.files import check_output_dir
+    from star.files import check_output_dir, probe_writable
 
     check_output_dir(args.out, "--out")
+    probe_writable(args.out)  # a read-only or unwritable --out, before any training
     for i in args.seeds or []:
         if args.partitions is not None and not 0 <= i < args.partitions:
             raise ValueError(f"--seeds {i}: must be a partition in [0, {args.partitions})")
@@ -403,10 +404,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
         {"targets": (1, None, True), "max_inferences": (1, 1000, True), "tau": (0, None, False)},
     )
 
-    from star.catalog import record_evaluation, resolve_pool
+    from star.catalog import check_recordable, record_evaluation, resolve_pool
 
     pool = WeightPool.load(resolve_pool(args.pool), check_model=False)
     robot = pool.robot(args.robot)
+    if args.record:
+        check_recordable(pool.path)  # before the work: a read-only or busy pool
     res = evaluate_pool(
         pool,
         robot,
@@ -417,8 +420,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
         args.seed,
         precision=args.precision,
     )
-    if args.record:
-        record_evaluation(pool.path, res, ["star", *getattr(args, "argv", ["eval", "..."])])
     if args.json:
         print(json.dumps(res, indent=2))
     else:
@@ -436,4 +437,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             f"  final distance median / p95 {1000 * res['median_distance_m']:.2f} / "
             f"{1000 * res['p95_distance_m']:.2f} mm"
         )
+    if args.record:  # after the result is printed: a failed write throws nothing away
+        record_evaluation(pool.path, res, ["star", *getattr(args, "argv", ["eval", "..."])])
+        print(f"recorded in {pool.path / 'pool.json'}", file=sys.stderr)
     return 0

@@ -1180,10 +1180,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `star-bench`; a bad spec, robot or pool is one line, exit status 2."""
+    from star.files import os_error_line
+
     try:
         return _main(argv)
     except (ValueError, FileNotFoundError) as exc:  # SpecError and PoolError are ValueErrors
         print(f"star-bench: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a full or read-only --out: the path and what to do
+        print(f"star-bench: error: {os_error_line(exc)}", file=sys.stderr)
         return 2
 
 
@@ -1226,7 +1231,10 @@ def _main(argv: list[str] | None) -> int:
             file=sys.stderr,
         )
         return 2
-    out = Path(args.out)
+    from star.files import atomic_write_bytes, check_output_dir, probe_writable
+
+    out = check_output_dir(args.out, "--out")
+    probe_writable(out)  # before the benchmarks run, not after
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     cmd = "star-bench " + " ".join(argv if argv is not None else sys.argv[1:])
@@ -1252,8 +1260,9 @@ def _main(argv: list[str] | None) -> int:
         )
         parts.append(head)
     parts.append(f"\n(total wall time {time.monotonic() - t0:.0f} s)\n")
-    (out / "results.md").write_text("\n".join(parts))
+    # the tables first: a results.md that cannot be written then loses nothing computed
     print(render_stdout(args, spec, reports, summary, head_cols, out), flush=True)
+    atomic_write_bytes(out / "results.md", "\n".join(parts).encode(), "--out")
     _log(f"wrote {out}/results.md, CSV and PNG files in {time.monotonic() - t0:.0f} s")
     return 0
 
