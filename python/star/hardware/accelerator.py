@@ -81,10 +81,12 @@ class SpecFile:
 
 def read_spec_file(name_or_path: str | os.PathLike) -> SpecFile:
     """Parse and validate a spec file (see the module docstring)."""
+    from star.files import read_input
+
     path = spec_path(name_or_path)
     try:
-        doc = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        doc = json.loads(read_input(path, "spec file", 1 << 20, error=SpecError))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise SpecError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(doc, dict):
         raise SpecError(f"{path}: a spec file holds one JSON object")
