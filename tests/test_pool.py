@@ -210,7 +210,8 @@ from star.pool import WeightPool
 from star.hardware.sizing import layer_sizes
 
 root, seed = sys.argv[1], int(sys.argv[2])
-robot = types.SimpleNamespace(name="panda", dof=7, model_path="panda.xml", model_sha256="x" * 64)
+robot = types.SimpleNamespace(
+    name="panda", ref="panda", dof=7, model_path="panda.xml", model_sha256="x" * 64)
 try:
     pool = WeightPool.load(root, check_model=False)
 except Exception:

@@ -9,7 +9,9 @@ Main entry points (each imported on first use, so `import star` stays light):
   closed loop of up to N inferences, kinematic).
 - ``star.Controller.from_pool(robot, pool)``: the same actors with the PD servo in
   MuJoCo physics and the accelerator's time / energy accounting (star.deploy.runtime).
-- ``star.load_robot(name)``: the MJCF robots ("panda", "drv90l") with batched FK.
+- ``star.load_robot(name_or_path, ee=, lock=, floor=)``: the shipped arms ("panda",
+  "drv90l", "ur5e", "drv90l-5dof", "drv90l-4dof") or a user's MJCF / URDF file, with
+  batched FK (star.kinematics.arm_import says what an imported file may hold).
 - Gymnasium: ``gymnasium.make("star/PandaReach-v0")`` (and "star/DRV90LReach-v0")
   after ``import star``; see star.learning.envs.ReachEnv.
 - Command line: ``star`` (pools, train, eval, export, render, ...), ``star-bench``.
@@ -26,7 +28,11 @@ __version__ = "0.1.0"
 
 #: Gymnasium ids of the MuJoCo reach environments (star.learning.envs.ReachEnv), registered
 #: on import
-GYM_IDS = {"panda": "star/PandaReach-v0", "drv90l": "star/DRV90LReach-v0"}
+GYM_IDS = {
+    "panda": "star/PandaReach-v0",
+    "drv90l": "star/DRV90LReach-v0",
+    "ur5e": "star/UR5eReach-v0",
+}
 
 
 def _startup() -> None:

@@ -544,14 +544,10 @@ class Controller:
 
 
 def check_pool_robot(pool: Any, robot: Any) -> None:
-    """ValueError unless `robot` is the one `pool` was made for (by name and DoF): the
-    actors of another arm would fail far from the cause, or answer nonsense."""
-    names = {robot.name, getattr(robot, "ref", robot.name)}
-    if pool.robot_name not in names or robot.dof != pool.dof:
-        raise ValueError(
-            f"pool {pool.path} was made for robot {pool.robot_name!r} ({pool.dof} DoF), not "
-            f"{robot.name!r} ({robot.dof} DoF); use load_robot({pool.robot_name!r})"
-        )
+    """PoolError (a ValueError) unless `robot` is the arm `pool` was made for
+    (WeightPool.robot: the same file or name, end effector, locks and DoF): the actors of
+    another arm would fail far from the cause, or answer nonsense."""
+    pool.robot(robot, check_model=False)
 
 
 class MissingPartitionError(LookupError):

@@ -8,7 +8,8 @@ kind, keyframes. `import_arm` edits the file's MjSpec down to what STAR needs an
 what it did (``ArmImport.notes``):
 
 - the end effector is a site, a body or a URDF link (fixed links are kept: the URDF is
-  compiled with ``fusestatic`` off); without a name, the last body of the chain;
+  compiled with ``fusestatic`` off); without a name, the site "ee" if there is one, else
+  the last body of the chain;
 - joints off the chain to it (fingers) are held at their reference angle, and locked
   joints (``lock``) at the angle given: each is removed and its turn folded into its
   body's frame, so the body and all it carries stay where the joint held them;
@@ -66,6 +67,8 @@ def _read_spec(path: Path) -> tuple[mujoco.MjSpec, bytes]:
     except Exception as exc:  # mujoco raises ValueError / mujoco.FatalError on a bad file
         raise ValueError(f"robot file {path} cannot be read by MuJoCo: {exc}") from None
     spec.compiler.fusestatic = False  # keep fixed URDF links (a tool flange) addressable
+    spec.compiler.boundmass = 1e-3  # a body whose only geoms were missing meshes
+    spec.compiler.boundinertia = 1e-6
     # import_arm finds spec elements by the compiled model's names: name the unnamed ones
     for kind, prefix in (("bodies", "star_body"), ("joints", "star_joint")):
         for k, item in enumerate(getattr(spec, kind)):
@@ -147,17 +150,17 @@ def _find_ee(model: mujoco.MjModel, ee: str | None, notes: list[str]) -> tuple[i
             f"--ee {ee!r} is neither a site nor a body (URDF link) of the file; sites: "
             f"{sites[:12]}, bodies: {bodies[:20]}"
         )
-    # The last body of the chain: the most hinges between it and the world, preferring a
-    # path with no other joint (a hand, not its fingers), then the deepest.
-    best = max(
-        range(1, model.nbody),
-        key=lambda b: (
-            _hinges_on_path(model, b)[1] == 0,
-            _hinges_on_path(model, b)[0],
-            len(_chain_bodies(model, b)),
-            -b,
-        ),
-    )
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ee")
+    if sid >= 0:  # a site named "ee", as this project's own models have
+        return int(model.site_bodyid[sid]), np.array(model.site_pos[sid])
+
+    # The last body of the chain: the most hinges between it and the world, then the
+    # fewest other joints (a hand, not its fingers), then the deepest.
+    def rank(b: int) -> tuple[int, int, int, int]:
+        hinges, others = _hinges_on_path(model, b)
+        return hinges, -others, len(_chain_bodies(model, b)), -b
+
+    best = max(range(1, model.nbody), key=rank)
     notes.append(
         f"no --ee given: the end effector is the origin of body {model.body(best).name!r}, "
         "the last body of the chain"
@@ -315,8 +318,6 @@ def import_arm(
         b.gravcomp = 1.0
     for g in spec.geoms:
         g.contype, g.conaffinity = 0, 0
-    spec.compiler.boundmass = 1e-3  # a body whose only geoms were missing meshes
-    spec.compiler.boundinertia = 1e-6
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.timestep = min(float(spec.option.timestep), 0.002)
     arm_names = [model.joint(j).name for j in arm]

@@ -1175,6 +1175,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fig9-tasks", type=int, default=100, help="runtime tasks per pool")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="smoke mode: few tasks, fp32 only")
+    ap.add_argument(
+        "--fig3",
+        action="store_true",
+        help="only the paper's Fig. 3 (whole-space network size against DoF) from the shipped "
+        "results in models/fig3, with its plot in --out; no training",
+    )
     return ap
 
 
@@ -1194,6 +1200,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    if args.fig3:
+        from star.paper.fig3 import run_fig3
+
+        return run_fig3(args.out)
     from star.kinematics.robots import ROBOT_NAMES
 
     unknown = [r for r in args.robot if r not in ROBOT_NAMES]
