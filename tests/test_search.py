@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import pytest
 
@@ -126,9 +127,12 @@ def test_killed_run_resumes_without_redoing_partitions(tmp_path):
         assert f"partition {i} stored" not in res.stderr
     pool = WeightPool.load(out, "panda")
     assert pool.is_complete() and len(pool.actor(3)) == 5
-    # Different options into the same folder are refused, not mixed.
+    # Different options into the same folder are refused, not mixed: another P, or
+    # another robot ref (`star train` put the floor at z = 0; _spec has none).
     with pytest.raises(PoolError, match="holds a pool made with"):
-        train_pool(_spec(), 1024, "fp32", out, P=8)
+        train_pool(replace(_spec(), robot="panda?floor=0.0"), 1024, "fp32", out, P=8)
+    with pytest.raises(PoolError, match="another floor"):
+        train_pool(_spec(), 1024, "fp32", out, P=4)
 
 
 def _spec():

@@ -205,7 +205,8 @@ def list_pools(
                 continue
             e.shadowed = e.name in names
             names.add(e.name)
-            if robot is None or e.robot == robot:
+            # "ur5e" names the UR5e's pools whatever their floor, ee or locks
+            if robot is None or robot in (e.robot, e.robot.partition("?")[0]):
                 out.append(e)
     return out
 

@@ -379,9 +379,15 @@ def load_records(paths: Sequence[str | os.PathLike]) -> list[dict[str, Any]]:
         p = Path(p)
         if p.is_dir():
             p = p / "search.json"
-        if not p.is_file():
-            raise FileNotFoundError(f"search record file {p} not found")
-        recs += json.loads(p.read_text())["records"]
+        from star.files import read_input
+
+        try:
+            found = json.loads(read_input(p, "search record file"))["records"]
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError):
+            raise ValueError(f"search record file {p} is not a search record") from None
+        if not isinstance(found, list) or not all(isinstance(r, dict) for r in found):
+            raise ValueError(f"search record file {p} is not a search record")
+        recs += found
     return recs
 
 

@@ -1115,6 +1115,7 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> Ro
     """One robot's whole bench: Fig. 7 per precision (with the IK table and the sweep for
     the first), the headline, Fig. 8, Fig. 9 and the provenance."""
     inp = load_inputs(name, args.pool, args.baselines, args.relative_trainer)
+    name = inp.robot.name  # a robot file's stem names its rows and output files
     rep = Section([f"## {name}", ""])
     headline: dict[str, dict[str, float]] = {}
     for prec in args.precision:
@@ -1136,7 +1137,12 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> Ro
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="star-bench", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--robot", nargs="+", default=["panda", "drv90l"])
+    ap.add_argument(
+        "--robot",
+        nargs="+",
+        default=["panda", "drv90l"],
+        help="shipped arms or robot files (MJCF / URDF) whose pools to bench",
+    )
     ap.add_argument(
         "--pool",
         action="append",
@@ -1204,11 +1210,10 @@ def _main(argv: list[str] | None) -> int:
         from star.paper.fig3 import run_fig3
 
         return run_fig3(args.out)
-    from star.kinematics.robots import ROBOT_NAMES
+    from star.kinematics.robots import load_robot
 
-    unknown = [r for r in args.robot if r not in ROBOT_NAMES]
-    if unknown:
-        raise ValueError(f"unknown robot {unknown[0]!r}; known robots: {', '.join(ROBOT_NAMES)}")
+    for r in args.robot:  # a shipped name or a file: an unknown one is one line, up front
+        load_robot(r)
     if args.quick:
         args.tasks = min(args.tasks, 3)
         args.heuristic_p = [8, 512]
@@ -1254,7 +1259,7 @@ def _main(argv: list[str] | None) -> int:
         reports.append(bench_robot(name, args, spec, out))
         parts.append(reports[-1].full)
     summary = []
-    for name in args.robot:
+    for name in [r.robot for r in reports]:
         f = out / f"{name}_headline.csv"
         if f.is_file():
             with open(f) as fh:
