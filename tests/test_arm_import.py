@@ -161,10 +161,10 @@ def test_collection_style_mjcf_matches_the_shipped_panda(panda_file):
     ours = load_robot("panda")
     assert r.dof == 7 and r.ref == str(panda_file.resolve())
     notes = "\n".join(r.notes)
-    assert "mesh file(s) not found" in notes  # skipped for kinematics, said so
+    assert "mesh file(s) the model uses are not on disk" in notes  # skipped, said so
     assert "'hand'" in notes  # the end effector taken, printed
     assert "finger_left" in notes  # the gripper is held, said so
-    assert "actuators" in notes and "tendons" in notes and "equalities" in notes
+    assert "8 actuator(s)" in notes and "1 tendon(s)" in notes and "1 equality" in notes
     q = ours.sample_q(200, np.random.default_rng(2))
     np.testing.assert_allclose(r.fk(q), ours.fk(q), atol=1e-9)
     np.testing.assert_allclose(r.q_home, [0, 0, 0, -1.57079, 0, 1.57079, -0.7853])
@@ -307,3 +307,30 @@ def test_user_arm_through_info_train_eval_export(urdf, tmp_path, capsys):
     robots._CACHE.clear()
     assert main([*args, "--robot", str(moved)]) == 2
     assert "different model file" in capsys.readouterr().err
+
+
+def test_an_arm_standing_straight_up_at_zero_still_has_sectors_behind_it(tmp_path):
+    # an iiwa-like zero pose: the flange on the z axis; joint 1 limited to +-166 deg
+    text = _urdf().replace('origin xyz="0.3 0 0"', 'origin xyz="0 0 0.3"')
+    text = text.replace('origin xyz="0.25 0 0"', 'origin xyz="0 0 0.25"')
+    text = text.replace(
+        'type="continuous"><parent link="base_link"/><child link="l1"/>\n    <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/>',  # noqa: E501
+        'type="revolute"><parent link="base_link"/><child link="l1"/>\n    <origin xyz="0 0 0.2"/><axis xyz="0 0 1"/><limit lower="-2.9" upper="2.9" effort="50" velocity="2"/>',  # noqa: E501
+    )
+    path = tmp_path / "upright.urdf"
+    path.write_text(text)
+    robot = load_robot(str(path), ee="tool0")
+    np.testing.assert_allclose(robot.fk(np.zeros(3))[:2], 0.0, atol=1e-12)
+    from star.learning.arm_family import wrap_sectors
+
+    # it raised "does not turn a reach" before; this arm pitches forward and back alike,
+    # so no sector is behind it
+    assert wrap_sectors(robot, 16) == {}
+    # upright at zero but bending only forward: the mean reach points the arm, and the
+    # sectors just past joint 1's +-170 deg get windows
+    fwd = text.replace('lower="-1.5" upper="1.5"', 'lower="0.0" upper="1.5"')
+    fwd = fwd.replace('lower="-2.5" upper="2.5"', 'lower="0.0" upper="2.5"')
+    fwd = fwd.replace('lower="-2.9" upper="2.9"', 'lower="-2.97" upper="2.97"')
+    path.write_text(fwd)
+    robots._CACHE.clear()
+    assert wrap_sectors(load_robot(str(path), ee="tool0"), 128)

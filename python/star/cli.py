@@ -108,7 +108,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
         "robot": robot.name,
         "ref": robot.ref,
         "dof": robot.dof,
-        "ee": robot.ee_site,
+        "ee": robot.ee_name,
         "floor_z_m": robot.floor_z,
         "notes": list(robot.notes),
         "model_path": str(robot.model_path),
@@ -123,7 +123,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
         print(json.dumps(info, indent=2))
         return 0
     print(f"robot        {robot.name}  ({robot.dof} DoF)  model {robot.model_path}")
-    print(f"reference    {robot.ref}  (ee {robot.ee_site})")
+    print(f"reference    {robot.ref}  (end effector: {robot.ee_name})")
     print("joint limits (rad / deg)")
     for j in info["joints"]:
         lo_d, hi_d = np.degrees(j["lo_rad"]), np.degrees(j["hi_rad"])

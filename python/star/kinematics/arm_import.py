@@ -52,6 +52,8 @@ class ArmImport:
     path: Path
     sha256: str
     site: str
+    ee_name: str  # the site or body (URDF link) the end effector is, as the file names it
+    name: str  # the file's model name (URDF robot, MJCF model), else the file's stem
     notes: tuple[str, ...]
 
 
@@ -88,7 +90,7 @@ def _drop_missing_meshes(spec: mujoco.MjSpec, path: Path, notes: list[str]) -> N
         name = Path(mesh.file).name if spec.strippath else mesh.file
         cands = [meshdir / name, base / mesh.file, Path(mesh.file)]
         if not any(c.is_file() for c in cands):
-            missing[mesh.name] = str(meshdir / name)
+            missing[mesh.name] = mesh.file
     if not missing:
         return
     for geom in list(spec.geoms):
@@ -99,8 +101,9 @@ def _drop_missing_meshes(spec: mujoco.MjSpec, path: Path, notes: list[str]) -> N
             spec.delete(mesh)
     first = sorted(missing.values())[0]
     notes.append(
-        f"{len(missing)} mesh file(s) not found (e.g. {first}): their geoms are left out "
-        "(visual meshes are not needed for kinematics; declared inertias are kept)"
+        f"{len(missing)} mesh file(s) the model uses are not on disk (e.g. {first!r}, looked "
+        f"for in {meshdir}): their geoms are left out (meshes are not needed for "
+        "kinematics; declared inertias are kept)"
     )
 
 
@@ -135,15 +138,17 @@ def _hinges_on_path(model: mujoco.MjModel, body: int) -> tuple[int, int]:
     return hinge, other
 
 
-def _find_ee(model: mujoco.MjModel, ee: str | None, notes: list[str]) -> tuple[int, np.ndarray]:
-    """(body id, point in that body's frame, m) of the end effector."""
+def _find_ee(
+    model: mujoco.MjModel, ee: str | None, notes: list[str]
+) -> tuple[int, np.ndarray, str]:
+    """(body id, point in that body's frame (m), its name) of the end effector."""
     if ee:
         sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, ee)
         if sid >= 0:
-            return int(model.site_bodyid[sid]), np.array(model.site_pos[sid])
+            return int(model.site_bodyid[sid]), np.array(model.site_pos[sid]), f"site {ee}"
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ee)
         if bid >= 0:
-            return bid, np.zeros(3)
+            return bid, np.zeros(3), f"body {ee}"
         sites = [model.site(i).name for i in range(model.nsite)]
         bodies = [model.body(i).name for i in range(1, model.nbody)]
         raise ValueError(
@@ -152,7 +157,7 @@ def _find_ee(model: mujoco.MjModel, ee: str | None, notes: list[str]) -> tuple[i
         )
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ee")
     if sid >= 0:  # a site named "ee", as this project's own models have
-        return int(model.site_bodyid[sid]), np.array(model.site_pos[sid])
+        return int(model.site_bodyid[sid]), np.array(model.site_pos[sid]), "site ee"
 
     # The last body of the chain: the most hinges between it and the world, then the
     # fewest other joints (a hand, not its fingers), then the deepest.
@@ -165,7 +170,7 @@ def _find_ee(model: mujoco.MjModel, ee: str | None, notes: list[str]) -> tuple[i
         f"no --ee given: the end effector is the origin of body {model.body(best).name!r}, "
         "the last body of the chain"
     )
-    return best, np.zeros(3)
+    return best, np.zeros(3), f"body {model.body(best).name}"
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -244,12 +249,19 @@ def _servo_gains(model: mujoco.MjModel, dofs: list[int]) -> np.ndarray:
 
 def _strip_for_servo(spec: mujoco.MjSpec, notes: list[str]) -> None:
     dropped = []
-    for kind in ("actuators", "tendons", "equalities", "sensors", "keys"):
+    kinds = {
+        "actuators": "actuator(s)",
+        "tendons": "tendon(s)",
+        "equalities": "equality constraint(s) (a URDF mimic joint is one)",
+        "sensors": "sensor(s)",
+        "keys": "",
+    }
+    for kind, what in kinds.items():
         items = list(getattr(spec, kind))
         for item in items:
             spec.delete(item)
-        if items and kind != "keys":
-            dropped.append(f"{len(items)} {kind}")
+        if items and what:
+            dropped.append(f"{len(items)} {what}")
     if dropped:
         notes.append(f"replaced by STAR's servo: the file's {', '.join(dropped)}")
 
@@ -267,7 +279,7 @@ def import_arm(
     _drop_missing_meshes(spec, path, notes)
     model = _compile(spec, path)
 
-    ee_body, ee_point = _find_ee(model, ee, notes)
+    ee_body, ee_point, ee_name = _find_ee(model, ee, notes)
     chain = [
         j
         for b in _chain_bodies(model, ee_body)
@@ -341,5 +353,7 @@ def import_arm(
         path=path,
         sha256=hashlib.sha256(data).hexdigest(),
         site=EE_SITE,
+        ee_name=ee_name,
+        name=spec.modelname or path.stem,
         notes=tuple(notes),
     )

@@ -258,6 +258,7 @@ class Robot:
     _ctrl_idx: np.ndarray = field(repr=False)
     _site_id: int = field(repr=False)
     ref: str = ""
+    ee_name: str = ""  # the site or body the end effector is, as the model file names it
     floor_z: float | None = None
     notes: tuple[str, ...] = ()
     _limits_t: dict = field(default_factory=dict, repr=False)
@@ -536,6 +537,7 @@ def _finish(
     site: str,
     floor: float | None,
     notes: tuple[str, ...] = (),
+    ee_name: str = "",
 ) -> Robot:
     """The Robot of a compiled model whose every joint is an arm joint on the chain from
     the world to `site`, each driven by one position actuator."""
@@ -564,6 +566,7 @@ def _finish(
         _ctrl_idx=_position_actuators(model, jids),
         _site_id=int(model.site(site).id),
         ref=ref,
+        ee_name=ee_name or f"site {site}",
         floor_z=None if floor is None else float(floor),
         notes=notes,
     )
@@ -591,7 +594,7 @@ def _build(ref: str) -> Robot:
                 f"unknown robot {source!r}; known robots: {known}, or the path of an MJCF "
                 "(.xml) or URDF (.urdf) file"
             )
-        name = path.stem
+        name = ""
     if source in ROBOT_NAMES and not (ee or lock):
         sha = hashlib.sha256(path.read_bytes()).hexdigest()
         model = mujoco.MjModel.from_xml_path(str(path))
@@ -601,6 +604,8 @@ def _build(ref: str) -> Robot:
     from star.kinematics.arm_import import import_arm
 
     arm = import_arm(path, ee=ee, lock=lock)
+    if not name:  # a user's file: its own model name, told apart from a shipped arm's
+        name = arm.name + ("-file" if arm.name in (*ROBOT_NAMES, *ROBOT_VARIANTS) else "")
     return _finish(
         arm.model,
         name=name,
@@ -610,6 +615,7 @@ def _build(ref: str) -> Robot:
         site=arm.site,
         floor=floor,
         notes=arm.notes,
+        ee_name=arm.ee_name,
     )
 
 

@@ -71,12 +71,23 @@ class Joint1Window:
         }
 
 
-def _pointing_angle(robot: Robot, phi: np.ndarray) -> np.ndarray:
-    """Joint-1 angle (rad, in (-pi, pi]) that turns the arm's zero-pose plane to azimuth phi."""
+def _pointing_angle(robot: Robot, phi: np.ndarray) -> np.ndarray | None:
+    """Joint-1 angle (rad, in (-pi, pi]) that turns the arm's reach plane to azimuth phi:
+    the zero pose's azimuth, or where the zero pose points up the z axis (an iiwa
+    standing straight), the mean direction of its reach with joint 1 at 0; None where
+    that reach goes forward and back alike (no sector is behind such an arm)."""
     from star.kinematics.task_space import _joint1_is_base_yaw, azimuth
 
     sign = _joint1_is_base_yaw(robot)
     p0 = robot.fk(np.zeros((1, robot.dof)))
+    if sign != 0.0 and math.hypot(p0[0, 0], p0[0, 1]) < 0.01:
+        q = robot.sample_q(4096, np.random.default_rng(0))
+        q[:, 0] = 0.0
+        xy = robot.fk(q)[:, :2]
+        xy = xy / np.maximum(np.linalg.norm(xy, axis=1, keepdims=True), 1e-9)
+        p0 = np.array([[*xy.mean(0), 0.0]])
+        if math.hypot(p0[0, 0], p0[0, 1]) < 0.1:  # it reaches forward and back alike
+            return None
     if sign == 0.0 or math.hypot(p0[0, 0], p0[0, 1]) < 0.01:
         raise ValueError(f"{robot.name}: joint 1 does not turn a reach with an azimuth")
     phi0 = float(azimuth(p0)[0])
@@ -113,6 +124,8 @@ def _side_window(robot: Robot, P: int, i: int) -> tuple[Joint1Window, np.ndarray
         return None
     a, b = sector_bounds(i, P)
     q = _pointing_angle(robot, np.linspace(a, b, 33))
+    if q is None:
+        return None
     gap = _beyond(q, lo, hi)
     deepest, nearest = float(gap.max()), float(gap.min())
     if deepest <= 0.0:
