@@ -91,6 +91,9 @@ if(STAR_BUILD_PYTHON)
   find_package(Threads REQUIRED)  # star/parallel.hpp: forward(x, threads=)
   target_link_libraries(_core PRIVATE star_core Threads::Threads)
   install(TARGETS _core DESTINATION star)
+  # The C engine `star export` completes with a network's data (python/star/hardware/export.py
+  # reads star/embedded/, or cpp/embedded/ in an editable install).
+  install(FILES cpp/embedded/star_engine.c DESTINATION star/embedded)
   # star/models holds only what models/MANIFEST names (release artefacts), never a
   # whole folder: logs, checkpoints and a maintainer's local pools stay out.
   set(_models ${PROJECT_SOURCE_DIR}/models)

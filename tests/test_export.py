@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from star import _core
-from star.hardware.export import export_header, render_header
+from star.hardware.export import (
+    ENGINE_SECTIONS,
+    engine_path,
+    engine_sections,
+    export_header,
+    render_header,
+)
 from star.hardware.quantize import forward_q_reference, quantize
 from star.network_file import save_network
 
@@ -369,3 +375,76 @@ def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
         hits += bool(np.any(want == lo) or np.any(want == hi))
     assert hits > 0  # some outputs were clipped, so the clipping is exercised
     assert 0 < inner < 24
+
+
+@needs_cc
+@pytest.mark.parametrize("lang", ["c", "c++"])
+def test_engine_file_compiles_on_its_own(tmp_path, lang):
+    """cpp/embedded/star_engine.c, the code of every header, with its stand-in data:
+    strict C99 (and C++) with -Werror."""
+    path = engine_path()
+    assert path.name == "star_engine.c" and path.parent.name == "embedded"
+    if lang == "c":
+        cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+    else:
+        cmd = [CXX, "-x", "c++", "-std=c++17", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+    res = subprocess.run(
+        cmd + ["-c", str(path), "-o", str(tmp_path / "engine.o")], capture_output=True, text=True
+    )
+    assert res.returncode == 0, res.stderr
+
+
+def test_header_is_the_engine_file_with_the_data(tmp_path):
+    """Every section of the engine file is in a pool header, verbatim but for the prefix;
+    no star_ / STAR_ symbol is left under another prefix; a broken file is refused."""
+    import re
+
+    rng = np.random.default_rng(3)
+    nets = [make_net(rng, [14, 6, 7]) for _ in range(3)]
+    text = render_header(
+        nets, prefix="Arm1", partitions=2, inner=[(0, 0.2)], joint_limits=([-1] * 7, [1] * 7)
+    )
+    sections = engine_sections()
+    assert set(sections) == set(ENGINE_SECTIONS)
+    for name in ENGINE_SECTIONS:
+        if name == "single":
+            continue  # a single-network header's
+        code = re.sub(r"\bstar_", "arm1_", re.sub(r"\bSTAR_", "ARM1_", sections[name]))
+        assert code in text, name
+    assert re.search(r"\b(star|STAR)_", text.split("*/", 1)[1]) is None  # after the banner
+    single = render_header(nets[0], prefix="Arm1")
+    assert sections["single"].replace("star_", "arm1_") in single
+    bad = tmp_path / "engine.c"
+    bad.write_text(engine_path().read_text().replace("// export: end\n", "", 1))
+    with pytest.raises(ValueError, match="no end|missing"):
+        engine_sections(bad)
+
+
+@needs_cc
+def test_tanh_coefficients_have_one_source(tmp_path):
+    """The header's tanh table is the C++ core's (the NumPy reference holds the same,
+    tests/test_quantize.py), the engine file types none, and the header's tanh unit is
+    the core's on all 65536 inputs."""
+    from star.hardware.quantize import TANH_COEFFICIENTS
+
+    text = render_header(make_net(np.random.default_rng(4), [3, 5, 1]))
+    table = text.split("star_tanh_coef[5][16] = {", 1)[1].split("};", 1)[0]
+    got = np.array([int(v) for v in table.replace("{", " ").replace("}", " ").split(",")])
+    assert np.array_equal(got.reshape(5, 16), _core.tanh_coefficients())
+    assert np.array_equal(_core.tanh_coefficients(), TANH_COEFFICIENTS)
+    assert "30799" not in engine_path().read_text()  # C1 of segment 0: no copy there
+    (tmp_path / "net.h").write_text(text)
+    src = tmp_path / "tanh.c"
+    src.write_text(
+        '#include "net.h"\n#include <stdio.h>\n'
+        "int main(void) {\n    int32_t z;\n"
+        "    for (z = -32768; z <= 32767; ++z) {\n"
+        "        const int16_t y = star_tanh_q15((int16_t)z);\n"
+        "        fwrite(&y, sizeof y, 1, stdout);\n    }\n    return 0;\n}\n"
+    )
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
+    res = subprocess.run(cmd + [str(src), "-o", str(tmp_path / "tanh")], capture_output=True)
+    assert res.returncode == 0, res.stderr
+    out = subprocess.run([str(tmp_path / "tanh")], capture_output=True, check=True).stdout
+    z = np.arange(-32768, 32768).astype(np.int16)
+    assert np.array_equal(np.frombuffer(out, np.int16), _core.tanh_q15(z))

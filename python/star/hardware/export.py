@@ -10,6 +10,13 @@ no Eigen. It compiles as C99 (-std=c99 -Wall -Wextra -Werror -pedantic) and as
 C++ (``extern "C"`` guards), and computes bit for bit what
 star._core.Int16Network computes (docs/fixed_point.md; tests/test_export.py).
 
+The code of the header is a real C file, cpp/embedded/star_engine.c (installed as
+star/embedded/star_engine.c; compiled on its own as C99 and checked by clang-format):
+this module writes the per-network data (macros, weight arrays, tables, the tanh
+coefficients from star._core, the one table of cpp/include/star/tanh_unit.hpp) and
+copies that file's "// export: NAME" sections between them, with star_ / STAR_
+replaced by the prefix.
+
 API of a header made with prefix ``star`` (the default; ``--prefix`` changes
 every symbol, so several headers can live in one program)::
 
@@ -51,10 +58,7 @@ import numpy as np
 from star.files import atomic_write_bytes, check_output_file, load_npy, sha256_file
 from star.hardware.quantize import (
     HIDDEN_FRAC,
-    TANH_COEFFICIENTS,
-    TANH_EXTRA_BITS,
     TANH_IN_FRAC,
-    TANH_SEGMENT_SHIFT,
     FloatNetwork,
     QuantizedNetwork,
     quantize,
@@ -62,6 +66,56 @@ from star.hardware.quantize import (
 from star.network_file import load_network
 
 _PREFIX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+#: The engine's C source: installed as star/embedded/ (CMakeLists.txt), or the source
+#: tree's cpp/embedded/ (an editable install).
+ENGINE_FILE = "star_engine.c"
+#: Its sections, each copied into a header in this order among the generated data.
+ENGINE_SECTIONS = ("clip", "types", "engine", "single", "selector", "network_selector")
+_SECTION = re.compile(r"^// export: (\w+)\n(.*?)^// export: end\n", re.M | re.S)
+_MARKER = re.compile(r"^// export:", re.M)
+_ENGINE_SYMBOL = re.compile(r"\b(star_|STAR_)")
+
+
+def engine_path() -> Path:
+    """cpp/embedded/star_engine.c, the C code of every header: installed, or the source
+    tree's."""
+    here = Path(__file__).resolve().parent
+    for candidate in (
+        here.parent / "embedded" / ENGINE_FILE,
+        here.parents[2] / "cpp" / "embedded" / ENGINE_FILE,
+    ):
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(
+        f"STAR's embedded engine ({ENGINE_FILE}) was not found in {here.parent / 'embedded'} "
+        "nor in the source tree's cpp/embedded/; reinstall the package (pip install .)"
+    )
+
+
+def engine_sections(path: str | os.PathLike | None = None) -> dict[str, str]:
+    """The sections of the engine file (its code between "// export: NAME" and
+    "// export: end" lines), by name, with the symbol prefix star_ / STAR_."""
+    path = Path(path) if path is not None else engine_path()
+    text = path.read_text(encoding="utf-8")
+    sections: dict[str, str] = {}
+    for m in _SECTION.finditer(text):
+        name, body = m.group(1), m.group(2)
+        if name in sections or _MARKER.search(body):
+            raise ValueError(f"{path}: section {name!r} is repeated or has no end")
+        sections[name] = body
+    missing = [n for n in ENGINE_SECTIONS if n not in sections]
+    if missing or len(_MARKER.findall(text)) != 2 * len(sections):
+        raise ValueError(f"{path}: sections {missing} missing, or a marker outside a section")
+    return sections
+
+
+def _engine_code(sections: dict[str, str], name: str, p: str, P: str) -> str:
+    """Section `name` with the header's prefix: star_ -> p_, STAR_ -> P_ (at the start of
+    an identifier)."""
+    return _ENGINE_SYMBOL.sub(
+        lambda m: f"{p}_" if m.group(1) == "star_" else f"{P}_", sections[name]
+    )
 
 
 def _c_array(name: str, values: np.ndarray, per_line: int = 16) -> str:
@@ -165,6 +219,8 @@ def render_header(
     {p}_clip_joints(float *q), the clipping the runtime applies to an actor's output.
     inner: (partition, r_xy_max in m) of each inner actor, by partition; their networks
     follow the P partitions' in that order."""
+    from star import _core
+
     inner = sorted((int(i), float(r)) for i, r in inner)
     if inner and partitions is None:
         raise ValueError("inner actors belong to a pool: give partitions=P too")
@@ -174,6 +230,11 @@ def render_header(
         raise ValueError(f"inner actors need distinct partitions in [0, P) and radii > 0: {inner}")
     nets = _header_networks(networks, prefix, partitions, len(inner))
     p, P = prefix.lower(), prefix.upper()
+    engine = engine_sections()
+
+    def code(name: str) -> str:
+        return _engine_code(engine, name, p, P)
+
     guard = f"{P}_GENERATED_H_{hashlib.sha256(p.encode()).hexdigest()[:8].upper()}"
     max_width = max(max(n.layer_sizes) for n in nets)
     out: list[str] = []
@@ -202,177 +263,24 @@ def render_header(
         out.append(f"#define {P}_NUM_PARTITIONS {partitions}\n")
     out.append("\n")
     if joint_limits is not None:
-        out.append(_limits_block(p, P, joint_limits, n0.output_dim))
-
-    out.append(
-        "/* Arithmetic right shift of negative values is implementation-defined in C99;\n"
-        " * this header needs the usual arithmetic one (else a negative array size\n"
-        " * stops the build). */\n"
-        f"typedef char {p}_requires_arithmetic_shift[((-1) >> 1) == -1 ? 1 : -1];\n\n"
-    )
-    out.append(
-        "typedef struct {\n"
-        "    const int16_t *w;  /* out x in, row-major */\n"
-        "    const int16_t *b;  /* out */\n"
-        "    int32_t in, out;\n"
-        "    int32_t shift;      /* accumulator -> output format (right shift; < 0: left) */\n"
-        "    int32_t bias_shift; /* bias -> accumulator format (left shift) */\n"
-        "    int32_t tanh;       /* 1: tanh after this layer */\n"
-        f"}} {p}_layer_t;\n\n"
-        "typedef struct {\n"
-        f"    const {p}_layer_t *layers;\n"
-        "    int32_t num_layers;\n"
-        "    int32_t input_frac, output_frac;\n"
-        f"}} {p}_network_t;\n\n"
-    )
-
+        out.append(_limits_block(p, P, joint_limits, n0.output_dim) + code("clip") + "\n")
+    out.append(code("types") + "\n")
     out.append(_networks_block(p, P, nets))
     out.append(
         "/* tanh unit: C_k of segment s at [k][s], a degree-4 piecewise polynomial of a\n"
         ' * Q3.12 input, 16 segments of 0.5 (docs/fixed_point.md, "The tanh unit") */\n'
     )
-    out.append(_c_array2d(f"{p}_tanh_coef", TANH_COEFFICIENTS))
-    out.append("\n")
-    out.append(
-        _ENGINE.replace("@p@", p)
-        .replace("@P@", P)
-        .replace("@SEG@", str(TANH_SEGMENT_SHIFT))
-        .replace("@XB@", str(TANH_EXTRA_BITS))
-    )
+    # The table of cpp/include/star/tanh_unit.hpp (the engine file holds none).
+    out.append(_c_array2d(f"{p}_tanh_coef", _core.tanh_coefficients()))
+    out.append("\n" + code("engine"))
     if len(nets) == 1:
-        out.append(_SINGLE.replace("@p@", p).replace("@P@", P))
+        out.append("\n" + code("single"))
     if partitions is not None:
-        out.append(_SELECTOR.replace("@p@", p).replace("@P@", P))
-        out.append(_inner_block(p, P, inner))
+        out.append("\n" + code("selector"))
+        out.append(_inner_block(p, P, inner) + "\n" + code("network_selector"))
     out.append('\n#ifdef __cplusplus\n} /* extern "C" */\n#endif\n\n')
     out.append(f"#endif /* {guard} */\n")
     return "".join(out)
-
-
-_ENGINE = r"""static inline int16_t @p@_sat16(int64_t v) {
-    return (int16_t)(v > 32767 ? 32767 : (v < -32768 ? -32768 : v));
-}
-
-/* sat16(floor((acc + 2^(s-1)) / 2^s)) for s > 0 (round half up), acc for s = 0,
- * acc * 2^-s for s < 0 (clamped first: it saturates anyway). */
-static inline int16_t @p@_requantize(int64_t acc, int32_t s) {
-    if (s > 0) return @p@_sat16((acc + ((int64_t)1 << (s - 1))) >> s);
-    if (s == 0) return @p@_sat16(acc);
-    {
-        const int64_t lim = (int64_t)1 << 31;
-        const int64_t c = acc > lim ? lim : (acc < -lim ? -lim : acc);
-        return @p@_sat16(c * ((int64_t)1 << (-s)));
-    }
-}
-
-/* (x y + 2^14) >> 15: the tanh unit's rounding multiply. */
-static inline int32_t @p@_mulhrs(int32_t x, int32_t y) {
-    return (x * y + (1 << 14)) >> 15;
-}
-
-/* tanh of a Q3.12 value as Q0.15: a = min(|z|, 32767), segment a >> @SEG@, place t in
- * it as Q0.15 in [-1, 1), Horner with sums in int16 range; exactly odd, monotone. */
-static inline int16_t @p@_tanh_q15(int16_t z) {
-    int32_t a = z < 0 ? -(int32_t)z : (int32_t)z;
-    int32_t s, t, p, y, k;
-    if (a > 32767) a = 32767;
-    s = a >> @SEG@;
-    t = ((a & ((1 << @SEG@) - 1)) << (16 - @SEG@)) - 32768;
-    p = @p@_tanh_coef[4][s];
-    for (k = 3; k >= 1; --k) p = @p@_tanh_coef[k][s] + @p@_mulhrs(t, p);
-    y = @p@_tanh_coef[0][s] + (@p@_mulhrs(t, p) >> @XB@);
-    return (int16_t)(z < 0 ? -y : y);
-}
-
-static inline void @p@_layer(const @p@_layer_t *L, const int16_t *x, int16_t *y) {
-    int32_t o, i;
-    for (o = 0; o < L->out; ++o) {
-        const int16_t *w = L->w + (int64_t)o * L->in;
-        int64_t acc = (int64_t)L->b[o] * ((int64_t)1 << L->bias_shift);
-        int16_t z;
-        for (i = 0; i < L->in; ++i) acc += (int32_t)w[i] * (int32_t)x[i];
-        z = @p@_requantize(acc, L->shift);
-        y[o] = L->tanh ? @p@_tanh_q15(z) : z;
-    }
-}
-
-/* Network k: int16 input (Q.input_frac) -> int16 output (Q.output_frac).
- * Returns 0, or -1 if k is out of range. Stack: 2 x @P@_MAX_WIDTH int16. */
-static inline int @p@_infer_q_net(int k, const int16_t *x, int16_t *y) {
-    int16_t buf[2][@P@_MAX_WIDTH];
-    const @p@_network_t *net;
-    const int16_t *cur = x;
-    int32_t l;
-    if (k < 0 || k >= @P@_NUM_NETWORKS) return -1;
-    net = &@p@_networks[k];
-    for (l = 0; l < net->num_layers; ++l) {
-        int16_t *dst = (l + 1 == net->num_layers) ? y : buf[l % 2];
-        @p@_layer(&net->layers[l], cur, dst);
-        cur = dst;
-    }
-    return 0;
-}
-
-/* sat16(floor(x * 2^frac + 0.5)) in double, without libm; -1 for NaN / inf. */
-static inline int @p@_quantize_input(float x, int32_t frac, int16_t *q) {
-    const double v = (double)x * (double)((int64_t)1 << frac);
-    if (!(v - v == 0.0)) return -1;
-    if (v >= 32767.0) {
-        *q = 32767;
-    } else if (v <= -32768.0) {
-        *q = -32767 - 1;
-    } else {
-        const double t = v + 0.5;
-        int32_t i = (int32_t)t;
-        if ((double)i > t) --i;
-        *q = (int16_t)i;
-    }
-    return 0;
-}
-
-/* Network k, float in and out (exact conversions). 0, or -1 (bad k / non-finite input). */
-static inline int @p@_infer_net(int k, const float *x, float *y) {
-    int16_t xq[@P@_INPUT_DIM], yq[@P@_OUTPUT_DIM];
-    int32_t i;
-    float scale;
-    if (k < 0 || k >= @P@_NUM_NETWORKS) return -1;
-    for (i = 0; i < @P@_INPUT_DIM; ++i) {
-        if (@p@_quantize_input(x[i], @p@_networks[k].input_frac, &xq[i]) != 0) return -1;
-    }
-    (void)@p@_infer_q_net(k, xq, yq);
-    scale = 1.0f / (float)((int64_t)1 << @p@_networks[k].output_frac);
-    for (i = 0; i < @P@_OUTPUT_DIM; ++i) y[i] = (float)yq[i] * scale;
-    return 0;
-}
-"""
-
-_SINGLE = r"""
-/* The network of this header. */
-static inline void @p@_infer_q(const int16_t *x, int16_t *y) { (void)@p@_infer_q_net(0, x, y); }
-static inline int @p@_infer(const float *x, float *y) { return @p@_infer_net(0, x, y); }
-"""
-
-_SELECTOR = r"""
-/* Weight selector (paper III-D), the arithmetic of cpp/include/star/selector.hpp:
- * phi = atan2(x, y) in [0, 2 pi) (0 on the z axis), sector floor(phi / (2 pi / P)),
- * the higher sector on a boundary; -1 for NaN / inf input. Needs libm (-lm). */
-static inline int @p@_select_partition(double x, double y, double z) {
-    const double two_pi = 6.283185307179586476925286766559;
-    const double width = two_pi / (double)@P@_NUM_PARTITIONS;
-    double phi, k;
-    if (!(x - x == 0.0) || !(y - y == 0.0) || !(z - z == 0.0)) return -1;
-    if (x == 0.0 && y == 0.0) {
-        phi = 0.0;
-    } else {
-        phi = atan2(x, y);
-        if (phi < 0.0) phi += two_pi;
-        if (!(phi < two_pi) || phi == 0.0) phi = 0.0;
-    }
-    k = floor(phi / width);
-    if (k >= (double)@P@_NUM_PARTITIONS) return @P@_NUM_PARTITIONS - 1;
-    return (int)k;
-}
-"""
 
 
 def _networks_block(p: str, P: str, nets: Sequence[QuantizedNetwork]) -> str:
@@ -418,23 +326,7 @@ def _inner_block(p: str, P: str, inner: Sequence[tuple[int, float]]) -> str:
         "(m) */\n"
         f"static const int32_t {p}_inner_partition[{max(n, 1)}] = {{{parts}}};\n"
         f"static const double {p}_inner_r_xy[{max(n, 1)}] = {{{radii}}};\n"
-        + _NETWORK_SELECTOR.replace("@p@", p).replace("@P@", P)
     )
-
-
-_NETWORK_SELECTOR = r"""
-/* The network to load for target (x, y, z) (m): its partition, or that partition's inner
- * actor where hypot(x, y) < its radius; -1 for NaN / inf input. Needs libm (-lm). */
-static inline int @p@_select_network(double x, double y, double z) {
-    int k = @p@_select_partition(x, y, z), j;
-    if (k < 0) return -1;
-    for (j = 0; j < @P@_NUM_INNER; ++j) {
-        if (@p@_inner_partition[j] == k)
-            return hypot(x, y) < @p@_inner_r_xy[j] ? @P@_NUM_PARTITIONS + j : k;
-    }
-    return k;
-}
-"""
 
 
 def _limits_block(p: str, P: str, limits: tuple[Sequence[float], Sequence[float]], n: int) -> str:
@@ -450,13 +342,6 @@ def _limits_block(p: str, P: str, limits: tuple[Sequence[float], Sequence[float]
         " * every actor output to them before the servo gets it. */\n"
         f"static const float {p}_joint_lo[{P}_OUTPUT_DIM] = {{{arr(lo)}}};\n"
         f"static const float {p}_joint_hi[{P}_OUTPUT_DIM] = {{{arr(hi)}}};\n"
-        f"static inline void {p}_clip_joints(float *q) {{\n"
-        "    int j;\n"
-        f"    for (j = 0; j < {P}_OUTPUT_DIM; ++j) {{\n"
-        f"        if (q[j] < {p}_joint_lo[j]) q[j] = {p}_joint_lo[j];\n"
-        f"        if (q[j] > {p}_joint_hi[j]) q[j] = {p}_joint_hi[j];\n"
-        "    }\n"
-        "}\n\n"
     )
 
 
