@@ -54,7 +54,7 @@ def plot_task_space(
     if n < 1:
         raise ValueError(f"number of samples must be >= 1, got {n}")
     rng = np.random.default_rng(seed)
-    xyz = robot.fk(robot.sample_q(n, rng))
+    xyz, _ = robot.sample_reachable(n, rng)  # above the floor, if the robot has one
     part = partition_of(xyz, P)
     bounds = fit_task_space(robot)
     plt = pyplot()

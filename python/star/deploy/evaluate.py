@@ -139,7 +139,7 @@ def evaluate_pool(
             "evaluate one with --partition I or finish training"
         )
     rng = np.random.default_rng([seed, 98])
-    tar = robot.fk(robot.sample_q(n_targets, rng))
+    tar, _ = robot.sample_reachable(n_targets, rng)  # above the pool's floor, if it has one
     part = np.asarray(pool.select(tar))
     starts = robot.sample_q(n_targets, rng)
     acts = {int(i): policy(robot, pool.actor(int(i)), precision) for i in np.unique(part)}
