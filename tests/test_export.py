@@ -422,16 +422,13 @@ def test_header_is_the_engine_file_with_the_data(tmp_path):
 
 @needs_cc
 def test_tanh_coefficients_have_one_source(tmp_path):
-    """The header's tanh table is the C++ core's (the NumPy reference holds the same,
-    tests/test_quantize.py), the engine file types none, and the header's tanh unit is
-    the core's on all 65536 inputs."""
-    from star.hardware.quantize import TANH_COEFFICIENTS
-
+    """The header's tanh table is the C++ core's (the one literal, which the NumPy
+    reference reads too), the engine file types none, and the header's tanh unit is the
+    core's on all 65536 inputs."""
     text = render_header(make_net(np.random.default_rng(4), [3, 5, 1]))
     table = text.split("star_tanh_coef[5][16] = {", 1)[1].split("};", 1)[0]
     got = np.array([int(v) for v in table.replace("{", " ").replace("}", " ").split(",")])
     assert np.array_equal(got.reshape(5, 16), _core.tanh_coefficients())
-    assert np.array_equal(_core.tanh_coefficients(), TANH_COEFFICIENTS)
     assert "30799" not in engine_path().read_text()  # C1 of segment 0: no copy there
     (tmp_path / "net.h").write_text(text)
     src = tmp_path / "tanh.c"

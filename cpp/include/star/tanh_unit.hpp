@@ -22,8 +22,9 @@
 // needs gathers, and the polynomial is also the more accurate. The
 // coefficients come from experiments/tanh/fit_tanh_poly.py (a minimax fit per
 // segment, then an exhaustive search of the integers around it for the
-// smallest error with a monotone output); python/star/hardware/quantize.py
-// holds the same literal and tests/test_quantize.py pins the two together.
+// smallest error with a monotone output). This is the one literal:
+// python/star/hardware/quantize.py and the exported C header read it through
+// star._core.tanh_coefficients().
 #pragma once
 
 #include <array>

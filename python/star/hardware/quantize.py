@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from star import _core
 from star.layers import Layers
 
 # Formats of the hardware tanh unit and the limits the C++ core enforces
@@ -46,19 +47,11 @@ TANH_EXTRA_BITS = 2  # of the tanh coefficients C1..C4
 
 # --------------------------------------------------------------------------- tanh unit
 
-# The hardware tanh's coefficients, C_k of segment s at [k][s] (tanh_unit.hpp, which
-# holds the same literal; experiments/tanh/fit_tanh_poly.py found them).
-TANH_COEFFICIENTS = np.array(
-    [
-        [8026, 20813, 27797, 30847, 32048, 32502, 32670, 32732,
-         32755, 32763, 32766, 32767, 32767, 32767, 32767, 32767],
-        [30799, 19553, 9189, 3729, 1425, 529, 198, 71, 25, 8, 2, 0, 0, 0, 0, 0],
-        [-1887, -3105, -1950, -873, -344, -137, -47, -16, -7, 3, 6, 0, 0, 0, 0, 0],
-        [-514, 74, 219, 130, 55, 26, 6, 5, 4, 3, 3, 0, 0, 0, 0, 0],
-        [70, 51, -5, -16, -9, 1, -2, -2, 1, -3, -4, 0, 0, 0, 0, 0],
-    ],
-    dtype=np.int16,
-)  # fmt: skip
+# The hardware tanh's coefficients, C_k of segment s at [k][s] (int16, (5, 16)): read from
+# the C++ core (cpp/include/star/tanh_unit.hpp holds the one literal;
+# experiments/tanh/fit_tanh_poly.py found it). The arithmetic below is this module's own.
+TANH_COEFFICIENTS = np.array(_core.tanh_coefficients(), dtype=np.int16)
+TANH_COEFFICIENTS.setflags(write=False)
 
 
 def _mulhrs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
