@@ -229,3 +229,8 @@ def test_fine_tune_never_returns_a_worse_actor(tmp_path):
     assert res["ppo_iterations"] > 0
     assert res["kinematic_success_after"] >= res["kinematic_success_before"]
     assert res["start_from"]["partition"] == 0
+    # the gate is the physics success (what rho is about), measured before the fine-tune
+    assert res["physics_success_before"] < res["fine_tune_below"]
+    res0 = transfer_partition(spec, 4, 1, {0: src}, 0.0, 2.0, None)
+    assert res0["ppo_iterations"] == 0 and "physics_success_before" not in res0
+    assert res0["success_rate"] >= res0["fine_tune_below"]

@@ -285,11 +285,12 @@ def transfer_partition(
     """Partition i from trained partitions' actors (`sources`: partition -> layers; its
     wave neighbours and the seeds),
     turned into sector i (star.learning.transfer): every (neighbour, joint-1 shift) is checked on
-    PPO's held-out targets of sector i, the best kept; if it is below rho, PPO fine-tunes
-    it for at most max_seconds (stopping at rho). Below rho means below by more than
-    twice the check's standard error, so noise alone does not start a fine-tune. Then
-    measured in physics like any partition. Runs in a worker process too, so it takes
-    and returns plain data."""
+    PPO's held-out targets of sector i (kinematic, one shot), the best kept and measured
+    in physics like any partition; if that success (the one rho is about) is below rho,
+    PPO fine-tunes it for at most max_seconds (stopping at rho) and it is measured again.
+    Below rho means below by more than twice the measurement's standard error, so noise
+    alone does not start a fine-tune. Runs in a worker process too, so it takes and
+    returns plain data."""
     import torch
 
     from star.kinematics.robots import load_robot
@@ -325,38 +326,42 @@ def transfer_partition(
         "ppo_iterations": 0,
         "trainer": "turned",
     }
-    # The check has n targets, so a partition as good as rho reads rho +- its standard
-    # error; fine-tune only one that is below rho by more than twice that.
-    n = len(targets)
+    # The measurement has n tasks, so a partition as good as rho reads rho +- its standard
+    # error; fine-tune only one that is below rho by more than twice that. (Until
+    # 2026-12-18 the gate was the kinematic one-shot check, which fine-tuned turned UR5e
+    # actors that physics put at 0.998, with up to 15 inferences, against rho = 0.99.)
+    n = spec.eval_targets
     extra["fine_tune_below"] = rho - 2.0 * math.sqrt(rho * (1.0 - rho) / n)
-    if scores[k][0] < extra["fine_tune_below"] and max_seconds > 0:
-        # reads p_tar only (the default trainer's actors): keep it so; else read all inputs
-        target_only = not np.any(np.asarray(layers[0][0])[:, : robot.dof + 3] != 0) and not (
-            np.any(np.asarray(layers[0][0])[:, -1] != 0)
-        )
-        ft = replace(
-            cfg,
-            init_log_std=WARM_LOG_STD,
-            max_seconds=max_seconds,
-            stop_success=rho,
-            keep_best=True,
-            actor_inputs="target" if target_only else "all",
-            hard_task_share=cfg.hard_task_share if target_only else 0.0,
-        )
-        res = train_ppo(
-            env,
-            spec.K,
-            ft,
-            seed=spec.seed,
-            run_dir=_sub(run_dir, "ppo"),
-            init_actor=lambda actor: actor.import_layers(layers),
-            progress=False,
-        )
-        layers = res.layers
-        extra.update(ppo_iterations=res.iterations, ppo_seconds=res.seconds, trainer="turned+ppo")
-        extra["kinematic_success_after"] = res.success
-    else:
-        extra["kinematic_success_after"] = scores[k][0]
+    extra["kinematic_success_after"] = scores[k][0]
+    turned = _measured(spec, robot, P, i, layers, time.monotonic() - t0, extra)
+    if turned["success_rate"] >= extra["fine_tune_below"] or max_seconds <= 0:
+        return turned
+    extra["physics_success_before"] = turned["success_rate"]
+    # reads p_tar only (the default trainer's actors): keep it so; else read all inputs
+    target_only = not np.any(np.asarray(layers[0][0])[:, : robot.dof + 3] != 0) and not (
+        np.any(np.asarray(layers[0][0])[:, -1] != 0)
+    )
+    ft = replace(
+        cfg,
+        init_log_std=WARM_LOG_STD,
+        max_seconds=max_seconds,
+        stop_success=rho,
+        keep_best=True,
+        actor_inputs="target" if target_only else "all",
+        hard_task_share=cfg.hard_task_share if target_only else 0.0,
+    )
+    res = train_ppo(
+        env,
+        spec.K,
+        ft,
+        seed=spec.seed,
+        run_dir=_sub(run_dir, "ppo"),
+        init_actor=lambda actor: actor.import_layers(layers),
+        progress=False,
+    )
+    layers = res.layers
+    extra.update(ppo_iterations=res.iterations, ppo_seconds=res.seconds, trainer="turned+ppo")
+    extra["kinematic_success_after"] = res.success
     return _measured(spec, robot, P, i, layers, time.monotonic() - t0, extra)
 
 
