@@ -334,3 +334,66 @@ def test_an_arm_standing_straight_up_at_zero_still_has_sectors_behind_it(tmp_pat
     path.write_text(fwd)
     robots._CACHE.clear()
     assert wrap_sectors(load_robot(str(path), ee="tool0"), 128)
+
+
+def test_bad_options_are_one_clear_error_each(urdf, tmp_path, capsys):
+    # each raised something else, or was accepted, before (a hostile-user round)
+    cases = [
+        (dict(floor=100.0), "above almost all"),  # a RuntimeError after a minute
+        (dict(lock={"elbow": 3.0}), "outside the joint's range"),  # accepted
+        (dict(lock=["elbow"]), "lock must be a dict"),  # AttributeError
+        (dict(lock={"elbow": None}), "finite radians"),  # TypeError
+        (dict(ee=""), "end effector must be"),  # taken as no ee
+        (dict(floor=[0.1]), "finite height"),  # TypeError
+    ]
+    for kw, message in cases:
+        with pytest.raises(ValueError, match=message):
+            r = load_robot(str(urdf), **{"ee": "tool0", **kw})
+            fit_task_space(r)
+    with pytest.raises(ValueError, match="finite radians"):
+        load_robot(f"{urdf}?ee=tool0&lock=elbow:nan")
+    assert load_robot(urdf, ee="tool0").dof == 3  # a pathlib.Path is a path
+    base = ["info", "--robot", str(urdf), "--ee", "tool0"]
+    assert main([*base, "--lock", "elbow=0", "--lock", "elbow=0.5"]) == 2
+    assert "given twice" in capsys.readouterr().err
+    assert main(["info", "--robot", str(urdf), "--ee", ""]) == 2
+    assert "--ee is empty" in capsys.readouterr().err
+
+
+def test_zero_size_arm_and_odd_file_names(tmp_path, capsys):
+    still = tmp_path / "still.urdf"  # every joint turns the flange about itself
+    still.write_text(_urdf().replace('origin xyz="0.3 0 0"', 'origin xyz="0 0 0"')
+                     .replace('origin xyz="0.25 0 0"', 'origin xyz="0 0 0"')
+                     .replace('origin xyz="0 0 0.1"', 'origin xyz="0 0 0"'))  # fmt: skip
+    with pytest.raises(ValueError, match="does not move"):
+        load_robot(str(still), ee="tool0")
+    odd = tmp_path / "my arm?v2.urdf"  # a file whose name has a "?"
+    odd.write_text(_urdf())
+    assert load_robot(str(odd), ee="tool0").dof == 3
+    assert main(["info", "--robot", str(odd), "--ee", "tool0", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["dof"] == 3
+    upper = tmp_path / "ARM.URDF"
+    upper.write_text(_urdf())
+    with pytest.raises(ValueError, match="lower-case suffix"):
+        load_robot(str(upper))
+
+
+def test_a_reference_keeps_its_floor_unless_told(urdf, capsys):
+    ref = f"{urdf}?ee=tool0&floor=0.05"
+    for extra, floor in (([], 0.05), (["--floor", "0.1"], 0.1), (["--no-floor"], None)):
+        assert main(["info", "--robot", ref, "--json", *extra]) == 0
+        assert json.loads(capsys.readouterr().out)["floor_z_m"] == floor
+
+
+def test_a_renamed_copy_of_the_arm_file_is_the_same_arm(urdf, tmp_path, capsys):
+    out = tmp_path / "pool"
+    args = ["train", "--robot", str(urdf), "--ee", "tool0", "--budget", "2KiB"]
+    args += ["--partitions", "2", "--only", "0", "--trainer", "fk", "--fk-steps", "20"]
+    args += ["--eval-targets", "5", "--bank-size", "2000", "--out", str(out)]
+    assert main(args) == 0
+    copy = tmp_path / "renamed.urdf"
+    copy.write_bytes(urdf.read_bytes())
+    args = ["eval", "--pool", str(out), "--partition", "0", "--targets", "5"]
+    assert main([*args, "--robot", str(copy)]) == 0
+    assert main([*args, "--robot", "nonsense"]) == 2
+    assert "unknown robot 'nonsense'" in capsys.readouterr().err

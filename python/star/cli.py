@@ -46,10 +46,10 @@ def add_robot_args(p: argparse.ArgumentParser, *, required: bool = True) -> None
     g.add_argument(
         "--floor",
         type=float,
-        default=0.0,
+        default=None,
         metavar="Z",
         help="height (m) of the table the arm stands on: targets below it are outside the "
-        "task space",
+        "task space (default: 0, the base plane)",
     )
     g.add_argument("--no-floor", action="store_true", help="no floor: the whole sphere")
 
@@ -67,19 +67,27 @@ def add_pool_robot_arg(p: argparse.ArgumentParser) -> None:
 
 def robot_from_args(args: argparse.Namespace) -> Any:
     """The Robot named by add_robot_args' options; what loading assumed goes to stderr."""
-    from star.kinematics.robots import load_robot
+    from star.kinematics.robots import load_robot, parse_ref, robot_ref
 
-    lock = {}
+    lock: dict[str, float] = {}
     for item in args.lock or []:
         joint, sep, val = item.partition("=")
         try:
-            lock[joint] = float(val)
+            angle = float(val)
         except ValueError:
             sep = ""
         if not (sep and joint):
             raise ValueError(f"--lock takes JOINT=RADIANS, got {item!r}")
-    floor = None if args.no_floor else args.floor
-    robot = load_robot(args.robot, ee=args.ee, lock=lock or None, floor=floor)
+        if joint in lock:
+            raise ValueError(f"--lock {joint} is given twice")
+        lock[joint] = angle
+    if args.ee == "":
+        raise ValueError("--ee is empty: give a site, body or link name")
+    # the options win over a reference's own; a reference's floor over the default 0
+    src, ee0, lock0, floor0 = parse_ref(args.robot)
+    floor = args.floor if args.floor is not None else (0.0 if floor0 is None else floor0)
+    ref = robot_ref(src, args.ee or ee0, {**lock0, **lock}, None if args.no_floor else floor)
+    robot = load_robot(ref)
     for note in robot.notes:
         print(f"star: {robot.name}: {note}", file=sys.stderr)
     return robot

@@ -407,22 +407,26 @@ class WeightPool:
 
         meta = self.meta
         src, ee, lock, floor = parse_ref(meta["robot"])
-        try:
-            if robot is None:
+        if isinstance(robot, str):  # the ee, locks and floor are the pool's
+            g_src, g_ee, g_lock, _ = parse_ref(robot)
+            r = load_robot(g_src, ee=g_ee or ee, lock=g_lock or lock, floor=floor)
+        elif robot is not None:
+            r = robot
+        else:
+            try:
                 r = load_robot(meta["robot"])
-            elif isinstance(robot, str):  # the ee, locks and floor are the pool's
-                g_src, g_ee, g_lock, _ = parse_ref(robot)
-                r = load_robot(g_src, ee=g_ee or ee, lock=g_lock or lock, floor=floor)
-            else:
-                r = robot
-        except (OSError, ValueError) as exc:
-            raise PoolError(
-                f"pool {self.path} was made for robot {meta['robot']!r}, which cannot be "
-                f"loaded ({exc}); pass the arm's file with --robot PATH"
-            ) from None
+            except (OSError, ValueError) as exc:
+                raise PoolError(
+                    f"pool {self.path} was made for robot {meta['robot']!r}, which cannot be "
+                    f"loaded ({exc}); pass the arm's file with --robot PATH"
+                ) from None
         r_src, r_ee, r_lock, _ = parse_ref(r.ref)
-        # a file may have moved (its sha256 is checked below), a shipped name may not
-        same_source = r_src == src or (Path(r_src).name == Path(src).name and "/" in src)
+        # a file may have moved or been renamed (same name, or same bytes: the sha256 is
+        # checked below); a shipped name may not
+        same_source = r_src == src or (
+            "/" in src
+            and (Path(r_src).name == Path(src).name or r.model_sha256 == meta["model_sha256"])
+        )
         if not (same_source and (r_ee, r_lock) == (ee, lock) and r.dof == int(meta["dof"])):
             raise PoolError(f"pool {self.path} was made for robot {meta['robot']!r}, not {r.ref!r}")
         if check_model and r.model_sha256 != meta["model_sha256"]:

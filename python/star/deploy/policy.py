@@ -111,6 +111,8 @@ class PoolPolicy:
         from star.learning.envs import check_task_settings
 
         tar, single = self._targets(xyz)
+        if isinstance(max_inferences, bool) or not isinstance(max_inferences, (int, np.integer)):
+            raise ValueError(f"max_inferences must be an integer >= 1, got {max_inferences!r}")
         if max_inferences < 1:
             raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
         check_task_settings(tau)

@@ -63,11 +63,13 @@ def _read_spec(path: Path) -> tuple[mujoco.MjSpec, bytes]:
         raise ValueError(f"robot file {path} {what}")
     if path.stat().st_size > _MAX_FILE_BYTES:
         raise ValueError(f"robot file {path} is over {_MAX_FILE_BYTES >> 20} MiB")
+    if path.suffix in (".URDF", ".XML", ".MJCF"):  # MuJoCo picks its parser by the suffix
+        raise ValueError(f"robot file {path}: give it a lower-case suffix ({path.suffix.lower()})")
     data = path.read_bytes()
     try:
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # mujoco raises ValueError / mujoco.FatalError on a bad file
-        raise ValueError(f"robot file {path} cannot be read by MuJoCo: {exc}") from None
+        raise ValueError(f"robot file {path} cannot be read by MuJoCo: {_one_line(exc)}") from None
     spec.compiler.fusestatic = False  # keep fixed URDF links (a tool flange) addressable
     spec.compiler.boundmass = 1e-3  # a body whose only geoms were missing meshes
     spec.compiler.boundinertia = 1e-6
@@ -77,6 +79,11 @@ def _read_spec(path: Path) -> tuple[mujoco.MjSpec, bytes]:
             if not item.name:
                 item.name = f"{prefix}_{k}"
     return spec, data
+
+
+def _one_line(exc: BaseException) -> str:
+    """MuJoCo's message (often several lines) as one line."""
+    return " ".join(str(exc).split())
 
 
 def _drop_missing_meshes(spec: mujoco.MjSpec, path: Path, notes: list[str]) -> None:
@@ -111,7 +118,7 @@ def _compile(spec: mujoco.MjSpec, path: Path) -> mujoco.MjModel:
     try:
         return spec.compile()
     except Exception as exc:
-        msg = str(exc)
+        msg = _one_line(exc)
         hint = ""
         if "file" in msg.lower() or "resource" in msg.lower():
             hint = " (a file the model names is missing: restore it, or remove its reference)"
@@ -158,6 +165,9 @@ def _find_ee(
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "ee")
     if sid >= 0:  # a site named "ee", as this project's own models have
         return int(model.site_bodyid[sid]), np.array(model.site_pos[sid]), "site ee"
+
+    if model.nbody < 2:
+        raise ValueError("the file has no body besides the world: it holds no arm")
 
     # The last body of the chain: the most hinges between it and the world, then the
     # fewest other joints (a hand, not its fingers), then the deepest.
@@ -295,9 +305,17 @@ def import_arm(
     if held:
         notes.append(
             f"joints off the chain to the end effector are held at their reference: "
-            f"{[model.joint(j).name for j in held]}"
+            f"{[model.joint(j).name for j in held]} (if one belongs to the arm, name the end "
+            "effector with --ee)"
         )
-    held.update({names[n]: float(a) for n, a in (lock or {}).items()})
+    for n, a in (lock or {}).items():
+        j = names[n]
+        lo, hi = model.jnt_range[j]
+        if model.jnt_limited[j] and not lo <= a <= hi:
+            raise ValueError(
+                f"--lock {n}={a:g}: outside the joint's range [{lo:.4g}, {hi:.4g}] rad"
+            )
+        held[j] = float(a)
     arm = [j for j in chain if j not in held]
     if not arm:
         raise ValueError(f"{path}: no revolute joint is left between the world and the ee")

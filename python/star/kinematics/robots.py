@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar, overload
@@ -361,18 +362,19 @@ class Robot:
         if self.floor_z is None:
             q = self.sample_q(n, rng)
             return self.fk(q), q
-        xs, qs, have = [], [], 0
-        for _ in range(1000):
-            if have >= n:
-                break
-            q = self.sample_q(max(256, 2 * (n - have)), rng)
+        xs, qs, have, tried, top = [], [], 0, 0, -math.inf
+        while have < n:
+            q = self.sample_q(max(4096, 2 * (n - have)), rng)
             x = self.fk(q)
             keep = x[:, 2] >= self.floor_z
             xs.append(x[keep])
             qs.append(q[keep])
-            have += int(keep.sum())
-        else:
-            raise RuntimeError(f"{self.name}: almost no reachable target is above the floor")
+            have, tried, top = have + int(keep.sum()), tried + len(q), max(top, x[:, 2].max())
+            if have < 1e-3 * tried:  # one target in a thousand: the floor is (nearly) above
+                raise ValueError(
+                    f"{self.name}: the floor at z = {self.floor_z:.4g} m is above almost all "
+                    f"the arm reaches (highest sampled z {top:.4f} m); lower --floor"
+                )
         if n == 0:
             return np.zeros((0, 3)), np.zeros((0, self.dof))
         return np.concatenate(xs)[:n], np.concatenate(qs)[:n]
@@ -505,7 +507,9 @@ def parse_ref(ref: str) -> tuple[str, str | None, dict[str, float], float | None
     """(source, ee, lock, floor) of a robot reference (robot_ref's inverse)."""
     if not isinstance(ref, str) or not ref:
         raise ValueError(f"robot must be a name or a file path, got {ref!r}")
-    source, _, query = ref.partition("?")
+    if "?" in ref and Path(ref).expanduser().exists():  # a file whose name has a "?"
+        return ref, None, {}, None
+    source, _, query = ref.rpartition("?") if "?" in ref else (ref, "", "")
     ee, lock, floor = None, {}, None
     for opt in filter(None, query.split("&")):
         key, _, val = opt.partition("=")
@@ -572,8 +576,32 @@ def _finish(
     )
 
 
+def _check_options(ee: str | None, lock: dict[str, float], floor: float | None) -> None:
+    """ValueError unless ee is a non-empty name, every lock angle finite radians and the
+    floor a finite height (m)."""
+    if ee is not None and not (isinstance(ee, str) and ee):
+        raise ValueError(f"the end effector must be a site, body or link name, got {ee!r}")
+    for j, a in lock.items():
+        if not (isinstance(j, str) and j and isinstance(a, (int, float)) and math.isfinite(a)):
+            raise ValueError(f"lock angles must be finite radians by joint name, got {j!r}: {a!r}")
+    if floor is not None and not (isinstance(floor, (int, float)) and math.isfinite(floor)):
+        raise ValueError(f"floor must be a finite height in metres, got {floor!r}")
+
+
+def _check_moves(robot: Robot) -> None:
+    """ValueError when the end effector does not move with the joints: such a chain has no
+    task space to split (a zero-length arm, or one whose joints all turn about the ee)."""
+    xyz = robot.fk(robot.sample_q(256, np.random.default_rng(0)))
+    if float(np.ptp(xyz, axis=0).max()) < 1e-3:
+        raise ValueError(
+            f"{robot.name}: the end effector does not move with the joints (its task space "
+            f"is a point at {xyz[0].round(4).tolist()} m); name another one with --ee"
+        )
+
+
 def _build(ref: str) -> Robot:
     source, ee, lock, floor = parse_ref(ref)
+    _check_options(ee, lock, floor)
     if source in ROBOT_VARIANTS:
         if lock:
             raise ValueError(
@@ -606,7 +634,7 @@ def _build(ref: str) -> Robot:
     arm = import_arm(path, ee=ee, lock=lock)
     if not name:  # a user's file: its own model name, told apart from a shipped arm's
         name = arm.name + ("-file" if arm.name in (*ROBOT_NAMES, *ROBOT_VARIANTS) else "")
-    return _finish(
+    robot = _finish(
         arm.model,
         name=name,
         ref=ref,
@@ -617,6 +645,8 @@ def _build(ref: str) -> Robot:
         notes=arm.notes,
         ee_name=arm.ee_name,
     )
+    _check_moves(robot)
+    return robot
 
 
 def load_robot(
@@ -635,9 +665,12 @@ def load_robot(
     are outside the task space (None: no floor). Raises ValueError saying what is wrong
     (an unknown name lists the known ones).
     """
+    if isinstance(name, os.PathLike):
+        name = os.fspath(name)
     src, ee0, lock0, floor0 = parse_ref(name)
-    if lock is not None and any(not math.isfinite(float(a)) for a in lock.values()):
-        raise ValueError(f"lock angles must be finite radians, got {lock}")
+    if lock is not None and not isinstance(lock, dict):
+        raise ValueError(f"lock must be a dict of joint name -> angle (rad), got {lock!r}")
+    _check_options(ee, lock or {}, floor)
     ref = robot_ref(
         src,
         ee if ee is not None else ee0,

@@ -125,6 +125,8 @@ def check_task_settings(
 def check_targets(xyz: Any) -> np.ndarray:
     """Targets (m) as float64 (N, 3) or (3,): finite and within MAX_TARGET_M of the
     base, else ValueError."""
+    if np.iscomplexobj(xyz):
+        raise ValueError("targets must be real metres, got complex numbers")
     a = np.asarray(xyz, dtype=np.float64)
     if a.ndim not in (1, 2) or a.shape[-1] != 3:
         raise ValueError(f"targets must be (3,) or (N, 3) metres, got shape {a.shape}")

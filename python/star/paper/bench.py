@@ -279,6 +279,7 @@ def load_inputs(
                 raise
     else:
         pools = find_pools(robot_name)
+    robot_name = robot.name  # baselines are stored by the arm's name, not its file path
     inp = Inputs(robot, pools)
     for slot in ("memrich", "rel-p0of32", "abs-p0of32"):
         kinds: tuple[str, ...] = (slot,)
@@ -1140,8 +1141,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--robot",
         nargs="+",
-        default=["panda", "drv90l"],
-        help="shipped arms or robot files (MJCF / URDF) whose pools to bench",
+        default=None,
+        help="shipped arms or robot files (MJCF / URDF) whose pools to bench (default: the "
+        "arms of the --pool pools, else panda and drv90l)",
     )
     ap.add_argument(
         "--pool",
@@ -1207,11 +1209,18 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if args.fig3:
+        from star.files import check_output_dir
         from star.paper.fig3 import run_fig3
 
-        return run_fig3(args.out)
+        return run_fig3(check_output_dir(args.out, "--out"))
     from star.kinematics.robots import load_robot
 
+    if args.robot is None:  # the arms of the pools asked for, else the paper's two
+        from star.catalog import resolve_pool
+        from star.pool import WeightPool
+
+        refs = [WeightPool.load(resolve_pool(p), check_model=False).robot_name for p in args.pool]
+        args.robot = list(dict.fromkeys(refs)) or ["panda", "drv90l"]
     for r in args.robot:  # a shipped name or a file: an unknown one is one line, up front
         load_robot(r)
     if args.quick:
