@@ -7,9 +7,10 @@ import pytest
 from star.paths import models_dir
 
 SOURCE_MODELS = Path(__file__).resolve().parents[1] / "models"
-#: The installed star/models must stay well under 16 MB (measured 14.6 MB with the
-#: 1 MiB memory-rich networks and the P = 16 Panda pool; the complete pools are 11 MB).
-MAX_INSTALLED_BYTES = 15_000_000
+#: The installed star/models must stay well under 21 MB (measured 19.6 MB: 14.6 MB with
+#: the 1 MiB memory-rich networks and the P = 16 Panda pool, then 4.9 MB for the UR5e's
+#: complete pool, the third arm issue 27 asks to ship; the complete pools are 16 MB).
+MAX_INSTALLED_BYTES = 21_000_000
 # a rewritten partition switches between its two names, and so does an inner actor
 # (star.pool.partition_file)
 PARTITIONS = tuple(
@@ -53,11 +54,12 @@ def test_manifest_names_release_artefacts_only():
     for name, robot, P in (
         ("panda-32KiB-fp32-ppo-P128", "panda", 128),
         ("drv90l-8KiB-fp32-ppo-P512", "drv90l", 512),
+        ("ur5e-32KiB-fp32-ppo-P128", "ur5e", 128),
     ):  # the complete design-point pools ship whole
         pool = WeightPool.load(SOURCE_MODELS / "pools" / name, load_robot(robot))
         assert pool.P == P and len(pool.finished()) == P
         assert {f"pools/{name}/{pool.info(i)['file']}" for i in range(P)} <= files
-    for f in ("panda.xml", "drv90l.xml", "baselines/panda-memrich-ppo.npz"):
+    for f in ("panda.xml", "drv90l.xml", "ur5e.xml", "baselines/panda-memrich-ppo.npz"):
         assert f in files
     assert sum((SOURCE_MODELS / f).stat().st_size for f in files) < MAX_INSTALLED_BYTES
 
