@@ -128,7 +128,8 @@ def reach_frames(
     data = robot.new_data(None if q_start is None else check_start_q(robot, q_start))
     scene = Scene(robot, width, height)
     steps_per_frame = max(1, round(1.0 / (fps * robot.model.opt.timestep)))
-    frames, dist = [], []
+    frames: list[np.ndarray] = []
+    dist: list[float] = []
     try:
         for tar in targets:
             q = np.asarray(data.qpos[: robot.dof], dtype=np.float64)

@@ -193,9 +193,9 @@ def _fold_joint(spec_body: mujoco.MjsBody, model: mujoco.MjModel, j: int, angle:
     """Fold hinge or slide joint j, held at `angle` (rad or m), into its body's frame."""
     b = int(model.jnt_bodyid[j])
     pos, quat = np.array(model.body_pos[b]), np.array(model.body_quat[b])
-    rot = np.empty(9)
-    mujoco.mju_quat2Mat(rot, quat)
-    rot = rot.reshape(3, 3)
+    flat = np.empty(9)
+    mujoco.mju_quat2Mat(flat, quat)
+    rot = flat.reshape(3, 3)
     axis = np.array(model.jnt_axis[j])
     turn = angle - float(model.qpos0[model.jnt_qposadr[j]])
     if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE:

@@ -608,8 +608,8 @@ def _build(ref: str) -> Robot:
                 f"{source} already locks {ROBOT_VARIANTS[source][1]}; lock {source}'s "
                 f"arm ({ROBOT_VARIANTS[source][0]}) instead"
             )
-        arm, lock = ROBOT_VARIANTS[source]
-        path = models_dir() / f"{arm}.xml"
+        base, lock = ROBOT_VARIANTS[source]
+        path = models_dir() / f"{base}.xml"
         name = source
     elif source in ROBOT_NAMES:
         path = models_dir() / f"{source}.xml"
