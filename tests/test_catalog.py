@@ -69,11 +69,11 @@ def test_eval_record_appends_to_pool_json(tmp_path, monkeypatch):
     assert ev["targets"] == 3 and ev["partition"] == 1 and 0 <= ev["success"] <= 1
     assert ev["command"] == "star " + " ".join(args)
     assert {k: v for k, v in after.items() if k != "evaluations"} == before
-    record_evaluation(pool.path, {"partition": None, "precision": "fp32", "success": 0.25}, [])
+    record_evaluation(pool.path, {"partition": None, "precision": "fp32", "success": 0.25}, "")
     e = {x.name: x for x in list_pools()}["mine"]
     assert e.whole_space["success"] == 0.25  # only whole-space records count there
     # int16 records carry the tanh unit they were measured with; another unit's do not count
-    record_evaluation(pool.path, {"partition": None, "precision": "int16", "success": 0.5}, [])
+    record_evaluation(pool.path, {"partition": None, "precision": "int16", "success": 0.5}, "")
     meta = json.loads((pool.path / "pool.json").read_text())
     assert meta["evaluations"][-1]["tanh"] == TANH_ID
     meta["evaluations"].append({**meta["evaluations"][-1], "tanh": "table513", "success": 0.1})

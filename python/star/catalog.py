@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -230,9 +230,10 @@ def check_recordable(path: Path) -> None:
         ) from None
 
 
-def record_evaluation(path: Path, result: dict[str, Any], command: Sequence[str]) -> None:
-    """Append an evaluation (star eval's result) to pool.json, under the folder lock and
-    atomically, so the pool carries the success it was measured at and how."""
+def record_evaluation(path: Path, result: dict[str, Any], command: str) -> None:
+    """Append an evaluation (star eval's result) and the command that made it
+    (star.provenance.recorded_command) to pool.json, under the folder lock and atomically,
+    so the pool carries the success it was measured at and how."""
     import time
 
     from star.files import folder_lock
@@ -258,7 +259,7 @@ def record_evaluation(path: Path, result: dict[str, Any], command: Sequence[str]
             from star.network_file import TANH_ID
 
             entry["tanh"] = TANH_ID  # the integer arithmetic it was measured with
-        entry["command"] = " ".join(command)
+        entry["command"] = command
         entry["created_unix"] = time.time()
         pool.meta.setdefault("evaluations", []).append(entry)
         pool.save_meta()

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shlex
 import sys
 import time
 from collections.abc import Sequence
@@ -44,6 +43,7 @@ from star.learning.fk_trainer import FKConfig
 from star.learning.ppo import PPOConfig
 from star.learning.transfer import wave_parents
 from star.pool import N_LAYERS, PoolError, WeightPool, check_layers
+from star.provenance import recorded_command
 
 TRAINERS = ("ppo", "fk", "fk+ppo")
 
@@ -619,7 +619,7 @@ def _open_pool(
                 pool.save_meta()
         # A pool continued by another command (say, without --only) records it, so its
         # metadata says how every partition was made.
-        cmd = command or shlex.join(sys.argv)
+        cmd = command or recorded_command(None)
         if cmd != pool.meta.get("command") and cmd not in pool.meta.get("later_commands", []):
             pool.meta.setdefault("later_commands", []).append(cmd)
             pool.save_meta()
@@ -634,7 +634,7 @@ def _open_pool(
             trainer=spec.trainer,
             train_config=spec.to_dict(),
             seed=spec.seed,
-            command=command or shlex.join(sys.argv),
+            command=command or recorded_command(None),
             task_space=fit_task_space(robot).to_dict(),
             extra={
                 "rho": rho,

@@ -49,6 +49,7 @@ import numpy as np
 from star.deploy.runtime import BACKEND, Controller, replay, summarize
 from star.hardware.accelerator import make_accelerator, with_fields
 from star.hardware.sizing import DESIGN_BYTES
+from star.provenance import recorded_command
 
 HEURISTIC_P = (8, 16, 32, 64, 128, 256, 512)
 
@@ -1261,7 +1262,7 @@ def _main(argv: list[str] | None) -> int:
     probe_writable(out)  # before the benchmarks run, not after
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    cmd = "star-bench " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = recorded_command("star-bench", argv)
     parts = [f"# star-bench results\n\ncommand: `{cmd.strip()}`\n"]
     reports = []
     for name in args.robot:

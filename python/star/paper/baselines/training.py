@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shlex
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -23,6 +22,7 @@ from star.paper.baselines.controllers import (
     kinematic_rollout,
 )
 from star.paper.baselines.storage import load_network, save_network
+from star.provenance import recorded_command
 
 KINDS = (
     "memrich",
@@ -482,8 +482,7 @@ def main(argv: list[str] | None = None) -> int:
             "robot": robot.name,
             "kind": args.kind,
             "model_sha256": robot.model_sha256,
-            "command": "python -m star.paper.baselines "
-            + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])),
+            "command": recorded_command("python -m star.paper.baselines", argv),
             "created_unix": t0,
             "torch_threads": args.threads,
         }

@@ -1,22 +1,27 @@
-"""`star train` and `star eval`: parsers and handlers (registered by star.cli).
+"""`star train`: size the actor to a memory budget, search P, train a weight pool.
 
 star train --robot panda --budget 32KiB --precision fp32 (--partitions P | --search)
            [--rho 0.98] [--workers N] [--trainer ppo|fk|fk+ppo] [--seed S] --out DIR
-star eval  --pool DIR [--partition I] [--targets 2000] [--json]
+
+The reach-task and PPO options are built from the config dataclasses
+(star.learning.config_flags).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import shlex
 import sys
-from pathlib import Path
+
+from star.cli.common import HelpFormatter, add_robot_args, check_ranges, robot_from_args
 
 # Far beyond any useful split (the paper's largest is 512) and small enough that a
 # pool's bookkeeping stays in memory.
 MAX_PARTITIONS = 1 << 16
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    _add_train(sub)
 
 
 def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
@@ -72,8 +77,7 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_train_parser(sub: argparse._SubParsersAction) -> None:
-    from star.cli import HelpFormatter, add_robot_args
+def _add_train(sub: argparse._SubParsersAction) -> None:
     from star.learning.config_flags import add_config_flags
     from star.learning.envs import ReachConfig
     from star.learning.ppo import PPOConfig
@@ -161,44 +165,6 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
     add_config_flags(r, ReachConfig)
     add_config_flags(r, PPOConfig)
     p.set_defaults(func=cmd_train)
-
-
-def add_eval_parser(sub: argparse._SubParsersAction) -> None:
-    from star.cli import HelpFormatter, add_pool_robot_arg
-
-    p = sub.add_parser(
-        "eval",
-        help="success rate of a weight pool in MuJoCo physics",
-        formatter_class=HelpFormatter,
-    )
-    p.add_argument("--pool", required=True, help="weight pool: a name (star pools) or a folder")
-    add_pool_robot_arg(p)
-    p.add_argument(
-        "--partition",
-        type=int,
-        default=None,
-        help="evaluate one partition's actor on its sector, or with P + I partition I's "
-        "inner actor on its inner band (default: the whole task space)",
-    )
-    p.add_argument("--targets", type=int, default=2000, help="tasks, one target each")
-    p.add_argument("--max-inferences", type=int, default=15, help="inferences per task, at most")
-    p.add_argument("--tau", type=float, default=0.005, help="metres")
-    p.add_argument("--seed", type=int, default=2024, help="seed of the targets and starts")
-    p.add_argument(
-        "--precision",
-        choices=["fp32", "int16"],
-        default="fp32",
-        help="deploy the actors as float, or quantised to int16 and run by the fixed-point "
-        "core (calibrated as the runtime calibrates them)",
-    )
-    p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.add_argument(
-        "--record",
-        action="store_true",
-        help="append the result (and this command) to the pool's pool.json, where "
-        "`star pools` shows it",
-    )
-    p.set_defaults(func=cmd_eval)
 
 
 def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
@@ -289,22 +255,6 @@ _TRAIN_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
 }
 
 
-def check_ranges(args: argparse.Namespace, ranges: dict) -> None:
-    """ValueError naming the first flag outside its range (NaN and inf included), before
-    anything is written."""
-    for name, (lo, hi, closed) in ranges.items():
-        v = getattr(args, name, None)
-        if v is None:
-            continue
-        flag = "--" + name.replace("_", "-")
-        bad = not math.isfinite(v) or (lo is not None and (v < lo or (v == lo and not closed)))
-        bad = bad or (hi is not None and v > hi)
-        if bad:
-            low = "" if lo is None else f"{'>=' if closed else '>'} {lo:g}"
-            high = "" if hi is None else f"<= {hi:g}"
-            raise ValueError(f"{flag} {v!r}: must be {' and '.join(x for x in (low, high) if x)}")
-
-
 def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
@@ -317,7 +267,6 @@ def cmd_train(args: argparse.Namespace) -> int:
         if args.partitions is not None and not 0 <= i < args.partitions:
             raise ValueError(f"--seeds {i}: must be a partition in [0, {args.partitions})")
 
-    from star.cli import robot_from_args
     from star.hardware.sizing import actor_bytes
     from star.learning.search import TransferSpec, train_pool
 
@@ -364,10 +313,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             )
             if args.transfer
             else None,
-            # `star train` and `python -m star train` record the same command
-            command="star " + shlex.join(sys.argv[1:])
-            if sys.argv and Path(sys.argv[0]).name in ("star", "__main__.py")
-            else shlex.join(sys.argv),
+            command=args.recorded_command,  # star.cli.main's, computed once
         )
     except BrokenProcessPool:
         print(
@@ -392,52 +338,4 @@ def cmd_train(args: argparse.Namespace) -> int:
             }
         )
     )
-    return 0
-
-
-def cmd_eval(args: argparse.Namespace) -> int:
-    from star.deploy.evaluate import evaluate_pool
-    from star.pool import WeightPool
-
-    check_ranges(
-        args,
-        {"targets": (1, None, True), "max_inferences": (1, 1000, True), "tau": (0, None, False)},
-    )
-
-    from star.catalog import check_recordable, record_evaluation, resolve_pool
-
-    pool = WeightPool.load(resolve_pool(args.pool), check_model=False)
-    robot = pool.robot(args.robot)
-    if args.record:
-        check_recordable(pool.path)  # before the work: a read-only or busy pool
-    res = evaluate_pool(
-        pool,
-        robot,
-        args.partition,
-        args.targets,
-        args.max_inferences,
-        args.tau,
-        args.seed,
-        precision=args.precision,
-    )
-    if args.json:
-        print(json.dumps(res, indent=2))
-    else:
-        where = "whole task space" if args.partition is None else f"partition {args.partition}"
-        if "inner_actor_of" in res:
-            where = f"partition {res['inner_actor_of']}'s inner actor, on its inner band"
-        print(
-            f"{robot.name} pool {args.pool} (P={pool.P}, K={pool.K}), {where}, "
-            f"{res['targets']} tasks in MuJoCo physics, tau = {1000 * args.tau:g} mm, "
-            f"{args.precision}"
-        )
-        print(f"  success one-shot            {res['success_one_shot']:.4f}")
-        print(f"  success within {args.max_inferences:>2} inferences {res['success']:.4f}")
-        print(
-            f"  final distance median / p95 {1000 * res['median_distance_m']:.2f} / "
-            f"{1000 * res['p95_distance_m']:.2f} mm"
-        )
-    if args.record:  # after the result is printed: a failed write throws nothing away
-        record_evaluation(pool.path, res, ["star", *getattr(args, "argv", ["eval", "..."])])
-        print(f"recorded in {pool.path / 'pool.json'}", file=sys.stderr)
     return 0

@@ -1,0 +1,80 @@
+"""`star plot-pool` and `star pools`: the weight pools by name, and a pool's training."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from star.cli.common import HelpFormatter
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    _add_plot_pool(sub)
+    _add_pools(sub)
+
+
+def _add_plot_pool(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plot-pool",
+        help="draw a pool's per-partition success, and where transfer started each one",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--pool", required=True, help="weight pool: a name (star pools) or a folder")
+    p.add_argument("-o", "--output", required=True, help="PNG file to write")
+    p.set_defaults(func=_cmd_plot_pool)
+
+
+def _cmd_plot_pool(args: argparse.Namespace) -> int:
+    from star.catalog import resolve_pool
+    from star.plots import plot_pool_training
+    from star.pool import WeightPool
+
+    pool = WeightPool.load(resolve_pool(args.pool))
+    title = f"{pool.robot_name} pool {pool.path.name}: P={pool.P}, K={pool.K}, {pool.precision}"
+    print(f"wrote {plot_pool_training(pool.meta, args.output, title)}")
+    return 0
+
+
+def _add_pools(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "pools",
+        help="list the shipped weight pools (and a user's) by name",
+        description="Weight pools by name. Any --pool option takes a name from this list "
+        "or a folder. A user's pools: the pool folders inside each --dir and inside the "
+        "folders STAR_POOL_PATH names (separated by ':').",
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--dir", action="append", default=[], help="a folder holding pool folders")
+    p.add_argument("--robot", default=None, help="only this robot's pools")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=_cmd_pools)
+
+
+def _cmd_pools(args: argparse.Namespace) -> int:
+    from star.catalog import list_pools
+
+    skipped: list[str] = []
+    entries = list_pools(args.dir, args.robot, skipped)
+    for line in skipped:  # a pool this version cannot read: named, not silently gone
+        print(f"star: {line}", file=sys.stderr)
+    extra = [{"path": str(e.path), "shipped": e.shipped, "shadowed": e.shadowed} for e in entries]
+    rows = [e.row() | x for e, x in zip(entries, extra, strict=True)]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    if not rows:
+        print("no weight pools found")
+        return 0
+    cols = [c for c in rows[0] if c not in ("path", "shipped", "shadowed")]
+    width = {c: max(len(c), *(len(str(r[c])) for r in rows)) for c in cols}
+    print("  ".join(c.ljust(width[c]) for c in cols).rstrip())
+    for r in rows:
+        print("  ".join(str(r[c]).ljust(width[c]) for c in cols).rstrip())
+    print(
+        "\nsuccess / int16: whole task space, MuJoCo physics, as recorded by\n"
+        "  star eval --pool NAME --targets 5000 [--precision int16] --record\n"
+        "part. mean: the mean of the partitions' own checks at training.\n"
+        "Any --pool option takes a name from this list."
+    )
+    return 0
