@@ -210,19 +210,20 @@ def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
 
 def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path, monkeypatch):
     import star.deploy.evaluate
+    import star.learning.physics
     from conftest import new_pool, random_actor
 
     robot = load_robot("drv90l")
     pool = new_pool(tmp_path / "pool", robot, P=512, K=4, partitions=[380])
     pool.write_partition(512 + 380, random_actor(robot.dof, 4, 1, 0.1), r_xy_max_m=0.35)
     seen = []
-    run = star.deploy.evaluate.run_tasks
+    run = star.learning.physics.run_tasks
 
     def spy(robot, tar, *rest):
         seen.append(tar)
         return run(robot, tar, *rest)
 
-    monkeypatch.setattr(star.deploy.evaluate, "run_tasks", spy)
+    monkeypatch.setattr(star.learning.physics, "run_tasks", spy)
     res = star.deploy.evaluate.evaluate_pool(pool, robot, 512 + 380, n_targets=20, max_inferences=1)
     assert res["partition"] == 380 and res["inner_actor_of"] == 380
     assert (np.hypot(seen[0][:, 0], seen[0][:, 1]) < 0.35).all()

@@ -148,8 +148,8 @@ def test_gym_env_checks_and_agrees_with_kinematic_env(name):
 
 
 def test_physics_evaluation_loop():
-    from star.deploy.evaluate import policy, run_tasks
     from star.hardware.sizing import layer_sizes
+    from star.learning.physics import policy, run_tasks
 
     robot = load_robot("drv90l")
     rng = np.random.default_rng(0)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from star.cli import main
-from star.deploy.evaluate import evaluate_actor, policy
 from star.kinematics.robots import load_robot
+from star.learning.physics import evaluate_actor, policy
 from star.paths import models_dir
 from star.pool import WeightPool
 

@@ -22,10 +22,10 @@ from dataclasses import replace
 
 import torch
 
-from star.deploy.evaluate import evaluate_actor
 from star.files import folder_lock
 from star.kinematics.robots import load_robot
 from star.learning.envs import ReachConfig
+from star.learning.physics import evaluate_actor
 from star.learning.ppo import PPOConfig, train_ppo
 from star.learning.search import WARM_LOG_STD, TrainSpec, ppo_env
 from star.pool import WeightPool

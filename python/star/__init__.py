@@ -40,7 +40,7 @@ def _startup() -> None:
     import sys
 
     # Headless Linux: MuJoCo's offscreen renderer needs EGL, and MUJOCO_GL is read when
-    # mujoco is first imported (star.deploy.render explains; MUJOCO_GL set by the user wins).
+    # mujoco is first imported (star.kinematics.scene explains; MUJOCO_GL set by the user wins).
     if sys.platform.startswith("linux") and not (
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     ):

@@ -53,8 +53,8 @@ class PoolPolicy:
         return cls(load_pool(name_or_dir), precision)
 
     def _net(self, key: int) -> Callable[[np.ndarray], np.ndarray]:
-        from star.deploy.evaluate import policy
         from star.deploy.runtime import MissingPartitionError
+        from star.learning.physics import policy
 
         if key not in self._nets:
             i = key % self.pool.P

@@ -423,7 +423,7 @@ if gym is not None:
         ``compute_reward`` for HER-style relabelling. Actions are absolute joint
         angles (rad) in a Box spanning the joint limits. ``render_mode``
         "rgb_array" returns frames from MuJoCo's offscreen renderer (headless
-        through EGL, see star.deploy.render); "human" opens MuJoCo's viewer (needs a
+        through EGL, see star.kinematics.scene); "human" opens MuJoCo's viewer (needs a
         display).
         """
 
@@ -545,7 +545,7 @@ if gym is not None:
         def render(self) -> np.ndarray | None:
             if self.render_mode == "rgb_array":
                 if self._scene is None:
-                    from star.deploy.render import Scene
+                    from star.kinematics.scene import Scene
 
                     self._scene = Scene(self.robot, *self._size)
                 return self._scene.frame(self.data, self._tar)

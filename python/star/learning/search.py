@@ -3,7 +3,7 @@
 1. K = the largest hidden width whose actor fits the budget (star.hardware.sizing).
 2. Search the number of azimuth partitions P (powers of two): train the actor
    of partition 0, measure its success rate at tau on held-out targets in
-   MuJoCo physics (star.deploy.evaluate, within `max_inferences`), accept at >= rho.
+   MuJoCo physics (star.learning.physics, within `max_inferences`), accept at >= rho.
    A failure doubles P (halves the partition); a success tries fewer
    partitions (the network is then more capable than the budget needs, so a
    coarser split may do). The result is the smallest P that succeeds, found
@@ -40,6 +40,7 @@ from star.files import FolderBusyError, atomic_write_json, folder_lock
 from star.layers import Layers, layers_npz, npz_layers
 from star.learning.envs import ReachConfig
 from star.learning.fk_trainer import FKConfig
+from star.learning.physics import evaluate_actor
 from star.learning.ppo import PPOConfig
 from star.learning.transfer import wave_parents
 from star.pool import N_LAYERS, PoolError, WeightPool, check_layers
@@ -245,8 +246,6 @@ def _measured(
 ) -> dict[str, Any]:
     """A trained actor's result (key i: partition i, or P + i for its inner actor, then
     on its inner band): its layers and its success in MuJoCo physics."""
-    from star.deploy.evaluate import evaluate_actor
-
     band = {"r_xy_max_m": _inner(robot, P, i).r_xy_max} if i >= P else {}
     ev = evaluate_actor(
         robot,
