@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from star.hardware.accelerator import make_accelerator
+from star.hardware.network_file import NetworkFileError
 from star.hardware.sizing import layer_sizes
 from star.kinematics.robots import load_robot
 from star.kinematics.task_space import partition_of, sample_targets
-from star.network_file import NetworkFileError
 from star.paper.baselines import (
     MEMORY_RICH_BYTES,
     RelativeConfig,

@@ -8,8 +8,8 @@ import pytest
 
 from star.catalog import POOL_PATH_ENV, list_pools, record_evaluation, resolve_pool
 from star.cli import main
+from star.hardware.network_file import TANH_ID
 from star.kinematics.robots import load_robot
-from star.network_file import TANH_ID
 
 SHIPPED = ("panda-32KiB-fp32-ppo-P128", "drv90l-8KiB-fp32-ppo-P512")
 

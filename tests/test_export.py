@@ -14,8 +14,8 @@ from star.hardware.export import (
     export_header,
     render_header,
 )
+from star.hardware.network_file import save_network
 from star.hardware.quantize import forward_q_reference, quantize
-from star.network_file import save_network
 
 CC = shutil.which("cc")
 CXX = shutil.which("c++")

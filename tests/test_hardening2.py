@@ -104,7 +104,7 @@ def test_a_failed_figure_write_leaves_no_temporary_file(tmp_path, drv, capsys, m
 
 
 def test_a_fifo_as_network_file_is_refused_at_once(tmp_path):
-    from star.network_file import NetworkFileError, load_network
+    from star.hardware.network_file import NetworkFileError, load_network
 
     fifo = tmp_path / "net.npz"
     os.mkfifo(fifo)
@@ -117,7 +117,7 @@ def test_a_fifo_as_network_file_is_refused_at_once(tmp_path):
 
 
 def test_an_oversized_network_file_is_refused_before_it_is_read(tmp_path):
-    from star.network_file import NetworkFileError, load_network
+    from star.hardware.network_file import NetworkFileError, load_network
 
     big = tmp_path / "big.npz"
     with open(big, "wb") as f:
@@ -128,7 +128,7 @@ def test_an_oversized_network_file_is_refused_before_it_is_read(tmp_path):
 
 def test_a_fifo_as_calibration_file_is_refused(tmp_path, capsys):
     from conftest import random_actor
-    from star.network_file import save_network
+    from star.hardware.network_file import save_network
 
     net = tmp_path / "net.npz"
     save_network(net, random_actor(6, 4, 0))

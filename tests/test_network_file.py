@@ -7,8 +7,8 @@ import zipfile
 import numpy as np
 import pytest
 
+from star.hardware.network_file import NetworkFileError, load_network, network_bytes, save_network
 from star.hardware.quantize import FloatNetwork, QuantizedNetwork, quantize
-from star.network_file import NetworkFileError, load_network, network_bytes, save_network
 
 
 def actor(rng, dims):
@@ -147,7 +147,7 @@ def test_writes_are_atomic(tmp_path, nets, monkeypatch):
     p = save_network(tmp_path / "n.npz", qnet)
     before = p.read_bytes()
 
-    import star.network_file as nf
+    import star.hardware.network_file as nf
 
     def boom(*a, **k):
         raise OSError("disk full")

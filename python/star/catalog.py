@@ -168,7 +168,7 @@ def whole_space_record(meta: dict[str, Any]) -> dict[str, Any] | None:
 
     An int16 record counts only if it was measured with this version's tanh unit (its
     ``tanh`` field; records without one predate the field and used another unit)."""
-    from star.network_file import TANH_ID
+    from star.hardware.network_file import TANH_ID
 
     out: dict[str, Any] = {}
     for e in meta.get("evaluations", []):
@@ -256,7 +256,7 @@ def record_evaluation(path: Path, result: dict[str, Any], command: str) -> None:
         pool = WeightPool.load(path, check_model=False)
         entry = {k: result.get(k) for k in keep}
         if entry["precision"] == "int16":
-            from star.network_file import TANH_ID
+            from star.hardware.network_file import TANH_ID
 
             entry["tanh"] = TANH_ID  # the integer arithmetic it was measured with
         entry["command"] = command

@@ -1,7 +1,7 @@
 """A network's weights as plain arrays, and the one .npz form every file uses.
 
 `Layers` is [(W (out, in), b (out,))] per layer, input layer first. Pool partitions,
-search records and network files (star.network_file) all store layer li as the
+search records and network files (star.hardware.network_file) all store layer li as the
 arrays "W<li>" and "b<li>" of an uncompressed .npz; a network file adds its
 metadata as one more array.
 """

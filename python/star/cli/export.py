@@ -33,7 +33,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
         "--network",
         nargs="+",
         metavar="FILE.npz",
-        help="network file(s) (star.network_file format); several make a pool",
+        help="network file(s) (star.hardware.network_file format); several make a pool",
     )
     src.add_argument(
         "--pool",

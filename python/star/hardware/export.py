@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 
 from star.files import atomic_write_bytes, sha256_file
+from star.hardware.network_file import load_network
 from star.hardware.quantize import (
     HIDDEN_FRAC,
     TANH_IN_FRAC,
@@ -63,7 +64,6 @@ from star.hardware.quantize import (
     QuantizedNetwork,
     quantize,
 )
-from star.network_file import load_network
 
 _PREFIX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 

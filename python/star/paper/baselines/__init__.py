@@ -45,7 +45,7 @@ What is trained here, and what is charged (say it wherever a number is shown):
 
 Modules: ``controllers`` (running them, their sizes), ``storage`` (their files),
 ``training`` (making them, and the command line). Weights live in
-models/baselines/<name>.npz, a star.network_file (W0, b0,
+models/baselines/<name>.npz, a star.hardware.network_file (W0, b0,
 ..., float32, no pickle) whose JSON meta holds the kind, mapping, K,
 max_step, the training config, the command that produced it, the training
 time and the measured kinematic success. Produce them with::

@@ -1,4 +1,4 @@
-"""Baseline networks on disk: models/baselines/<name>.npz (star.network_file, no pickle)
+"""Baseline networks on disk: models/baselines/<name>.npz (star.hardware.network_file, no pickle)
 and finding them by robot and kind (see star.paper.baselines)."""
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ def baselines_dir() -> Path:
 
 
 def save_network(path: Path, layers: Layers, meta: dict[str, Any]) -> None:
-    """Store a baseline network as one star.network_file .npz (meta inside), atomically."""
-    from star.network_file import save_network as save_file
+    """Store a baseline network as one star.hardware.network_file .npz (meta inside), atomically."""
+    from star.hardware.network_file import save_network as save_file
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -28,9 +28,9 @@ def save_network(path: Path, layers: Layers, meta: dict[str, Any]) -> None:
 def load_network(path: str | Path) -> tuple[Layers, dict[str, Any]]:
     """(layers, meta) of a stored baseline network; path with or without .npz.
 
-    A missing, truncated or corrupted file raises star.network_file.NetworkFileError.
+    A missing, truncated or corrupted file raises star.hardware.network_file.NetworkFileError.
     """
-    from star.network_file import load_network as load_file
+    from star.hardware.network_file import load_network as load_file
 
     p = Path(path)
     net = load_file(p if p.suffix == ".npz" else p.with_suffix(".npz"))
