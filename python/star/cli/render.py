@@ -35,7 +35,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     import numpy as np
 
     from star.catalog import resolve_pool
-    from star.deploy.render import GLUnavailableError, reach_frames, write_animation
+    from star.deploy.render import reach_frames, write_animation
+    from star.kinematics.scene import GLUnavailableError
     from star.pool import WeightPool
 
     if not (1 <= args.targets <= 50 and 1 <= args.fps <= 60 and 0 < args.seconds <= 10):

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from star.kinematics.scene import GLUnavailableError, Scene
+from star.kinematics.scene import Scene
 
 # Frames a film may hold in memory (bytes): each frame is kept as an RGB array and, for
 # a GIF, once more by the encoder; a film beyond this is refused before it is rendered.
@@ -109,4 +109,4 @@ def write_animation(frames: list[np.ndarray], path: str | Path, fps: int = 20) -
     return path
 
 
-__all__ = ["GLUnavailableError", "Scene", "reach_frames", "write_animation"]
+__all__ = ["check_film_size", "reach_frames", "write_animation"]
