@@ -19,15 +19,17 @@ def test_needed_bytes_takes_the_smallest_actor_over_the_bar():
     assert needed_bytes(pts) == (16000.0, False)
 
 
-def test_needed_bytes_extrapolates_the_last_doubling_on_a_logit_scale():
+def test_needed_bytes_extrapolates_a_least_squares_line_on_a_logit_scale():
     pts = [_pt(64, 1000, 0.5), _pt(128, 4000, 0.75)]  # logit 0 -> log 3 over 2 octaves
     b, extrapolated = needed_bytes(pts)
     logit = math.log(BAR / (1 - BAR))
-    assert extrapolated and b == pytest.approx(
-        4000 * 2 ** ((logit - math.log(3)) * 2 / math.log(3))
-    )
-    assert needed_bytes([_pt(64, 1000, 0.6), _pt(128, 4000, 0.55)]) is None  # no trend
+    assert extrapolated and b == pytest.approx(1000 * 2 ** (logit * 2 / math.log(3)))
+    # three points on one line give that line; one off it moves the fit, not the rule
+    assert needed_bytes([*pts, _pt(256, 16000, 0.9)])[0] == pytest.approx(b)
+    assert needed_bytes([*pts, _pt(256, 16000, 0.8)])[0] > b  # a flatter rise needs more
+    assert needed_bytes([_pt(64, 1000, 0.6), _pt(128, 4000, 0.55)]) is None  # no rise
     assert needed_bytes([_pt(64, 1000, 0.6)]) is None
+    assert needed_bytes([_pt(64, 1000, 0.001), _pt(128, 4000, 0.6)]) is None  # one point
 
 
 def test_star_bench_fig3_prints_the_table_and_draws_the_plot(tmp_path, capsys):

@@ -5,8 +5,8 @@ whole-space actor per set-up and width K, trained through the FK), ``ppo_sweep.j
 (experiments/fig3/ppo_sweep.py: the same by PPO, ``star train --partitions 1``) and
 ``star.json`` (experiments/fig3/star_answer.py: the actor size and P that Algorithm 1
 accepts for each set-up). For each set-up and trainer the needed memory is the smallest
-measured actor whose success reaches BAR; where none does, it is extrapolated (a line
-through the two widest points, logit(success) against log2(bytes)) and marked so.
+measured actor whose success reaches BAR; where none does, it is extrapolated (a
+least-squares line through the points, logit(success) against log2(bytes)) and marked so.
 """
 
 from __future__ import annotations
@@ -48,19 +48,26 @@ def _logit(p: float) -> float:
 
 
 def needed_bytes(points: list[dict[str, Any]]) -> tuple[float, bool] | None:
-    """(bytes, extrapolated?) a set-up's actor needs to reach BAR, from its sweep points."""
+    """(bytes, extrapolated?) a set-up's actor needs to reach BAR, from its sweep points:
+    the smallest measured one over the bar, else where a least-squares line through the
+    points (logit(success) against log2(bytes); points between 1% and 99.9% success)
+    crosses it. None without two such points or with no rise to follow."""
     pts = sorted(points, key=lambda p: p["bytes_fp32"])
     for p in pts:
         if p["success"] >= BAR:
             return float(p["bytes_fp32"]), False
-    if len(pts) < 2:
+    fit = [p for p in pts if 0.01 <= p["success"] <= 0.999]
+    if len(fit) < 2:
         return None
-    a, b = pts[-2], pts[-1]
-    x0, x1 = math.log2(a["bytes_fp32"]), math.log2(b["bytes_fp32"])
-    y0, y1 = _logit(a["success"]), _logit(b["success"])
-    if y1 <= y0:  # no gain from the last doubling: no line to follow
+    x = [math.log2(p["bytes_fp32"]) for p in fit]
+    y = [_logit(p["success"]) for p in fit]
+    mx, my = sum(x) / len(x), sum(y) / len(y)
+    slope = sum((a - mx) * (b - my) for a, b in zip(x, y, strict=True)) / sum(
+        (a - mx) ** 2 for a in x
+    )
+    if slope <= 0:
         return None
-    return 2.0 ** (x1 + (_logit(BAR) - y1) * (x1 - x0) / (y1 - y0)), True
+    return 2.0 ** (mx + (_logit(BAR) - my) / slope), True
 
 
 def fig3_rows(res: dict[str, Any]) -> list[dict[str, Any]]:
@@ -135,11 +142,31 @@ def fig3_table(res: dict[str, Any]) -> list[str]:
 
 
 def plot_fig3(res: dict[str, Any], path: str | os.PathLike) -> Path:
-    """Needed memory (log scale) against DoF, per trainer, with STAR's actors and the
+    """Left: the measured sweeps, success against actor memory per set-up. Right: the
+    memory needed for BAR (log scale) against DoF, per trainer, with STAR's actors and the
     paper's 1 GB at 8 DoF."""
     from star.plots import pyplot, save_figure
 
-    fig, ax = pyplot().subplots(figsize=(6.4, 4.2))
+    fig, (left, ax) = pyplot().subplots(1, 2, figsize=(11, 4.2))
+    marks = {"fk": "o-", "ppo": "s--"}
+    for r in fig3_rows(res):
+        pts = r["points"]
+        left.plot(
+            [p["bytes_fp32"] for p in pts],
+            [p["success"] for p in pts],
+            marks[r["trainer"]],
+            label=f"{r['dof']} DoF {r['setup']} ({r['trainer']})",
+        )
+    left.axhline(BAR, color="grey", lw=0.8, ls=":")
+    left.set_xscale("log")
+    from matplotlib.ticker import NullFormatter
+
+    left.xaxis.set_minor_formatter(NullFormatter())  # decades only: minor labels collide
+    left.set_xlabel("whole-space actor (bytes, fp32)")
+    left.set_ylabel("success, 5 mm, one inference")
+    left.set_title("measured: one network for the whole task space")
+    left.grid(True, which="both", alpha=0.3)
+    left.legend(fontsize=7)
     styles = {"fk": ("C0", "FK trainer"), "ppo": ("C1", "PPO (the paper's trainer)")}
     for trainer, (colour, label) in styles.items():
         rows = [r for r in fig3_rows(res) if r["trainer"] == trainer and r["needed_bytes"]]
@@ -150,8 +177,8 @@ def plot_fig3(res: dict[str, Any], path: str | os.PathLike) -> Path:
             face = "none" if r["extrapolated"] else colour
             ax.plot(r["dof"], r["needed_bytes"], "o", color=colour, mfc=face)
         ax.plot([], [], "o-", color=colour, label=f"{label}, whole space")
-    if res["star"]:
-        star = [s for s in res["star"] if s["P"] is not None]
+    star = [s for s in res["star"] if s["P"] is not None]
+    if star:
         ax.plot(
             [s["dof"] for s in star],
             [s["actor_bytes"] for s in star],
@@ -167,7 +194,7 @@ def plot_fig3(res: dict[str, Any], path: str | os.PathLike) -> Path:
     ax.set_xticks([5, 6, 7, 8])
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title("Fig. 3: whole-task-space network size against DoF")
+    ax.set_title("Fig. 3: memory a whole-space network needs")
     return save_figure(fig, path)
 
 
