@@ -142,11 +142,13 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     doc = json.loads(out.read_text()) if out.is_file() else {"points": []}
-    doc["command"] = "python experiments/fig3/fk_sweep.py " + " ".join(
+    cmd = "python experiments/fig3/fk_sweep.py " + " ".join(
         f"--{k} {' '.join(map(str, v)) if isinstance(v, list) else v}"
         for k, v in vars(args).items()
         if k != "threads"
     )
+    doc["commands"] = [c for c in doc.get("commands", [doc.get("command")]) if c] + [cmd]
+    doc.pop("command", None)
     done = {(p["setup"], p["K"], p["steps"], p["seed"]) for p in doc["points"]}
     for name in args.setups:
         arms = [load_robot(a) for a in SETUPS[name]]

@@ -662,8 +662,9 @@ def load_robot(
     options. `ee`: the site, body or URDF link whose origin is the end effector (default:
     the "ee" site of a shipped arm, else the last body of the chain). `lock`: joints held
     at fixed angles (rad), removed from the arm. `floor` (m): targets below this height
-    are outside the task space (None: no floor). Raises ValueError saying what is wrong
-    (an unknown name lists the known ones).
+    are outside the task space (None: the reference's floor, if it names one, else no
+    floor). Options given here win over a reference's own. Raises ValueError saying what
+    is wrong (an unknown name lists the known ones).
     """
     if isinstance(name, os.PathLike):
         name = os.fspath(name)

@@ -36,7 +36,7 @@ def load_results(folder: Path | None = None) -> dict[str, Any]:
             continue
         doc = json.loads(path.read_text())
         out[key] = list(doc.get("points", []))
-        out["commands"][key] = doc.get("command", "")
+        out["commands"][key] = "; ".join(doc.get("commands", [doc.get("command", "")]))
     if not any(out[k] for k in ("fk", "ppo")):
         raise FileNotFoundError(f"no Fig. 3 results in {folder} (experiments/fig3/ makes them)")
     return out
