@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -374,7 +375,7 @@ def test_zero_size_arm_and_odd_file_names(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["dof"] == 3
     upper = tmp_path / "ARM.URDF"
     upper.write_text(_urdf())
-    with pytest.raises(ValueError, match="lower-case suffix"):
+    with pytest.raises(ValueError, match="lower-case .xml"):
         load_robot(str(upper))
 
 
@@ -397,3 +398,39 @@ def test_a_renamed_copy_of_the_arm_file_is_the_same_arm(urdf, tmp_path, capsys):
     assert main([*args, "--robot", str(copy)]) == 0
     assert main([*args, "--robot", "nonsense"]) == 2
     assert "unknown robot 'nonsense'" in capsys.readouterr().err
+
+
+def test_third_round_of_hostile_input(urdf, tmp_path, capsys):
+    # each was accepted silently, or a bare errno message, before
+    for ref in ("panda?lock=joint1:0,joint1:0.5", "panda?floor=0.5&floor=0.2"):
+        with pytest.raises(ValueError, match="twice"):
+            load_robot(ref)
+    assert load_robot("panda", lock={"joint1": np.float32(0.25)}).dof == 6  # a numpy real
+    for bad in (dict(lock={"joint1": True}), dict(floor=True)):
+        with pytest.raises(ValueError, match="finite"):
+            load_robot("panda", **bad)
+    noext = tmp_path / "arm"
+    noext.write_text(_urdf())
+    with pytest.raises(ValueError, match="lower-case .xml"):
+        load_robot(str(noext))
+    out = tmp_path / "pool"
+    args = ["train", "--robot", str(urdf), "--ee", "tool0", "--budget", "2KiB"]
+    args += ["--partitions", "2", "--only", "0", "--trainer", "fk", "--fk-steps", "20"]
+    args += ["--eval-targets", "5", "--bank-size", "2000", "--out", str(out)]
+    assert main(args) == 0
+    ev = ["eval", "--pool", str(out), "--partition", "0", "--targets", "5"]
+    assert main([*ev, "--robot", f"{urdf}?floor=0.9"]) == 2  # another floor: refused
+    assert "trained with the floor at 0.0" in capsys.readouterr().err
+    part = json.loads((out / "pool.json").read_text())["partitions"]["0"]["file"]
+    (out / part).unlink()
+    (out / part).mkdir()  # a folder where the partition file was
+    assert main(ev) == 2
+    assert "not a regular file" in capsys.readouterr().err
+    (out / part).rmdir()
+    fifo = tmp_path / "fifo-pool"
+    fifo.mkdir()
+    os.mkfifo(fifo / "pool.json")
+    assert main(["eval", "--pool", str(fifo), "--targets", "5"]) == 2
+    assert "pool.json is not a regular file" in capsys.readouterr().err
+    assert main(["pools", "--dir", str(tmp_path / "nowhere")]) == 2
+    assert "is not a folder" in capsys.readouterr().err

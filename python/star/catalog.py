@@ -47,7 +47,9 @@ def resolve_pool(name_or_dir: str | os.PathLike, extra: Iterable[str | os.PathLi
     if _is_pool(p):
         return p
     if _exists(p):
-        raise FileNotFoundError(f"{p} is not a weight pool: {META_FILE} not found")
+        from star.pool import missing_meta
+
+        raise FileNotFoundError(missing_meta(p))
     name = str(name_or_dir)
     if "/" in name or os.sep in name or name in ("", ".", ".."):
         raise FileNotFoundError(f"no weight pool at {p}")

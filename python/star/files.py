@@ -202,10 +202,11 @@ def read_input(
     except OSError as exc:
         why = "is a symbolic link" if exc.errno == errno.ELOOP else f"cannot be opened ({exc})"
         raise error(f"{what} {path} {why}; give a plain file") from None
+    st = os.fstat(fd)  # before fdopen, which refuses a folder with a bare errno message
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        raise error(f"{what} {path} is not a regular file (a folder, FIFO or device)")
     with os.fdopen(fd, "rb") as f:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise error(f"{what} {path} is not a regular file (a folder, FIFO or device)")
         if st.st_size > max_bytes:
             raise error(f"{what} {path} is larger than {max_bytes} bytes: not a {what}")
         data = f.read(max_bytes + 1)
@@ -221,7 +222,8 @@ def load_npy(path: str | os.PathLike, what: str = "array file") -> Any:
     try:
         return np.load(io.BytesIO(read_input(path, what)), allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
-        raise InputError(f"{what} {path} is not a readable .npy array ({exc})") from None
+        why = "it holds objects, not numbers" if "allow_pickle" in str(exc) else str(exc)
+        raise InputError(f"{what} {path} is not a readable .npy array ({why})") from None
 
 
 # errno -> what the user can do about it

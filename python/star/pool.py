@@ -132,10 +132,18 @@ _SHA256 = re.compile(r"[0-9a-f]{64}")
 _PARTITION_NAME = re.compile(r"partition_[0-9]{4,}(\.inner)?(\.b)?\.npz")
 
 
+def missing_meta(folder: Path) -> str:
+    """Why folder is not a weight pool: its pool.json is missing, or not a plain file."""
+    meta = folder / META_FILE
+    there = meta.exists() or meta.is_symlink()
+    why = "is not a regular file (a link, folder, FIFO or device)" if there else "not found"
+    return f"{folder} is not a weight pool: {META_FILE} {why}"
+
+
 def _read_meta(meta_path: Path) -> dict[str, Any]:
     """pool.json, checked field by field: one PoolError naming what is wrong."""
     if meta_path.is_symlink() or not meta_path.is_file():
-        raise PoolError(f"{meta_path.parent} is not a weight pool: {META_FILE} not found")
+        raise PoolError(missing_meta(meta_path.parent))
     try:
         data = read_input(
             meta_path, "pool file", MAX_META_BYTES, follow_links=False, error=PoolError
@@ -393,7 +401,7 @@ class WeightPool:
         path = Path(path)
         meta_path = path / META_FILE
         if not meta_path.is_file():
-            raise PoolError(f"{path} is not a weight pool: {META_FILE} not found")
+            raise PoolError(missing_meta(path))
         pool = cls(path, _read_meta(meta_path))
         if robot is not None or check_model:
             pool.robot(robot, check_model=check_model)
@@ -408,7 +416,12 @@ class WeightPool:
         meta = self.meta
         src, ee, lock, floor = parse_ref(meta["robot"])
         if isinstance(robot, str):  # the ee, locks and floor are the pool's
-            g_src, g_ee, g_lock, _ = parse_ref(robot)
+            g_src, g_ee, g_lock, g_floor = parse_ref(robot)
+            if g_floor is not None and g_floor != floor:
+                raise PoolError(
+                    f"pool {self.path} was trained with the floor at {floor} (m, None: no "
+                    f"floor), not {g_floor}: its task space is fixed; retrain for another"
+                )
             r = load_robot(g_src, ee=g_ee or ee, lock=g_lock or lock, floor=floor)
         elif robot is not None:
             r = robot

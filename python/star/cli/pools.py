@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from star.cli.common import HelpFormatter
 
@@ -54,6 +55,9 @@ def _add_pools(sub: argparse._SubParsersAction) -> None:
 def _cmd_pools(args: argparse.Namespace) -> int:
     from star.catalog import list_pools
 
+    for d in args.dir or []:  # a folder the user named that holds nothing is a mistake
+        if not str(d) or not Path(d).is_dir():
+            raise ValueError(f"--dir {d!r} is not a folder; give a folder of pool folders")
     skipped: list[str] = []
     entries = list_pools(args.dir, args.robot, skipped)
     for line in skipped:  # a pool this version cannot read: named, not silently gone

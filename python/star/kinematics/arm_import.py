@@ -63,8 +63,10 @@ def _read_spec(path: Path) -> tuple[mujoco.MjSpec, bytes]:
         raise ValueError(f"robot file {path} {what}")
     if path.stat().st_size > _MAX_FILE_BYTES:
         raise ValueError(f"robot file {path} is over {_MAX_FILE_BYTES >> 20} MiB")
-    if path.suffix in (".URDF", ".XML", ".MJCF"):  # MuJoCo picks its parser by the suffix
-        raise ValueError(f"robot file {path}: give it a lower-case suffix ({path.suffix.lower()})")
+    if path.suffix not in (".urdf", ".xml", ".mjcf"):  # MuJoCo picks its parser by it
+        raise ValueError(
+            f"robot file {path}: name it with a lower-case .xml (MJCF) or .urdf suffix"
+        )
     data = path.read_bytes()
     try:
         spec = mujoco.MjSpec.from_file(str(path))

@@ -511,15 +511,18 @@ def parse_ref(ref: str) -> tuple[str, str | None, dict[str, float], float | None
         return ref, None, {}, None
     source, _, query = ref.rpartition("?") if "?" in ref else (ref, "", "")
     ee, lock, floor = None, {}, None
+    seen: set[str] = set()
     for opt in filter(None, query.split("&")):
         key, _, val = opt.partition("=")
+        if key in seen:
+            raise ValueError(f"robot {ref!r}: option {key!r} is given twice")
+        seen.add(key)
         try:
             if key == "ee" and val:
                 ee = val
             elif key == "lock":
-                for item in filter(None, val.split(",")):
-                    j, _, a = item.rpartition(":")
-                    lock[j] = float(a)
+                items = [item.rpartition(":") for item in filter(None, val.split(","))]
+                lock = {j: float(a) for j, _, a in items}
             elif key == "floor":
                 floor = float(val)
             else:
@@ -528,6 +531,8 @@ def parse_ref(ref: str) -> tuple[str, str | None, dict[str, float], float | None
             raise ValueError(
                 f"robot {ref!r}: cannot read option {opt!r} (ee=NAME, lock=JOINT:RAD,..., floor=Z)"
             ) from None
+        if key == "lock" and len(lock) < len(items):
+            raise ValueError(f"robot {ref!r}: a joint is locked twice in {opt!r}")
     return source, ee, lock, floor
 
 
@@ -582,9 +587,11 @@ def _check_options(ee: str | None, lock: dict[str, float], floor: float | None) 
     if ee is not None and not (isinstance(ee, str) and ee):
         raise ValueError(f"the end effector must be a site, body or link name, got {ee!r}")
     for j, a in lock.items():
-        if not (isinstance(j, str) and j and isinstance(a, (int, float)) and math.isfinite(a)):
+        real = isinstance(a, (int, float, np.integer, np.floating)) and not isinstance(a, bool)
+        if not (isinstance(j, str) and j and real and math.isfinite(a)):
             raise ValueError(f"lock angles must be finite radians by joint name, got {j!r}: {a!r}")
-    if floor is not None and not (isinstance(floor, (int, float)) and math.isfinite(floor)):
+    real = isinstance(floor, (int, float, np.integer, np.floating)) and not isinstance(floor, bool)
+    if floor is not None and not (real and math.isfinite(floor)):
         raise ValueError(f"floor must be a finite height in metres, got {floor!r}")
 
 

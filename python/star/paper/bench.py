@@ -280,6 +280,7 @@ def load_inputs(
                 raise
     else:
         pools = find_pools(robot_name)
+    arg = robot_name  # what the user named the arm by, for the commands suggested below
     robot_name = robot.name  # baselines are stored by the arm's name, not its file path
     inp = Inputs(robot, pools)
     for slot in ("memrich", "rel-p0of32", "abs-p0of32"):
@@ -290,7 +291,7 @@ def load_inputs(
         if not found:
             inp.notes.append(
                 f"baseline {robot_name}-{kinds[0]} not found (train it: python -m "
-                f"star.paper.baselines --robot {robot_name} --kind {kinds[0]})"
+                f"star.paper.baselines --robot {arg} --kind {kinds[0]})"
             )
             continue
         kind, path = found[0]
