@@ -121,6 +121,15 @@ def _panda_mjcf() -> str:
 """
 
 
+def _tiny_train(robot: str, out, *extra: str) -> list[str]:
+    """`star train` arguments for a seconds-long FK pool (P = 2, partition 0 only)."""
+    return [
+        "train", "--robot", robot, *extra, "--budget", "2KiB", "--partitions", "2", "--only",
+        "0", "--trainer", "fk", "--fk-steps", "20", "--eval-targets", "5", "--bank-size",
+        "2000", "--out", str(out),
+    ]  # fmt: skip
+
+
 @pytest.fixture
 def urdf(tmp_path):
     path = tmp_path / "arm3.urdf"
@@ -239,9 +248,7 @@ def test_first_joint_not_a_base_yaw_is_a_stated_fallback(tmp_path, capsys):
     r = load_robot(str(path), ee="tool0")
     assert _joint1_is_base_yaw(r) == 0.0
     out = tmp_path / "pool"
-    args = ["train", "--robot", str(path), "--ee", "tool0", "--budget", "2KiB"]
-    args += ["--partitions", "2", "--only", "0", "--trainer", "fk", "--fk-steps", "20"]
-    args += ["--eval-targets", "5", "--bank-size", "2000", "--out", str(out)]
+    args = _tiny_train(str(path), out, "--ee", "tool0")
     assert main(args) == 0
     assert "each partition trains from its own start" in capsys.readouterr().err
 
@@ -259,9 +266,7 @@ def test_floor_cuts_the_task_space_and_predict_refuses_below_it(urdf, tmp_path, 
         b.check([0.3, 0.0, 0.05])
     # a pool records the floor in its robot ref; its policy refuses a target below it
     out = tmp_path / "pool"
-    args = ["train", "--robot", str(urdf), "--ee", "tool0", "--floor", "0.1", "--budget"]
-    args += ["2KiB", "--partitions", "2", "--only", "0", "--trainer", "fk", "--fk-steps"]
-    args += ["20", "--eval-targets", "5", "--bank-size", "2000", "--out", str(out)]
+    args = _tiny_train(str(urdf), out, "--ee", "tool0", "--floor", "0.1")
     assert main(args) == 0
     meta = json.loads((out / "pool.json").read_text())
     assert meta["robot"] == robot_ref(str(urdf.resolve()), "tool0", None, 0.1)
@@ -285,9 +290,7 @@ def test_user_arm_through_info_train_eval_export(urdf, tmp_path, capsys):
     info = json.loads(capsys.readouterr().out)
     assert info["dof"] == 3 and info["floor_z_m"] == 0.0 and info["notes"]
     out = tmp_path / "pool"
-    args = ["train", "--robot", str(urdf), "--ee", "tool0", "--budget", "2KiB"]
-    args += ["--partitions", "2", "--only", "0", "--trainer", "fk", "--fk-steps", "20"]
-    args += ["--eval-targets", "5", "--bank-size", "2000", "--out", str(out)]
+    args = _tiny_train(str(urdf), out, "--ee", "tool0")
     assert main(args) == 0
     assert main(["eval", "--pool", str(out), "--partition", "0", "--targets", "5"]) == 0
     header = tmp_path / "arm3.h"
@@ -388,9 +391,7 @@ def test_a_reference_keeps_its_floor_unless_told(urdf, capsys):
 
 def test_a_renamed_copy_of_the_arm_file_is_the_same_arm(urdf, tmp_path, capsys):
     out = tmp_path / "pool"
-    args = ["train", "--robot", str(urdf), "--ee", "tool0", "--budget", "2KiB"]
-    args += ["--partitions", "2", "--only", "0", "--trainer", "fk", "--fk-steps", "20"]
-    args += ["--eval-targets", "5", "--bank-size", "2000", "--out", str(out)]
+    args = _tiny_train(str(urdf), out, "--ee", "tool0")
     assert main(args) == 0
     copy = tmp_path / "renamed.urdf"
     copy.write_bytes(urdf.read_bytes())
@@ -414,9 +415,7 @@ def test_third_round_of_hostile_input(urdf, tmp_path, capsys):
     with pytest.raises(ValueError, match="lower-case .xml"):
         load_robot(str(noext))
     out = tmp_path / "pool"
-    args = ["train", "--robot", str(urdf), "--ee", "tool0", "--budget", "2KiB"]
-    args += ["--partitions", "2", "--only", "0", "--trainer", "fk", "--fk-steps", "20"]
-    args += ["--eval-targets", "5", "--bank-size", "2000", "--out", str(out)]
+    args = _tiny_train(str(urdf), out, "--ee", "tool0")
     assert main(args) == 0
     ev = ["eval", "--pool", str(out), "--partition", "0", "--targets", "5"]
     assert main([*ev, "--robot", f"{urdf}?floor=0.9"]) == 2  # another floor: refused
