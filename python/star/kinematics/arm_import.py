@@ -278,6 +278,55 @@ def _strip_for_servo(spec: mujoco.MjSpec, notes: list[str]) -> None:
         notes.append(f"replaced by STAR's servo: the file's {', '.join(dropped)}")
 
 
+def _held_joints(
+    model: mujoco.MjModel, chain: list[int], lock: dict[str, float], path: Path, notes: list[str]
+) -> dict[int, float]:
+    """Joint id -> the angle (rad, or m for a slide) it is held at: every joint off the
+    chain at its reference, and each locked one at its lock (checked against its range)."""
+    names = {model.joint(j).name: j for j in range(model.njnt)}
+    unknown = sorted(set(lock) - set(names))
+    if unknown:
+        raise ValueError(f"--lock: {unknown} are not joints of {path.name}; joints: {list(names)}")
+    off_chain = [j for j in range(model.njnt) if j not in chain]
+    held = {j: float(model.qpos0[model.jnt_qposadr[j]]) for j in off_chain}
+    if held:
+        notes.append(
+            f"joints off the chain to the end effector are held at their reference: "
+            f"{[model.joint(j).name for j in held]} (if one belongs to the arm, name the end "
+            "effector with --ee)"
+        )
+    for n, a in lock.items():
+        j = names[n]
+        lo, hi = model.jnt_range[j]
+        if model.jnt_limited[j] and not lo <= a <= hi:
+            raise ValueError(
+                f"--lock {n}={a:g}: outside the joint's range [{lo:.4g}, {hi:.4g}] rad"
+            )
+        held[j] = float(a)
+    return held
+
+
+def _add_servo(
+    spec: mujoco.MjSpec, path: Path, joints: list[str], notes: list[str]
+) -> mujoco.MjModel:
+    """Give each arm joint STAR's position servo (gains from the compiled inertia, so the
+    model is compiled twice) and return the compiled model."""
+    for n in joints:
+        spec.add_actuator(name=f"star_servo_{n}", target=n, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    model = _compile(spec, path)
+    gains = _servo_gains(model, [int(model.jnt_dofadr[model.joint(n).id]) for n in joints])
+    for n, (kp, kv) in zip(joints, gains, strict=True):
+        act = spec.actuator(f"star_servo_{n}")
+        act.set_to_position(kp=float(kp), kv=float(kv))
+        act.inheritrange = 1.0
+    notes.append(
+        f"servo: one position actuator per joint, kp {gains[:, 0].min():.3g}-"
+        f"{gains[:, 0].max():.3g} N m/rad, critically damped at {SERVO_OMEGA:.0f} rad/s; "
+        "gravity compensated; contacts off"
+    )
+    return _compile(spec, path)
+
+
 def import_arm(
     path: str | Path, ee: str | None = None, lock: dict[str, float] | None = None
 ) -> ArmImport:
@@ -298,26 +347,7 @@ def import_arm(
         for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b])
     ]
     _check_joint_types(model, chain, path)
-    names = {model.joint(j).name: j for j in range(model.njnt)}
-    unknown = sorted(set(lock or {}) - set(names))
-    if unknown:
-        raise ValueError(f"--lock: {unknown} are not joints of {path.name}; joints: {list(names)}")
-    off_chain = [j for j in range(model.njnt) if j not in chain]
-    held = {j: float(model.qpos0[model.jnt_qposadr[j]]) for j in off_chain}
-    if held:
-        notes.append(
-            f"joints off the chain to the end effector are held at their reference: "
-            f"{[model.joint(j).name for j in held]} (if one belongs to the arm, name the end "
-            "effector with --ee)"
-        )
-    for n, a in (lock or {}).items():
-        j = names[n]
-        lo, hi = model.jnt_range[j]
-        if model.jnt_limited[j] and not lo <= a <= hi:
-            raise ValueError(
-                f"--lock {n}={a:g}: outside the joint's range [{lo:.4g}, {hi:.4g}] rad"
-            )
-        held[j] = float(a)
+    held = _held_joints(model, chain, lock or {}, path, notes)
     arm = [j for j in chain if j not in held]
     if not arm:
         raise ValueError(f"{path}: no revolute joint is left between the world and the ee")
@@ -352,22 +382,7 @@ def import_arm(
         g.contype, g.conaffinity = 0, 0
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.timestep = min(float(spec.option.timestep), 0.002)
-    arm_names = [model.joint(j).name for j in arm]
-    for n in arm_names:
-        spec.add_actuator(name=f"star_servo_{n}", target=n, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-    model = _compile(spec, path)
-    dofs = [int(model.jnt_dofadr[model.joint(n).id]) for n in arm_names]
-    gains = _servo_gains(model, dofs)
-    for n, (kp, kv) in zip(arm_names, gains, strict=True):
-        act = spec.actuator(f"star_servo_{n}")
-        act.set_to_position(kp=float(kp), kv=float(kv))
-        act.inheritrange = 1.0
-    notes.append(
-        f"servo: one position actuator per joint, kp {gains[:, 0].min():.3g}-"
-        f"{gains[:, 0].max():.3g} N m/rad, critically damped at {SERVO_OMEGA:.0f} rad/s; "
-        "gravity compensated; contacts off"
-    )
-    model = _compile(spec, path)
+    model = _add_servo(spec, path, [model.joint(j).name for j in arm], notes)
     return ArmImport(
         model=model,
         path=path,
