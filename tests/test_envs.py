@@ -1,5 +1,7 @@
 """Reach environments: Eq. (2)-(4), the batched kinematic env, and the Gymnasium env."""
 
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -253,3 +255,34 @@ def test_goal_conditioned_observations_for_her():
     batch = np.stack([obs["achieved_goal"]] * 5)
     # relabelled with the goal it reached, every transition earns c (Eq. 4)
     np.testing.assert_allclose(env.compute_reward(batch, batch, None), env.cfg.c)
+
+
+def test_bad_env_options_actions_and_reset_options_are_clear_errors(monkeypatch):
+    # each was accepted (or failed far from the cause) before
+    for kw, what in (
+        (dict(c=np.nan), "c must"),
+        (dict(alpha=np.inf), "alpha must"),
+        (dict(P=2.5), "P must"),
+        (dict(P=2, partition=2), "partition must"),
+        (dict(goal_conditioned="yes"), "goal_conditioned"),
+        (dict(width=0), "width must"),
+        (dict(height=100_000), "height must"),
+    ):
+        with pytest.raises(ValueError, match=what):
+            gym.make("star/UR5eReach-v0", **kw)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if sys.platform.startswith("linux"):
+        with pytest.raises(ValueError, match="needs a display"):
+            gym.make("star/UR5eReach-v0", render_mode="human")
+    env = gym.make("star/UR5eReach-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="must be a dict"):
+        env.reset(options="target")
+    with pytest.raises(ValueError, match="real numbers"):
+        env.reset(options={"target": np.array([0.3, 0.2, 0.3]) + 0j})
+    before = env.data.qpos.copy()
+    for bad in (np.full(6, np.inf), np.zeros(6, complex), np.full(6, np.nan), np.zeros(5)):
+        with pytest.raises(ValueError, match="the action"):
+            env.step(bad)
+    np.testing.assert_array_equal(env.data.qpos, before)  # a refused step moved nothing

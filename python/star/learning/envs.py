@@ -25,6 +25,8 @@ Two implementations share `observation` and `reward`:
 
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, cast
 
@@ -120,6 +122,30 @@ def check_task_settings(
         or episode_steps < 1
     ):
         raise ValueError(f"episode_steps must be an integer >= 1, got {episode_steps!r}")
+
+
+def _check_env_options(
+    P: Any, partition: Any, c: Any, alpha: Any, goal_conditioned: Any, width: Any, height: Any
+) -> None:
+    """ValueError naming the first ReachEnv option that is not one: P an integer >= 1,
+    partition in [0, P), c and alpha finite, goal_conditioned a bool, width and height
+    integers in [1, 8192] (pixels)."""
+
+    def is_int(v: Any) -> bool:
+        return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+    if not (is_int(P) and P >= 1):
+        raise ValueError(f"P must be an integer >= 1, got {P!r}")
+    if not (is_int(partition) and 0 <= partition < P):
+        raise ValueError(f"partition must be an integer in [0, {P}), got {partition!r}")
+    for name, v in (("c", c), ("alpha", alpha)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not np.isfinite(v):
+            raise ValueError(f"{name} must be a finite number, got {v!r}")
+    if not isinstance(goal_conditioned, (bool, np.bool_)):
+        raise ValueError(f"goal_conditioned must be True or False, got {goal_conditioned!r}")
+    for name, v in (("width", width), ("height", height)):
+        if not (is_int(v) and 1 <= v <= 8192):
+            raise ValueError(f"{name} must be an integer number of pixels in [1, 8192], got {v!r}")
 
 
 def check_targets(xyz: Any) -> np.ndarray:
@@ -452,6 +478,10 @@ if gym is not None:
                     f"got {render_mode!r}"
                 )
             check_task_settings(tau, settle_seconds, episode_steps)
+            _check_env_options(P, partition, c, alpha, goal_conditioned, width, height)
+            if render_mode == "human" and sys.platform.startswith("linux"):
+                if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+                    raise ValueError("render_mode 'human' needs a display; use 'rgb_array'")
             self.robot = load_robot(robot)
             self.P, self.partition = int(P), int(partition)
             self.cfg = ReachConfig(tau=tau, c=c, alpha=alpha, episode_steps=episode_steps)
@@ -503,6 +533,8 @@ if gym is not None:
             from star.kinematics.task_space import sample_targets
 
             super().reset(seed=seed)
+            if options is not None and not isinstance(options, dict):
+                raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
             opts = dict(options or {})
             unknown = set(opts) - {"target", "q"}
             if unknown:
@@ -511,9 +543,11 @@ if gym is not None:
             # refused reset leaves the environment as it was
             q0 = self.robot.sample_q(1, self.np_random)[0]
             if opts.get("q") is not None:
-                q0 = check_start_q(self.robot, self._vector(opts["q"], self.robot.dof, "q (rad)"))
+                q0 = check_start_q(
+                    self.robot, self._vector(opts["q"], self.robot.dof, "reset option q (rad)")
+                )
             if opts.get("target") is not None:
-                tar = check_targets(self._vector(opts["target"], 3, "target (m)"))
+                tar = check_targets(self._vector(opts["target"], 3, "reset option target (m)"))
             else:
                 tar = sample_targets(self.robot, self.P, self.partition, 1, self.np_random)[0][0]
             self.data, self._tar = self.robot.new_data(q0), tar
@@ -523,13 +557,16 @@ if gym is not None:
 
         @staticmethod
         def _vector(v: Any, n: int, what: str) -> np.ndarray:
+            if np.iscomplexobj(v):
+                raise ValueError(f"{what} must be {n} real numbers, got complex ones")
             a = np.asarray(v, dtype=np.float64)
             if a.shape != (n,) or not np.all(np.isfinite(a)):
-                raise ValueError(f"reset option {what} must be {n} finite numbers, got {v!r}")
+                raise ValueError(f"{what} must be {n} finite numbers, got {v!r}")
             return a
 
         def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict]:
-            q_tar = self.robot.clip_q(np.asarray(action, dtype=np.float64))
+            # a NaN, inf or complex command is refused, not clipped into a real one
+            q_tar = self.robot.clip_q(self._vector(action, self.robot.dof, "the action (rad)"))
             sim_s = self.robot.settle(self.data, q_tar, max_seconds=self.settle_seconds)
             self._t += 1
             obs = self._obs()
