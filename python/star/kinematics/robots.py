@@ -550,8 +550,6 @@ def _finish(
 ) -> Robot:
     """The Robot of a compiled model whose every joint is an arm joint on the chain from
     the world to `site`, each driven by one position actuator."""
-    if floor is not None and not math.isfinite(floor):
-        raise ValueError(f"floor must be a finite height in metres, got {floor}")
     chain = _Chain.from_model(model, site)
     jids = chain.joint_ids
     if not all(model.jnt_limited[j] for j in jids):
