@@ -406,7 +406,8 @@ def _warm_start(robot: Any, path: str | None) -> tuple[Any, dict[str, Any]]:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The options of `python -m star.paper.baselines`."""
     ap = argparse.ArgumentParser(
         prog="python -m star.paper.baselines",
         description="train a baseline network (see module docstring)",
@@ -458,6 +459,11 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="*-ppo kinds: first iterations that train only the critic (for a warm start)",
     )
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     if (args.kind == "heuristic-ppo") != (args.partitions is not None):
         ap.error("--partitions goes with --kind heuristic-ppo, and that kind needs it")
