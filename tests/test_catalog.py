@@ -108,3 +108,15 @@ def test_help_shows_defaults(cmd, shown, capsys):
         main([cmd, "--help"])
     out = capsys.readouterr().out
     assert shown in out and "(default: None)" not in out and "(default: False)" not in out
+
+
+def test_pools_shows_the_evaluation_with_the_most_tasks_and_its_count(tmp_path, capsys):
+    pool = _user_pool(tmp_path)
+    for n, rate in ((5000, 0.98), (10000, 0.99), (20, 1.0), (10000, 0.985)):
+        result = {"partition": None, "precision": "fp32", "success": rate, "targets": n}
+        record_evaluation(pool.path, result, "")
+    e = {x.name: x for x in list_pools([tmp_path])}["mine"]
+    # the later 20-task check does not replace a 10,000-task one; of equals, the latest
+    assert e.whole_space["success"] == 0.985 and e.whole_space["targets_fp32"] == 10000
+    assert main(["pools", "--dir", str(tmp_path)]) == 0
+    assert "0.9850 / - (10k)" in capsys.readouterr().out

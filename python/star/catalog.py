@@ -122,14 +122,33 @@ class PoolEntry:
             "prec.": self.precision,
             "trainer": self.trainer,
             "trained": f"{self.trained}/{self.P}",
-            "success": _fmt(ws.get("success")),
-            "int16": _fmt(ws.get("success_int16")),
+            "success fp32 / int16": _whole_space_cell(ws),
             "part. mean": _fmt(self.partition_success),
         }
 
 
 def _fmt(v: float | None) -> str:
     return "-" if v is None else f"{v:.4f}"
+
+
+def _tasks(n: Any) -> str:
+    n = int(n)
+    return f"{n // 1000}k" if n >= 1000 and n % 1000 == 0 else f"{n:,}"
+
+
+def _whole_space_cell(ws: dict[str, Any]) -> str:
+    """'0.9929 / 0.9925 (10k)': fp32 and int16 success and the tasks they were measured on
+    (each its own count where the two differ)."""
+    if not ws:
+        return "-"
+    fp, q = ws.get("targets_fp32"), ws.get("targets_int16")
+    if fp == q or fp is None or q is None:
+        n = fp if fp is not None else q
+        tail = f" ({_tasks(n)})" if n is not None else ""
+        return f"{_fmt(ws.get('success'))} / {_fmt(ws.get('success_int16'))}{tail}"
+    return (
+        f"{_fmt(ws.get('success'))} ({_tasks(fp)}) / {_fmt(ws.get('success_int16'))} ({_tasks(q)})"
+    )
 
 
 def _pool_folders(root: Path) -> list[Path]:
@@ -166,20 +185,27 @@ def describe(path: Path, shipped: bool) -> PoolEntry:
 
 
 def whole_space_record(meta: dict[str, Any]) -> dict[str, Any] | None:
-    """The latest whole-space evaluations in pool.json, fp32 and int16 side by side.
+    """The whole-space evaluations in pool.json that `star pools` shows, fp32 and int16
+    side by side: per precision the one with the most tasks (the latest of those), so a
+    quick 20-task check recorded after a 10,000-task one does not replace it.
 
     An int16 record counts only if it was measured with this version's tanh unit (its
     ``tanh`` field; records without one predate the field and used another unit)."""
     from star.hardware.network_file import TANH_ID
 
-    out: dict[str, Any] = {}
+    best: dict[str, dict[str, Any]] = {}
     for e in meta.get("evaluations", []):
-        if e.get("precision") == "int16" and e.get("tanh") != TANH_ID:
+        if e.get("partition") is not None:
             continue
-        if e.get("partition") is None:
-            key = "success" if e.get("precision") == "fp32" else f"success_{e.get('precision')}"
-            out[key] = e.get("success")
-            out[f"targets_{e.get('precision')}"] = e.get("targets")
+        prec = str(e.get("precision"))
+        if prec == "int16" and e.get("tanh") != TANH_ID:
+            continue
+        if prec not in best or int(e.get("targets") or 0) >= int(best[prec].get("targets") or 0):
+            best[prec] = e
+    out: dict[str, Any] = {}
+    for prec, e in best.items():
+        out["success" if prec == "fp32" else f"success_{prec}"] = e.get("success")
+        out[f"targets_{prec}"] = e.get("targets")
     return out or None
 
 

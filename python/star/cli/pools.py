@@ -62,7 +62,15 @@ def _cmd_pools(args: argparse.Namespace) -> int:
     entries = list_pools(args.dir, args.robot, skipped)
     for line in skipped:  # a pool this version cannot read: named, not silently gone
         print(f"star: {line}", file=sys.stderr)
-    extra = [{"path": str(e.path), "shipped": e.shipped, "shadowed": e.shadowed} for e in entries]
+    extra = [
+        {
+            "path": str(e.path),
+            "shipped": e.shipped,
+            "shadowed": e.shadowed,
+            "whole_space": e.whole_space,
+        }
+        for e in entries
+    ]  # whole_space: the shown evaluations as numbers (success, targets_fp32, ...)
     rows = [e.row() | x for e, x in zip(entries, extra, strict=True)]
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -70,14 +78,15 @@ def _cmd_pools(args: argparse.Namespace) -> int:
     if not rows:
         print("no weight pools found")
         return 0
-    cols = [c for c in rows[0] if c not in ("path", "shipped", "shadowed")]
+    cols = [c for c in rows[0] if c not in extra[0]]
     width = {c: max(len(c), *(len(str(r[c])) for r in rows)) for c in cols}
     print("  ".join(c.ljust(width[c]) for c in cols).rstrip())
     for r in rows:
         print("  ".join(str(r[c]).ljust(width[c]) for c in cols).rstrip())
     print(
-        "\nsuccess / int16: whole task space, MuJoCo physics, as recorded by\n"
-        "  star eval --pool NAME --targets 5000 [--precision int16] --record\n"
+        "\nsuccess fp32 / int16: whole task space, MuJoCo physics (in brackets: on how many\n"
+        "  tasks); of the evaluations `star eval --pool NAME --targets N [--precision int16]\n"
+        "  --record` recorded, the one with the most tasks.\n"
         "part. mean: the mean of the partitions' own checks at training.\n"
         "Any --pool option takes a name from this list."
     )
