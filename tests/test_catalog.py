@@ -120,3 +120,13 @@ def test_pools_shows_the_evaluation_with_the_most_tasks_and_its_count(tmp_path, 
     assert e.whole_space["success"] == 0.985 and e.whole_space["targets_fp32"] == 10000
     assert main(["pools", "--dir", str(tmp_path)]) == 0
     assert "0.9850 / - (10k)" in capsys.readouterr().out
+
+
+def test_a_wrong_case_or_misspelt_pool_name_gets_a_did_you_mean():
+    with pytest.raises(FileNotFoundError, match="did you mean 'panda-32KiB-fp32-ppo-P128'"):
+        resolve_pool("PANDA-32KiB-fp32-ppo-P128")
+    with pytest.raises(FileNotFoundError, match="did you mean 'drv90l-8KiB-fp32-ppo-P512'"):
+        resolve_pool("drv90l-8KiB-fp32-ppo-P51")
+    with pytest.raises(FileNotFoundError) as exc:
+        resolve_pool("zzz")
+    assert "did you mean" not in str(exc.value)

@@ -417,3 +417,15 @@ def test_settle_reports_not_still() -> None:
         robot.settle(data, np.full(robot.dof, math.nan))
     with pytest.raises(ValueError, match="dof"):
         robot.settle(data, np.zeros(robot.dof - 1))
+
+
+def test_joint_limits_are_copies_torch_takes_without_a_warning():
+    import warnings
+
+    robot = load_robot("panda")
+    lo, hi = robot.joint_limits
+    lo[0] = 99.0  # a copy: the shared robot keeps its limits
+    assert robot.joint_limits[0][0] != 99.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        torch.as_tensor(robot.joint_limits[1])

@@ -67,9 +67,18 @@ def resolve_pool(name_or_dir: str | os.PathLike, extra: Iterable[str | os.PathLi
     known = sorted({d.name for root in roots for d in _pool_folders(root)})
     shown = name if len(name) <= 80 else name[:77] + "..."
     raise FileNotFoundError(
-        f"no weight pool named {shown!r} (and no folder of that name); known pools: "
-        f"{', '.join(known) or 'none'} (`star pools` describes them)"
+        f"no weight pool named {shown!r} (and no folder of that name){_did_you_mean(name, known)}; "
+        f"known pools: {', '.join(known) or 'none'} (`star pools` describes them)"
     )
+
+
+def _did_you_mean(name: str, known: list[str]) -> str:
+    """'; did you mean X?' for a name that differs from a known one in case or by a typo."""
+    import difflib
+
+    same_case = [k for k in known if k.lower() == name.lower()]
+    close = same_case or difflib.get_close_matches(name, known, n=1, cutoff=0.8)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def _exists(p: Path) -> bool:

@@ -252,7 +252,7 @@ class Robot:
     model_sha256: str
     ee_site: str
     joint_names: tuple[str, ...]
-    joint_limits: tuple[np.ndarray, np.ndarray]
+    _joint_limits: tuple[np.ndarray, np.ndarray] = field(repr=False)
     q_home: np.ndarray
     _chain: _Chain = field(repr=False)
     _qpos_adr: np.ndarray = field(repr=False)
@@ -268,6 +268,14 @@ class Robot:
     def dof(self) -> int:
         """Number of arm joints."""
         return len(self.joint_names)
+
+    @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) joint limits (rad), fresh writable copies: a robot is shared (load_robot
+        caches it), so its own arrays stay read-only, and torch.as_tensor takes these
+        without a warning."""
+        lo, hi = self._joint_limits
+        return lo.copy(), hi.copy()
 
     # ------------------------------------------------------------------ checks
 
@@ -352,7 +360,7 @@ class Robot:
             raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"n must be a non-negative integer, got {n!r}")
-        lo, hi = self.joint_limits
+        lo, hi = self._joint_limits
         return lo + (hi - lo) * rng.random((int(n), self.dof))
 
     def sample_reachable(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -382,7 +390,7 @@ class Robot:
     def clip_q(self, q: _ArrayT) -> _ArrayT:
         """q (rad, (..., dof)) clipped into the joint limits; NumPy -> float64 NumPy,
         torch -> torch (same dtype/device; gradient passes where q is inside)."""
-        lo, hi = self.joint_limits
+        lo, hi = self._joint_limits
         if isinstance(q, torch.Tensor):
             if q.shape[-1:] != (self.dof,):
                 raise ValueError(f"q must end in dof = {self.dof}, got shape {tuple(q.shape)}")
@@ -418,6 +426,11 @@ class Robot:
         data.ctrl[self._ctrl_idx] = self.clip_q(qq)
         mujoco.mj_forward(self.model, data)
         return data
+
+    def joint_angles(self, data: mujoco.MjData) -> np.ndarray:
+        """(dof,) float64 joint angles (rad, root to tip) of the arm in data: its qpos at
+        the arm joints' addresses (a copy; the model may hold other joints too)."""
+        return np.asarray(data.qpos[self._qpos_adr], dtype=np.float64)
 
     def ee_pos(self, data: mujoco.MjData) -> np.ndarray:
         """(3,) world position (m) of the ee site for data's current qpos.
@@ -566,7 +579,7 @@ def _finish(
         model_sha256=sha,
         ee_site=site,
         joint_names=tuple(model.joint(j).name for j in jids),
-        joint_limits=(lo, hi),
+        _joint_limits=(lo, hi),
         q_home=_readonly(np.clip(home, lo, hi)),
         _chain=chain,
         _qpos_adr=qpos_adr,
