@@ -23,17 +23,34 @@ def _add_plot_pool(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--pool", required=True, help="weight pool: a name (star pools) or a folder")
     p.add_argument("-o", "--output", required=True, help="PNG file to write")
+    p.add_argument(
+        "--sectors",
+        nargs=2,
+        type=int,
+        metavar=("LO", "HI"),
+        default=None,
+        help="draw only partitions LO..HI (both included), a zoom; default: all",
+    )
     p.set_defaults(func=_cmd_plot_pool)
 
 
 def _cmd_plot_pool(args: argparse.Namespace) -> int:
-    from star.catalog import resolve_pool
+    from star.catalog import resolve_pool, whole_space_record
     from star.plots import plot_pool_training
     from star.pool import WeightPool
 
     pool = WeightPool.load(resolve_pool(args.pool))
     title = f"{pool.robot_name} pool {pool.path.name}: P={pool.P}, K={pool.K}, {pool.precision}"
-    print(f"wrote {plot_pool_training(pool.meta, args.output, title)}")
+    ws = whole_space_record(pool.meta) or {}
+    shown = [
+        f"{prec} {ws[key]:.4f} ({ws[f'targets_{prec}']:,} tasks)"
+        for prec, key in (("fp32", "success"), ("int16", "success_int16"))
+        if ws.get(key) is not None and ws.get(f"targets_{prec}")
+    ]
+    if shown:  # the pool as a whole, as `star pools` shows it
+        title += "; whole task space, as star pools shows it: " + ", ".join(shown)
+    sectors = getattr(args, "sectors", None)
+    print(f"wrote {plot_pool_training(pool.meta, args.output, title, sectors)}")
     return 0
 
 

@@ -142,41 +142,60 @@ def fig3_table(res: dict[str, Any]) -> list[str]:
 
 
 def plot_fig3(res: dict[str, Any], path: str | os.PathLike) -> Path:
-    """Left: the measured sweeps, success against actor memory per set-up. Right: the
-    memory needed for BAR (log scale) against DoF, per trainer, with STAR's actors and the
-    paper's 1 GB at 8 DoF."""
+    """Left: the measured sweeps, success against actor memory per set-up, the bar
+    drawn and named. Right: the memory needed for BAR (log scale) against DoF, per
+    trainer (a trainer with no rise to extrapolate named, not silently left out), with
+    STAR's actors and the P each was accepted at, and the paper's 1 GB at 8 DoF."""
+    from matplotlib.ticker import NullFormatter
+
     from star.plots import pyplot, save_figure
 
-    fig, (left, ax) = pyplot().subplots(1, 2, figsize=(11, 4.2))
+    fig, (left, ax) = pyplot().subplots(1, 2, figsize=(12, 5.6))
     marks = {"fk": "o-", "ppo": "s--"}
-    for r in fig3_rows(res):
+    colour = {s: f"C{k}" for k, s in enumerate(SETUP_ORDER)}
+    rows = fig3_rows(res)
+    for r in rows:
         pts = r["points"]
         left.plot(
             [p["bytes_fp32"] for p in pts],
             [p["success"] for p in pts],
             marks[r["trainer"]],
-            label=f"{r['dof']} DoF {r['setup']} ({r['trainer']})",
+            color=colour.get(r["setup"]),
+            label=f"{r['dof']} DoF {r['setup']} ({r['trainer'].upper()})",
         )
     left.axhline(BAR, color="grey", lw=0.8, ls=":")
+    left.annotate(
+        f"bar {BAR:.2f}",
+        (0.01, BAR),
+        xycoords=("axes fraction", "data"),
+        xytext=(0, -10),
+        textcoords="offset points",
+        fontsize=8,
+        color="grey",
+    )
+    left.set_ylim(-0.02, 1.0)
     left.set_xscale("log")
-    from matplotlib.ticker import NullFormatter
-
     left.xaxis.set_minor_formatter(NullFormatter())  # decades only: minor labels collide
     left.set_xlabel("whole-space actor (bytes, fp32)")
     left.set_ylabel("success, 5 mm, one inference")
-    left.set_title("measured: one network for the whole task space")
+    left.set_title("measured: one network for the whole task space", fontsize=10)
     left.grid(True, which="both", alpha=0.3)
-    left.legend(fontsize=7)
+    left.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     styles = {"fk": ("C0", "FK trainer"), "ppo": ("C1", "PPO (the paper's trainer)")}
-    for trainer, (colour, label) in styles.items():
-        rows = [r for r in fig3_rows(res) if r["trainer"] == trainer and r["needed_bytes"]]
-        if not rows:
-            continue
-        ax.plot([r["dof"] for r in rows], [r["needed_bytes"] for r in rows], "-", color=colour)
-        for r in rows:
-            face = "none" if r["extrapolated"] else colour
-            ax.plot(r["dof"], r["needed_bytes"], "o", color=colour, mfc=face)
-        ax.plot([], [], "o-", color=colour, label=f"{label}, whole space")
+    for trainer, (c, label) in styles.items():
+        mine = [r for r in rows if r["trainer"] == trainer]
+        got = [r for r in mine if r["needed_bytes"]]
+        if got:
+            ax.plot([r["dof"] for r in got], [r["needed_bytes"] for r in got], "-", color=c)
+            for r in got:
+                face = "none" if r["extrapolated"] else c
+                ax.plot(r["dof"], r["needed_bytes"], "o", color=c, mfc=face)
+            ax.plot([], [], "o-", color=c, label=f"{label}, whole space")
+        if mine and len(got) < len(mine):
+            missing = ", ".join(f"{r['dof']}" for r in mine if not r["needed_bytes"])
+            ax.plot(
+                [], [], " ", label=f"{label}: not drawn at {missing} DoF (no rise to extrapolate)"
+            )
     star = [s for s in res["star"] if s["P"] is not None]
     if star:
         ax.plot(
@@ -184,7 +203,26 @@ def plot_fig3(res: dict[str, Any], path: str | os.PathLike) -> Path:
             [s["actor_bytes"] for s in star],
             "s",
             color="C2",
-            label="STAR: one actor (Algorithm 1)",
+            label="STAR: one actor, at the P Algorithm 1 accepted",
+        )
+        for s in star:
+            ax.annotate(
+                f"P={s['P']}",
+                (s["dof"], s["actor_bytes"]),
+                xytext=(7, -3),
+                textcoords="offset points",
+                fontsize=7,
+                color="C2",
+            )
+    refused = [s for s in res["star"] if s["P"] is None]
+    if refused:
+        ax.plot(
+            [s["dof"] for s in refused],
+            [s["actor_bytes"] for s in refused],
+            "s",
+            color="C2",
+            mfc="none",
+            label="STAR: no P reached rho (best tried shown)",
         )
     ax.plot(8, PAPER_8DOF_BYTES, "*", color="C3", ms=14, label="paper: ~1 GB at 8 DoF")
     ax.plot([], [], "o", color="grey", mfc="none", label="hollow: extrapolated")
@@ -192,9 +230,11 @@ def plot_fig3(res: dict[str, Any], path: str | os.PathLike) -> Path:
     ax.set_xlabel("DoF")
     ax.set_ylabel(f"actor memory for success >= {BAR:.2f} (bytes, fp32)")
     ax.set_xticks([5, 6, 7, 8])
+    ax.set_xlim(4.6, 8.5)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Fig. 3: memory a whole-space network needs")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1)
+    ax.set_title("Fig. 3: memory a whole-space network needs", fontsize=10)
+    fig.subplots_adjust(bottom=0.32, wspace=0.28)
     return save_figure(fig, path)
 
 
