@@ -94,6 +94,9 @@ if(STAR_BUILD_PYTHON)
   # The C engine `star export` completes with a network's data (python/star/hardware/export.py
   # reads star/embedded/, or cpp/embedded/ in an editable install).
   install(FILES cpp/embedded/star_engine.c DESTINATION star/embedded)
+  # The C example `star example c` writes out (python/star/cli/example.py reads
+  # star/examples/, or cpp/examples/ in an editable install).
+  install(FILES cpp/examples/pool_example.c DESTINATION star/examples)
   # star/models holds only what models/MANIFEST names (release artefacts), never a
   # whole folder: logs, checkpoints and a maintainer's local pools stay out.
   set(_models ${PROJECT_SOURCE_DIR}/models)

@@ -317,64 +317,134 @@ def test_export_bad_prefix_or_header_is_one_line(tmp_path, capsys, extra, messag
     assert not (tmp_path / "x.h").exists()
 
 
-@needs_cc
-def test_readme_pool_example_program_computes_the_int16_policy(tmp_path):
-    """cpp/examples/pool_example.c on an exported pool prints the network and the
-    clipped int16 joints star.PoolPolicy(..., "int16") predicts for the same input;
-    partitions 1 and 3 have inner actors, which the header's selector picks as the
-    pool's does."""
+def example_path():
     from pathlib import Path
 
-    from conftest import new_pool
+    return Path(__file__).resolve().parents[1] / "cpp" / "examples" / "pool_example.c"
+
+
+def pool_tasks(pol, per_network, rng):
+    """Targets in every partition's sector and every inner actor's band (per_network of
+    each, in the pool's task space), and random current joints (rad)."""
+    from star.kinematics.task_space import sample_targets
+
+    robot, P, radii = pol.robot, pol.pool.P, pol.pool.inner_radii()
+    tar = []
+    for i, inner in [(i, False) for i in range(P)] + [(i, True) for i in sorted(radii)]:
+        t = np.empty((0, 3))
+        while len(t) < per_network:  # a few lie below the floor, outside the task space
+            more, _ = sample_targets(robot, P, i, 8 * per_network, rng, radii[i] if inner else None)
+            ok = pol.in_task_space(more)
+            if i in radii and not inner:  # the partition's own actor: outside the band
+                ok &= np.hypot(more[:, 0], more[:, 1]) >= radii[i]
+            t = np.concatenate([t, more[ok]])
+        tar.append(t[:per_network])
+    tar = np.concatenate(tar)
+    return tar, robot.sample_q(len(tar), rng)
+
+
+@needs_cc
+@pytest.mark.parametrize(
+    "name, clips",  # clips: some DRV90L outputs lie past the joint limits (no Panda one does)
+    [("drv90l-8KiB-fp32-ppo-P512", True), ("panda-32KiB-fp32-ppo-P128", False)],
+)
+def test_pool_example_computes_what_pool_policy_predicts(tmp_path, name, clips):
+    """cpp/examples/pool_example.c on a shipped pool's header (star export --pool), for
+    targets in every partition and every inner actor's band, each from its own current
+    joints, prints the network the pool's selector picks, the joints
+    star.PoolPolicy(pool, "int16").predict gives, bit for bit (as float), and the
+    distance its kinematics put the end effector at: the example builds the state
+    [q_cur, p_cur, p_tar, d] from the joints with the header's star_fk as PoolPolicy does
+    with robot.fk (for P = 128 partitions the first layer reads all of it)."""
     from star.cli import main
     from star.deploy.policy import PoolPolicy
-    from star.hardware.sizing import layer_sizes
-    from star.kinematics.robots import load_robot
 
-    robot = load_robot("drv90l")
-    pool = new_pool(tmp_path / "pool", robot, P=4, K=8, budget_bytes=8192)
-    rng = np.random.default_rng(5)
-    for i in (0, 1, 2, 3, 4 + 1, 4 + 3):
-        layers = [
-            (
-                rng.normal(0, 1.5 / np.sqrt(a), (b, a)).astype(np.float32),
-                rng.normal(0, 1, b).astype(np.float32),
-            )
-            for a, b in layer_sizes(robot.dof, 8)
-        ]
-        pool.write_partition(i, layers, success_rate=0.0, **({"r_xy_max_m": 0.4} if i > 3 else {}))
-    assert (
-        main(["export", "--pool", str(pool.path), "--header", str(tmp_path / "star_pool.h")]) == 0
-    )
-    src = Path(__file__).resolve().parents[1] / "cpp" / "examples" / "pool_example.c"
-    exe = tmp_path / "pool_example"
-    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", f"-I{tmp_path}"]
+    pol = PoolPolicy.load(name, "int16")
+    robot, pool, P = pol.robot, pol.pool, pol.pool.P
+    # what a pip user runs: the example and the pool's header into one folder
+    assert main(["example", "c", "--pool", name, "-o", str(tmp_path)]) == 0
+    src, exe = tmp_path / "pool_example.c", tmp_path / "pool_example"
+    assert src.read_bytes() == example_path().read_bytes()
+    assert f"weight pool {name}" in (tmp_path / "star_pool.h").read_text()
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
     res = subprocess.run(cmd + [str(src), "-o", str(exe), "-lm"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
-    pol = PoolPolicy(pool, "int16")
-    hits = inner = 0
-    for _ in range(24):
-        tar = robot.fk(robot.sample_q(1, rng))[0]
-        q_cur = robot.sample_q(1, rng)[0]
-        args = [f"{v:.9g}" for v in (*tar, *q_cur)]
-        out = subprocess.run([str(exe), *args], capture_output=True, text=True, check=True)
-        k, *q = out.stdout.split()
-        t32 = np.array(args[:3], dtype=np.float32).astype(np.float64)  # what C parsed
-        # the example feeds p_cur = p_tar and d = 0 (actors reading p_tar alone)
-        from star.learning.envs import observation
+    tar, q_cur = pool_tasks(pol, 2, np.random.default_rng(31))
+    lines = "".join(" ".join(repr(float(v)) for v in row) + "\n" for row in np.c_[tar, q_cur])
+    out = subprocess.run([str(exe)], input=lines, capture_output=True, text=True, check=True)
+    got = np.array([row.split() for row in out.stdout.splitlines()], dtype=np.float64)
+    assert got.shape == (len(tar), 1 + robot.dof + 1)
+    k, d = got[:, 0].astype(np.int64), got[:, -1]
+    q = got[:, 1:-1].astype(np.float32).astype(np.float64)  # the floats printed (%.9g)
+    # the network: partition i, or P + j for the j-th inner actor (pool key P + i)
+    inner = {P + i: P + j for j, i in enumerate(sorted(pool.inner_radii()))}
+    key = np.atleast_1d(pool.select(tar))
+    assert np.array_equal(k, [inner.get(int(v), int(v)) for v in key])
+    assert set(k) == set(range(P + len(inner)))  # every network of the pool
+    want = pol.predict(tar, q_cur)
+    assert np.array_equal(q.astype(np.float32), want.astype(np.float32))  # bit for bit
+    assert np.abs(q - want).max() < 2e-7  # float32 rounding of the clipped joint limits
+    lo, hi = robot.joint_limits
+    assert np.any((want == lo) | (want == hi)) == clips  # the clipping exercised
+    # the distance: the kinematics of the joints printed, and PoolPolicy.reach's first
+    dist = np.linalg.norm(robot.fk(q) - tar, axis=1)
+    np.testing.assert_allclose(d, dist, rtol=1e-8, atol=1e-12)
+    _, d1, _ = pol.reach(tar, q_cur, max_inferences=1)
+    assert np.abs(d - d1).max() < 1e-6
+    # one task from the arguments prints its line; bad input is refused
+    args = lines.splitlines()[0].split()
+    one = subprocess.run([str(exe), *args], capture_output=True, text=True, check=True)
+    assert one.stdout == out.stdout.splitlines(keepends=True)[0]
+    for bad, rc in ((args[:-1], 2), (["nan", *args[1:]], 1), ([*args[:-1], "x"], 2)):
+        assert subprocess.run([str(exe), *bad], capture_output=True).returncode == rc
+    bad_line = subprocess.run([str(exe)], input="1 2 3\n", capture_output=True, text=True)
+    assert bad_line.returncode == 2 and "line 1" in bad_line.stderr
 
-        obs = observation(
-            np.array(args[3:], dtype=np.float32)[None].astype(np.float64), t32[None], t32[None]
-        )
-        key = int(pool.select(t32))  # network 4 + j is the j-th inner actor: key 5, 7
-        assert int(k) == (key if key < 4 else {5: 4, 7: 5}[key])
-        inner += key >= 4
-        want = robot.clip_q(pol._net(key)(obs.astype(np.float32).astype(np.float64)))[0]
-        lo, hi = robot.joint_limits
-        np.testing.assert_allclose(np.array(q, dtype=np.float64), want, rtol=0, atol=1e-6)
-        hits += bool(np.any(want == lo) or np.any(want == hi))
-    assert hits > 0  # some outputs were clipped, so the clipping is exercised
-    assert 0 < inner < 24
+
+def test_star_example_writes_the_c_example(tmp_path, capsys):
+    """`star example c -o DIR` writes the shipped example (star/examples/, or the source
+    tree's cpp/examples/) and says how to build it; a file as DIR is one line."""
+    from star.cli import main
+
+    assert main(["example", "c", "-o", str(tmp_path / "app")]) == 0
+    assert (tmp_path / "app" / "pool_example.c").read_bytes() == example_path().read_bytes()
+    assert not (tmp_path / "app" / "star_pool.h").exists()  # no --pool: no header
+    out = capsys.readouterr().out
+    assert "cc -std=c99" in out and "star export --pool" in out
+    (tmp_path / "f").write_text("")
+    assert main(["example", "c", "-o", str(tmp_path / "f")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+
+
+@needs_cc
+@pytest.mark.parametrize("arm", ["panda", "drv90l", "ur5e"])
+def test_header_kinematics_are_the_robots(tmp_path, arm):
+    """A pool header's star_fk is robot.fk (double, to rounding) over the joint space."""
+    from star.kinematics.robots import load_robot
+
+    robot = load_robot(arm)
+    rng = np.random.default_rng(8)
+    c = robot._chain
+    net = make_net(rng, [robot.dof + 7, 4, robot.dof])
+    text = render_header(net, kinematics=(c.rot, c.trans, c.tip), joint_limits=robot.joint_limits)
+    assert "#include <math.h> /* cos, sin: star_fk */" in text
+    with pytest.raises(ValueError, match="kinematics must be"):
+        render_header(net, kinematics=(c.rot[1:], c.trans, c.tip))
+    (tmp_path / "net.h").write_text(text)
+    (tmp_path / "fk.c").write_text(
+        '#include <stdio.h>\n#include "net.h"\nint main(void) {\n'
+        "    double q[STAR_OUTPUT_DIM], p[3];\n"
+        "    while (fread(q, sizeof q[0], STAR_OUTPUT_DIM, stdin) == STAR_OUTPUT_DIM) {\n"
+        "        star_fk(q, p);\n        fwrite(p, sizeof p[0], 3, stdout);\n    }\n"
+        "    return 0;\n}\n"
+    )
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
+    res = subprocess.run(cmd + [str(tmp_path / "fk.c"), "-o", str(tmp_path / "fk"), "-lm"])
+    assert res.returncode == 0
+    q = np.concatenate([robot.sample_q(20000, rng), rng.uniform(-7, 7, (1000, robot.dof))])
+    out = subprocess.run([str(tmp_path / "fk")], input=q.tobytes(), capture_output=True)
+    p = np.frombuffer(out.stdout, np.float64).reshape(len(q), 3)
+    assert np.abs(p - robot.fk(q)).max() < 1e-14  # m
 
 
 @needs_cc
@@ -401,8 +471,14 @@ def test_header_is_the_engine_file_with_the_data(tmp_path):
 
     rng = np.random.default_rng(3)
     nets = [make_net(rng, [14, 6, 7]) for _ in range(3)]
+    chain = (np.tile(np.eye(3), (7, 1, 1)), np.zeros((7, 3)), np.ones(3))
     text = render_header(
-        nets, prefix="Arm1", partitions=2, inner=[(0, 0.2)], joint_limits=([-1] * 7, [1] * 7)
+        nets,
+        prefix="Arm1",
+        partitions=2,
+        inner=[(0, 0.2)],
+        joint_limits=([-1] * 7, [1] * 7),
+        kinematics=chain,
     )
     sections = engine_sections()
     assert set(sections) == set(ENGINE_SECTIONS)

@@ -99,3 +99,20 @@ def test_cmake_package_version_is_the_python_version():
     py = re.search(r'(?m)^version = "([^"]+)"', (root / "pyproject.toml").read_text())
     cm = re.search(r"project\(star VERSION (\S+)", (root / "CMakeLists.txt").read_text())
     assert py is not None and cm is not None and cm.group(1) == py.group(1)
+
+
+def test_package_holds_the_c_example():
+    """`star example c` writes star/examples/pool_example.c of an installed wheel
+    (CMakeLists.txt installs cpp/examples/pool_example.c there), the source tree's file in
+    an editable install: the same bytes either way."""
+    import star
+    from star.cli.example import EXAMPLES, example_path
+
+    root = SOURCE_MODELS.parent
+    package = Path(star.__file__).resolve().parent
+    for name in EXAMPLES["c"]:
+        path = example_path(name)
+        if package != root / "python" / "star":  # an installed wheel
+            assert path == package / "examples" / name
+        if (root / "cpp" / "examples" / name).is_file():
+            assert path.read_bytes() == (root / "cpp" / "examples" / name).read_bytes()

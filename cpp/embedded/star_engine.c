@@ -1,10 +1,11 @@
 /* The embedded inference engine of `star export` (python/star/hardware/export.py).
  *
  * This is the C99 code of every exported header: the fixed-point helpers, the tanh
- * unit, the inference functions, the weight selectors and the joint clipping. The
- * exporter writes one self-contained header from it: the network's data (formats as
- * macros, weight arrays, layer and network tables, the tanh coefficients, joint limits,
- * the inner actors' table), generated, with the sections of this file between them.
+ * unit, the inference functions, the weight selectors, the joint clipping and the
+ * robot's forward kinematics. The exporter writes one self-contained header from it: the
+ * network's data (formats as macros, weight arrays, layer and network tables, the tanh
+ * coefficients, joint limits, the robot's kinematic chain, the inner actors' table),
+ * generated, with the sections of this file between them.
  *
  *   - A section runs from a line "// export: NAME" to the next "// export: end"; the
  *     exporter copies its lines verbatim (not the two marker lines). Everything outside
@@ -48,8 +49,8 @@ typedef struct {
 // export: end
 
 /* Stand-in data, so that this file compiles on its own: one 1 -> 1 network without
- * tanh, zero tanh coefficients, one partition with one inner actor. An exported header
- * has the real data instead. */
+ * tanh, zero tanh coefficients, one partition with one inner actor, a one-joint arm. An
+ * exported header has the real data instead. */
 #define STAR_NUM_NETWORKS 2
 #define STAR_INPUT_DIM 1
 #define STAR_OUTPUT_DIM 1
@@ -66,6 +67,9 @@ static const int32_t star_inner_partition[1] = {0};
 static const double star_inner_r_xy[1] = {0.1};
 static const float star_joint_lo[STAR_OUTPUT_DIM] = {-1.0f};
 static const float star_joint_hi[STAR_OUTPUT_DIM] = {1.0f};
+static const double star_fk_rot[STAR_OUTPUT_DIM][3][3] = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
+static const double star_fk_trans[STAR_OUTPUT_DIM][3] = {{0, 0, 0.1}};
+static const double star_fk_tip[3] = {0.2, 0, 0};
 
 // export: engine
 static inline int16_t star_sat16(int64_t v) {
@@ -217,6 +221,26 @@ static inline void star_clip_joints(float *q) {
     for (j = 0; j < STAR_OUTPUT_DIM; ++j) {
         if (q[j] < star_joint_lo[j]) q[j] = star_joint_lo[j];
         if (q[j] > star_joint_hi[j]) q[j] = star_joint_hi[j];
+    }
+}
+// export: end
+
+// export: fk
+/* Forward kinematics of the pool's robot, star.kinematics.robots' chain in double: the
+ * position p (m, world frame) of the end-effector site the pool was trained for, at joint
+ * angles q (rad, root to tip). ee = F_0 Rz(q_0) F_1 Rz(q_1) ... F_{n-1} Rz(q_{n-1}) tip,
+ * F_k = (star_fk_rot[k], star_fk_trans[k]) placing joint k's frame (its z axis the hinge)
+ * in the frame after joint k - 1. Needs libm (cos, sin). */
+static inline void star_fk(const double *q, double *p) {
+    int k, r;
+    for (r = 0; r < 3; ++r) p[r] = star_fk_tip[r];
+    for (k = STAR_OUTPUT_DIM - 1; k >= 0; --k) {
+        const double c = cos(q[k]), s = sin(q[k]);
+        const double v[3] = {c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]};
+        for (r = 0; r < 3; ++r) {
+            const double *m = star_fk_rot[k][r];
+            p[r] = star_fk_trans[k][r] + (m[0] * v[0] + m[1] * v[1] + m[2] * v[2]);
+        }
     }
 }
 // export: end

@@ -7,7 +7,8 @@
 - star.cli.render: `star render`;
 - star.cli.train: `star train`;
 - star.cli.evaluate: `star eval`;
-- star.cli.export: `star export`.
+- star.cli.export: `star export`;
+- star.cli.example: `star example` (the C example program, written out).
 
 Each module's `register(sub)` builds its parsers and points `func` at the handlers;
 heavy imports stay inside the handlers so `star --help` is quick. The command a result
@@ -21,7 +22,7 @@ import argparse
 import sys
 from collections.abc import Callable
 
-from star.cli import evaluate, export, pools, render, robot, train
+from star.cli import evaluate, example, export, pools, render, robot, train
 from star.cli.common import HelpFormatter, add_pool_robot_arg, add_robot_args, robot_from_args
 
 # Subcommand registrars, in the order `star --help` lists them.
@@ -32,6 +33,7 @@ REGISTRARS: list[Callable[[argparse._SubParsersAction], None]] = [
     train.register,
     evaluate.register,  # eval
     export.register,
+    example.register,
 ]
 
 

@@ -122,6 +122,8 @@ def run_export_command(args: argparse.Namespace) -> int:
             partitions=P,
             joint_limits=robot.joint_limits,
             inner=inner,
+            # the chain of robot.fk, for the header's star_fk (p_cur and d of the state)
+            kinematics=(robot._chain.rot, robot._chain.trans, robot._chain.tip),
         )
         print(f"wrote {atomic_write_bytes(args.header, text.encode(), '--header')}")
         return 0

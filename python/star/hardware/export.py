@@ -26,6 +26,8 @@ every symbol, so several headers can live in one program)::
     int  star_infer_q_net(int k, const int16_t *x, int16_t *y);   network k; -1 if k is bad
     int  star_infer_net(int k, const float *x, float *y);
     void star_clip_joints(float *q);   a pool's robot's joint limits (star_joint_lo / _hi)
+    void star_fk(const double *q, double *p);   its forward kinematics: joints (rad) -> the
+                                       end-effector site (m), for the state p_cur, d (libm)
 
 Weight pools. ``render_header`` takes a list of networks (one per partition,
 all of one input and output width); with ``partitions=P`` it also emits
@@ -41,7 +43,12 @@ for a target: its partition k, or, for a partition with an inner actor (a split
 sector behind the base, star.learning.arm_family.inner_band), network P + j when
 hypot(x, y) is below that actor's radius (j: the actor's place among the inner
 actors, by partition); it agrees with star.pool.WeightPool.select. A header
-without a selector needs no libm at all.
+without a selector needs no libm at all, unless it carries the robot's forward
+kinematics (``kinematics=``, every header `star export --pool` writes): ``star_fk`` calls
+cos and sin, in double, the chain of star.kinematics.robots, so that a program can build
+an actor's Eq. (2) state [q_cur, p_cur, p_tar, d] from the arm's joints alone as
+star.PoolPolicy does (tests/test_export.py: cpp/examples/pool_example.c agrees with it on
+every partition of shipped pools).
 """
 
 from __future__ import annotations
@@ -71,7 +78,7 @@ _PREFIX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 #: tree's cpp/embedded/ (an editable install).
 ENGINE_FILE = "star_engine.c"
 #: Its sections, each copied into a header in this order among the generated data.
-ENGINE_SECTIONS = ("clip", "types", "engine", "single", "selector", "network_selector")
+ENGINE_SECTIONS = ("clip", "fk", "types", "engine", "single", "selector", "network_selector")
 _SECTION = re.compile(r"^// export: (\w+)\n(.*?)^// export: end\n", re.M | re.S)
 _MARKER = re.compile(r"^// export:", re.M)
 _ENGINE_SYMBOL = re.compile(r"\b(star_|STAR_)")
@@ -137,7 +144,12 @@ def _c_int16(v: int) -> str:
     return "(-32767 - 1)" if v == -32768 else str(v)
 
 
-def _banner_lines(source: str | None, nets: Sequence[QuantizedNetwork], partitions: int | None):
+def _banner_lines(
+    source: str | None,
+    nets: Sequence[QuantizedNetwork],
+    partitions: int | None,
+    fk: bool = False,
+):
     from star import __version__
 
     lines = [
@@ -156,11 +168,12 @@ def _banner_lines(source: str | None, nets: Sequence[QuantizedNetwork], partitio
             f"Weight pool: {len(nets)} networks, selector over P = {partitions} azimuth sectors "
             "(star_select_partition needs libm: link with -lm)."
         )
+    uses = (["the selector"] if partitions is not None else []) + (["the kinematics"] if fk else [])
     lines += [
         "Arithmetic: docs/fixed_point.md -- exact integer, bit-identical to "
         "star._core.Int16Network.",
         "Needs: C99 or C++, <stdint.h>. No malloc, no Eigen"
-        + (", no libm." if partitions is None else "; libm only for the selector."),
+        + (f"; libm only for {' and '.join(uses)}." if uses else ", no libm."),
     ]
     return lines
 
@@ -212,11 +225,15 @@ def render_header(
     partitions: int | None = None,
     joint_limits: tuple[Sequence[float], Sequence[float]] | None = None,
     inner: Sequence[tuple[int, float]] = (),
+    kinematics: tuple[Any, Any, Any] | None = None,
 ) -> str:
     """The C99 header text for one network or a pool (see the module docstring).
 
     joint_limits (lo, hi, rad, one per output): also emit {p}_joint_lo / _hi and
     {p}_clip_joints(float *q), the clipping the runtime applies to an actor's output.
+    kinematics (rot (n, 3, 3), trans (n, 3), tip (3,), m): the robot's chain (see
+    {p}_fk in cpp/embedded/star_engine.c), emitted as {p}_fk_rot / _trans / _tip with
+    {p}_fk(const double *q, double *p).
     inner: (partition, r_xy_max in m) of each inner actor, by partition; their networks
     follow the P partitions' in that order."""
     from star import _core
@@ -240,12 +257,17 @@ def render_header(
     out: list[str] = []
     out.append(
         "/*\n"
-        + "".join(f" * {line}\n" for line in _banner_lines(source, nets, partitions))
+        + "".join(
+            f" * {line}\n"
+            for line in _banner_lines(source, nets, partitions, kinematics is not None)
+        )
         + " */\n"
     )
     out.append(f"#ifndef {guard}\n#define {guard}\n\n#include <stdint.h>\n")
-    if partitions is not None:
-        out.append("#include <math.h> /* atan2, floor, hypot: the selectors only */\n")
+    if partitions is not None or kinematics is not None:
+        uses = ["atan2, floor, hypot: the selectors"] if partitions is not None else []
+        uses += [f"cos, sin: {p}_fk"] if kinematics is not None else []
+        out.append(f"#include <math.h> /* {'; '.join(uses)} */\n")
     out.append('\n#ifdef __cplusplus\nextern "C" {\n#endif\n\n')
 
     n0 = nets[0]
@@ -264,6 +286,8 @@ def render_header(
     out.append("\n")
     if joint_limits is not None:
         out.append(_limits_block(p, P, joint_limits, n0.output_dim) + code("clip") + "\n")
+    if kinematics is not None:
+        out.append(_fk_block(p, P, kinematics, n0.output_dim) + code("fk") + "\n")
     out.append(code("types") + "\n")
     out.append(_networks_block(p, P, nets))
     out.append(
@@ -342,6 +366,32 @@ def _limits_block(p: str, P: str, limits: tuple[Sequence[float], Sequence[float]
         " * every actor output to them before the servo gets it. */\n"
         f"static const float {p}_joint_lo[{P}_OUTPUT_DIM] = {{{arr(lo)}}};\n"
         f"static const float {p}_joint_hi[{P}_OUTPUT_DIM] = {{{arr(hi)}}};\n"
+    )
+
+
+def _fk_block(p: str, P: str, chain: tuple[Any, Any, Any], n: int) -> str:
+    """The robot's kinematic chain as double arrays (exact: repr round-trips a float64)."""
+    rot, trans, tip = (np.asarray(v, dtype=np.float64) for v in chain)
+    if rot.shape != (n, 3, 3) or trans.shape != (n, 3) or tip.shape != (3,):
+        raise ValueError(
+            f"kinematics must be (rot ({n}, 3, 3), trans ({n}, 3), tip (3,)), got shapes "
+            f"{rot.shape}, {trans.shape}, {tip.shape}"
+        )
+    if not (np.isfinite(rot).all() and np.isfinite(trans).all() and np.isfinite(tip).all()):
+        raise ValueError("kinematics must be finite numbers")
+
+    def vec(v: np.ndarray) -> str:
+        return "{" + ", ".join(repr(float(x)) for x in v) + "}"
+
+    rows = ",\n".join("    {" + ", ".join(vec(r) for r in m) + "}" for m in rot)
+    tr = ",\n".join(f"    {vec(t)}" for t in trans)
+    return (
+        "/* Kinematic chain (m) of the robot the pool was trained for (star.kinematics.\n"
+        " * robots): joint k's frame in the frame after joint k - 1, the end-effector site\n"
+        f" * ({p}_fk). */\n"
+        f"static const double {p}_fk_rot[{P}_OUTPUT_DIM][3][3] = {{\n{rows}\n}};\n"
+        f"static const double {p}_fk_trans[{P}_OUTPUT_DIM][3] = {{\n{tr}\n}};\n"
+        f"static const double {p}_fk_tip[3] = {vec(tip)};\n"
     )
 
 
