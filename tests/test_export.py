@@ -521,3 +521,15 @@ def test_tanh_coefficients_have_one_source(tmp_path):
     out = subprocess.run([str(tmp_path / "tanh")], capture_output=True, check=True).stdout
     z = np.arange(-32768, 32768).astype(np.int16)
     assert np.array_equal(np.frombuffer(out, np.int16), _core.tanh_q15(z))
+
+
+@pytest.mark.parametrize("partition", ["999", "-1", "512"])
+def test_export_names_the_partition_range(partition, tmp_path, capsys):
+    from star.cli import main
+
+    out = tmp_path / "x.h"
+    args = ["export", "--pool", "drv90l-8KiB-fp32-ppo-P512", "--partition", partition]
+    assert main([*args, "--header", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"--partition {partition}: the pool has partitions 0 to 511" in err
+    assert "inner actor for" not in err and not out.exists()

@@ -23,9 +23,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _add_export(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "export",
-        help="write an int16 network (.npz) as a self-contained C99 header",
+        help="write int16 networks, or a whole pool with its selector, as one C99 header",
         description="Write one self-contained C99 header (weights, formats, inference "
-        "functions; no malloc, no libm) for an int16 network file.",
+        "functions; no malloc) for an int16 network file, or a weight pool with its selector, "
+        "joint limits and forward kinematics. The networks alone need no libm; a pool header's "
+        "selector and kinematics (and --partitions) need it: link with -lm.",
         formatter_class=HelpFormatter,
     )
     src = p.add_mutually_exclusive_group(required=True)
@@ -49,7 +51,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--header", required=True, metavar="OUT.h", help="header file to write")
     add_pool_robot_arg(p)
-    p.add_argument("--prefix", default="star", help="prefix of every C symbol (default: star)")
+    p.add_argument("--prefix", default="star", help="prefix of every C symbol")
     p.add_argument(
         "--calibration",
         metavar="FILE.npy",
@@ -87,6 +89,11 @@ def _pool_networks(
             )
         indices, P = pool.finished_keys(), pool.P
     else:
+        if not 0 <= partition < pool.P:
+            raise ValueError(
+                f"--partition {partition}: the pool has partitions 0 to {pool.P - 1}; "
+                "an inner actor is exported with its pool (no --partition)"
+            )
         indices, P = [partition], None
     if calib is None:
         calib = calibration_observations(robot)
