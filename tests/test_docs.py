@@ -6,7 +6,7 @@ would paste it, so the documentation cannot drift from the code.
 - ```bash blocks: every `star`, `star-bench`, `python -m star...` and `python script.py`
   command is parsed by its own argument parser (its flags, choices and typed values
   checked); the quick ones (`star pools`, `info`, `plot-task-space`, `plot-pool`,
-  `export`) also run unless they hold a placeholder (path/to/, DIR); the build and CI
+  `export`, `example`) also run unless they hold a placeholder (path/to/, DIR); the build and CI
   tools (pip, pytest, ruff, ...) are the ones .ci/run runs;
 - plain ``` blocks are text (layouts, synopses); a `star` synopsis line among them names
   only options its subcommand has.
@@ -33,7 +33,7 @@ DOCS = [
 ]
 # Tools .ci/run itself runs (or the README's development set-up); not star's to check.
 TOOLS = {"pip", "pytest", "ruff", "mypy", "cmake", "ctest", "bash", "lint-imports", "pre-commit"}
-QUICK = {"pools", "info", "plot-task-space", "plot-pool", "export"}
+QUICK = {"pools", "info", "plot-task-space", "plot-pool", "export", "example"}
 # A word the reader replaces with their own (path/to/arm.xml, DIR, POOL, <pool>): such a
 # command is parsed, not run.
 PLACEHOLDER = re.compile(r"path/to/|^[A-Z_]+$|<[a-z]+>")
