@@ -86,7 +86,7 @@ def test_relative_step_is_clipped(robot):
     xyz, _ = sample_targets(robot, 4, 1, 1, np.random.default_rng(1))
     tr = ctrl.reach(xyz[0], q_start=q0)
     assert tr.inferences == 1 and tr.loads == 1  # streamed: 1 MiB > 32 KiB SRAM
-    q = np.asarray(ctrl.data.qpos[: robot.dof])
+    q = robot.joint_angles(ctrl.data)
     assert np.max(np.abs(q - q0)) <= 0.05 + 2e-3
 
 

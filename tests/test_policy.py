@@ -93,7 +93,7 @@ def test_readme_python_examples_run():
     robot = star.load_robot("panda")
     ns = {"targets": robot.fk(robot.sample_q(5, np.random.default_rng(0)))}
     exec(blocks[0], ns)
-    assert ns["qs"].shape == (5, 7) and ns["trace"].inferences >= 1
+    assert ns["qs"].shape == (len(ns["targets"]), 7) and ns["trace"].inferences >= 1
     import gymnasium
 
     ns = {"gymnasium": gymnasium, "q": ns["q"]}

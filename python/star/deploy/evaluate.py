@@ -4,22 +4,27 @@ One partition's actor on its sector (or an inner actor on its inner band), or th
 task space: targets drawn from uniform joint configurations, the weight selector
 (pool.select) picking each task's actor. The tasks, the actors' arithmetic (fp32 or
 int16) and what is reported are star.learning.physics's: training accepts a partition
-by the same check.
+by the same check, and each task is the episode loop the runtime runs
+(star.learning.episode.run_episode); the whole-space actors are a DeployedPool's.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from star.learning.physics import check_eval_size, evaluate_actor, policy, run_tasks
+from star.deploy.deployed import DeployedPool
+from star.learning.physics import check_eval_size, evaluate_actor, run_tasks
 from star.pool import WeightPool
+
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
 
 
 def evaluate_pool(
     pool: WeightPool,
-    robot: Any,
+    robot: Robot,
     partition: int | None = None,
     n_targets: int = 2000,
     max_inferences: int = 15,
@@ -34,11 +39,9 @@ def evaluate_pool(
 
     The whole-space evaluation draws targets from uniform joint configurations
     and lets the weight selector (pool.select) pick each task's actor; it needs
-    a complete pool.
+    a complete pool; its actors are the DeployedPool's.
     """
-    from star.deploy.runtime import check_pool_robot
-
-    check_pool_robot(pool, robot)
+    deployed = DeployedPool(pool, precision, robot)
     check_eval_size(n_targets, robot.dof)
     head = {
         "robot": robot.name,
@@ -74,10 +77,8 @@ def evaluate_pool(
     tar, _ = robot.sample_reachable(n_targets, rng)  # above the pool's floor, if it has one
     part = np.asarray(pool.select(tar))
     starts = robot.sample_q(n_targets, rng)
-    acts = {int(i): policy(robot, pool.actor(int(i)), precision) for i in np.unique(part)}
-    res = run_tasks(
-        robot, tar, starts, [acts[int(k)] for k in part], max_inferences, tau, settle_seconds
-    )
+    acts = [deployed.policy(int(k)) for k in part]
+    res = run_tasks(robot, tar, starts, acts, max_inferences, tau, settle_seconds)
     return {**head, "P": pool.P, "partition": None, "seed": seed, "precision": precision, **res}
 
 

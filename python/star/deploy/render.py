@@ -7,11 +7,22 @@ EGL, see there); `write_animation` stores frames as a GIF (Pillow) or one PNG.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
+import mujoco
 import numpy as np
+from PIL import Image
 
+from star.deploy.deployed import DeployedPool
+from star.files import atomic_output
 from star.kinematics.scene import Scene
+from star.learning.envs import check_start_q, check_targets
+from star.learning.episode import Move, run_episode
+from star.learning.physics import host_act
+from star.pool import WeightPool
+
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
 
 # Frames a film may hold in memory (bytes): each frame is kept as an RGB array and, for
 # a GIF, once more by the encoder; a film beyond this is refused before it is rendered.
@@ -31,8 +42,8 @@ def check_film_size(n_frames: int, width: int, height: int) -> None:
 
 
 def reach_frames(
-    robot: Any,
-    pool: Any,
+    robot: Robot,
+    pool: WeightPool,
     targets: np.ndarray,
     *,
     fps: int = 20,
@@ -43,16 +54,11 @@ def reach_frames(
     last_only: bool = False,
 ) -> tuple[list[np.ndarray], list[float]]:
     """Frames of the arm reaching each target in turn (m, (N, 3)) with the pool's
-    actor of the target's partition (one inference, then the servo moves the arm),
-    and each task's final distance (m). With last_only, only the last frame is kept
-    (any length then fits in memory); else a film over MAX_FILM_BYTES is refused."""
-    import mujoco
-
-    from star.deploy.runtime import check_pool_robot
-    from star.learning.envs import check_start_q, check_targets, observation
-    from star.pool import layers_forward
-
-    check_pool_robot(pool, robot)
+    actor of the target's partition (one inference, fp32, then the servo moves the arm
+    for seconds_per_target), and each task's final distance (m). With last_only, only
+    the last frame is kept (any length then fits in memory); else a film over
+    MAX_FILM_BYTES is refused."""
+    deployed = DeployedPool(pool, "fp32", robot)
     targets = np.atleast_2d(check_targets(targets))
     per_target = max(1, round(seconds_per_target * fps))
     if not last_only:
@@ -64,29 +70,49 @@ def reach_frames(
     dist: list[float] = []
     try:
         for tar in targets:
-            q = np.asarray(data.qpos[: robot.dof], dtype=np.float64)
-            obs = observation(q[None], robot.ee_pos(data)[None], tar[None])
-            q_tar = robot.clip_q(layers_forward(pool.actor(int(pool.select(tar))), obs)[0])
-            robot.command(data, q_tar)
-            for _ in range(per_target):
-                for _ in range(steps_per_frame):
-                    mujoco.mj_step(robot.model, data)
-                mujoco.mj_forward(robot.model, data)
-                if last_only:
-                    frames.clear()
-                frames.append(scene.frame(data, tar))
-            dist.append(float(np.linalg.norm(robot.ee_pos(data) - tar)))
+            film = _film(robot, data, scene, tar, per_target, steps_per_frame, frames, last_only)
+            act = host_act(deployed.policy(deployed.key(tar)))
+            # one inference, always run (tau and settle_seconds then play no part), its
+            # motion filmed rather than settled
+            ep = run_episode(
+                robot, data, tar, act, 1, tau=0.005, settle_seconds=3.0, infer_first=True, move=film
+            )
+            dist.append(ep.final_distance)
     finally:
         scene.close()
     return frames, dist
 
 
+def _film(
+    robot: Robot,
+    data: mujoco.MjData,
+    scene: Scene,
+    tar: np.ndarray,
+    n_frames: int,
+    steps_per_frame: int,
+    frames: list[np.ndarray],
+    last_only: bool,
+) -> Move:
+    """A move for run_episode: the servo commanded, n_frames frames of steps_per_frame
+    physics steps each drawn into `frames` (only the last kept with last_only); returns
+    the simulated seconds filmed."""
+
+    def move(q_cmd: np.ndarray) -> float:
+        robot.command(data, q_cmd)
+        for _ in range(n_frames):
+            for _ in range(steps_per_frame):
+                mujoco.mj_step(robot.model, data)
+            mujoco.mj_forward(robot.model, data)
+            if last_only:
+                frames.clear()
+            frames.append(scene.frame(data, tar))
+        return n_frames * steps_per_frame * float(robot.model.opt.timestep)
+
+    return move
+
+
 def write_animation(frames: list[np.ndarray], path: str | Path, fps: int = 20) -> Path:
     """Frames as an animated GIF (.gif), or the last frame as a PNG (.png)."""
-    from PIL import Image
-
-    from star.files import atomic_output
-
     path = Path(path)
     kind = path.suffix.lower()
     if not frames:

@@ -35,33 +35,44 @@ Units: metres, radians, bytes, nanoseconds, picojoules, seconds.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from star import _core
+from star.deploy.deployed import (
+    ABSOLUTE,
+    RELATIVE,
+    DeployedPool,
+    MissingPartitionError,
+    Network,
+    check_pool_robot,
+)
 from star.hardware.accelerator import make_accelerator
-from star.layers import Layers
+from star.hardware.sizing import PRECISIONS
+from star.kinematics.task_space import SphericalBounds, fit_task_space, partition_of
 from star.learning.envs import (
     calibration_observations,
     check_start_q,
     check_task_settings,
     observation,
 )
+from star.learning.episode import Episode, run_episode
+from star.pool import WeightPool
 
-ABSOLUTE = "absolute"
-RELATIVE = "relative"
-PRECISIONS = ("fp32", "int16")
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
+
 #: what accounts every trace (TaskTrace.backend)
 BACKEND = "star._core.Accelerator (C++ emulator)"
 
 __all__ = [
     "ABSOLUTE",
     "BACKEND",
+    "PRECISIONS",
     "RELATIVE",
     "Controller",
     "MissingPartitionError",
@@ -73,131 +84,6 @@ __all__ = [
     "replay",
     "summarize",
 ]
-
-
-# --------------------------------------------------------------------------- networks
-
-
-def _placeholder(sizes: Sequence[tuple[int, int]], precision: str, tag: str) -> Any:
-    """A core network of the given (in, out) layer shape with zero weights.
-
-    It is only ever charged (``Accelerator.load`` / ``account``), never asked for
-    outputs: the accelerator's costs depend on the shape and precision alone.
-    """
-    if precision == "int16":
-        z = [(np.zeros((o, i), np.int16), np.zeros(o, np.int16)) for i, o in sizes]
-        n = len(z)
-        hidden = int(_core.HIDDEN_FRAC)
-        return _core.Int16Network(z, [hidden] * n, [hidden] * n, hidden, hidden, tag)
-    z = [(np.zeros((o, i), np.float32), np.zeros(o, np.float32)) for i, o in sizes]
-    return _core.Fp32Network(z, tag)
-
-
-@dataclass(eq=False)
-class Network:
-    """One deployable network.
-
-    layers: the weights that compute the outputs, [(W (out, in), b (out,))].
-    mapping: ``"absolute"`` (outputs are target joint angles, STAR) or
-      ``"relative"`` (outputs are joint changes added to the current joints).
-    accounting_sizes: (in, out) per layer charged to the accelerator. None means
-      the shape of ``layers``. A baseline whose full-size network was not trained
-      (the memory-rich 1 MiB one) computes with a smaller stand-in and is charged
-      for the full shape, on a zero-weight core network of that shape; ``note``
-      says so.
-    max_step: for relative networks, the largest joint change per step (rad),
-      applied by clipping each output.
-
-    :meth:`compute_net` is the core network that computes the outputs (an
-    ``Fp32Network``, or for int16 ``star.hardware.quantize.quantize(layers, calib).to_core()``);
-    :meth:`charged_net` the one the accelerator charges and keeps resident (the
-    same object unless the network is a stand-in). Both are built once: the
-    accelerator tracks residency by the core network's id.
-    """
-
-    key: str
-    layers: Layers
-    precision: str = "fp32"
-    mapping: str = ABSOLUTE
-    accounting_sizes: list[tuple[int, int]] | None = None
-    max_step: float | None = None
-    note: str = ""
-    #: observations (N, in) that calibrate the int16 input / output formats
-    #: (star.hardware.quantize.quantize); the Controller fills it from the robot if None.
-    calib: np.ndarray | None = field(default=None, repr=False)
-    _compute: Any = field(default=None, repr=False)
-    _charged: Any = field(default=None, repr=False)
-
-    def __post_init__(self) -> None:
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
-        if self.mapping not in (ABSOLUTE, RELATIVE):
-            raise ValueError(f"mapping must be absolute or relative, got {self.mapping!r}")
-        if not self.layers:
-            raise ValueError("a network needs at least one layer")
-
-    @property
-    def stand_in(self) -> bool:
-        return self.accounting_sizes is not None
-
-    @property
-    def sizes(self) -> list[tuple[int, int]]:
-        """(in, out) per layer as charged (accounting_sizes, else the layers' shape)."""
-        if self.accounting_sizes is not None:
-            return [(int(i), int(o)) for i, o in self.accounting_sizes]
-        return [(int(W.shape[1]), int(W.shape[0])) for W, _ in self.layers]
-
-    @property
-    def input_dim(self) -> int:
-        return int(self.layers[0][0].shape[1])
-
-    def compute_net(self) -> Any:
-        """The core network that computes this network's outputs."""
-        if self._compute is None:
-            if self.precision == "int16":
-                if self.calib is None:
-                    raise ValueError(
-                        f"network {self.key}: int16 needs calibration observations (calib)"
-                    )
-                from star.hardware.quantize import quantize
-
-                self._compute = quantize(self.layers, self.calib).to_core(self.key)
-            else:
-                self._compute = _core.Fp32Network(self.layers, self.key)
-        return self._compute
-
-    def charged_net(self) -> Any:
-        """The core network the accelerator is charged for (and keeps resident)."""
-        if self._charged is None:
-            if self.stand_in:
-                self._charged = _placeholder(self.sizes, self.precision, self.key)
-            else:
-                self._charged = self.compute_net()
-        return self._charged
-
-    def _shape_net(self) -> Any:
-        # A network of the charged shape and precision, for the size properties: the
-        # charged one, or (an int16 network not calibrated yet) a zero-weight one.
-        if self._charged is None and self.precision == "int16" and self.calib is None:
-            return _placeholder(self.sizes, self.precision, self.key)
-        return self.charged_net()
-
-    @property
-    def params(self) -> int:
-        return int(self._shape_net().num_params)
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes the accelerator must hold: weights + biases at the deployed precision."""
-        return int(self._shape_net().param_bytes)
-
-    @property
-    def macs(self) -> int:
-        return int(self._shape_net().macs)
-
-    @property
-    def activations(self) -> int:
-        return int(self._shape_net().activations)
 
 
 # --------------------------------------------------------------------------- accounting
@@ -347,12 +233,14 @@ class Controller:
 
     Build STAR's with :meth:`from_pool`; the baselines build theirs in
     star.paper.baselines with their own chooser. ``P`` is the partition count used to
-    label the start / target / visited partitions in the traces.
+    label the start / target / visited partitions in the traces. A task is
+    star.learning.episode.run_episode with this controller's inference (:meth:`_act`:
+    choose, load, infer, account) as its act.
     """
 
     def __init__(
         self,
-        robot: Any,
+        robot: Robot,
         chooser: Chooser,
         P: int,
         accelerator: Any = None,
@@ -362,8 +250,6 @@ class Controller:
         bounds: Any = None,
         name: str = "star",
     ) -> None:
-        from star.kinematics.task_space import fit_task_space
-
         if max_inferences < 1:
             raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
         check_task_settings(tau, settle_seconds)
@@ -378,7 +264,6 @@ class Controller:
         self.bounds = bounds if bounds is not None else fit_task_space(robot)
         self.name = name
         self.data = robot.new_data()
-        self._qadr = np.array([int(robot.model.joint(n).qposadr[0]) for n in robot.joint_names])
         # Every accelerator call made, in order: ("load" | "infer", network). Replaying
         # it against another spec (:func:`replay`) re-costs a run without the physics.
         self.calls: list[tuple[str, Network | None]] = []
@@ -390,41 +275,24 @@ class Controller:
     @classmethod
     def from_pool(
         cls,
-        robot: Any,
-        pool: Any,
+        robot: Robot,
+        pool: WeightPool,
         accelerator: Any = None,
         precision: str | None = None,
         **kw: Any,
     ) -> Controller:
         """STAR: the weight selector (pool.select) picks the target's actor; absolute
-        mapping.
+        mapping (star.deploy.deployed.DeployedPool).
 
         precision: deploy the pool's float actors at "fp32" or "int16" (default:
         the pool's own precision). A target whose partition is not in a partial
         pool raises MissingPartitionError.
         """
-        from star.kinematics.task_space import SphericalBounds
-
-        check_pool_robot(pool, robot)
-        prec = precision or pool.precision
-        P = pool.P
-        cache: dict[int, Network] = {}
+        deployed = DeployedPool(pool, precision, robot)
 
         def chooser(target: np.ndarray, current: np.ndarray) -> tuple[Network, int]:
-            key = int(pool.select(target))
-            i = key % P
-            if str(i) not in pool.meta["partitions"]:
-                raise MissingPartitionError(
-                    f"partition {i} of {P} is not trained in pool {pool.path} "
-                    f"({len(pool.finished())} of {P} finished)"
-                )
-            net = cache.get(key)
-            if net is None:
-                name = f"p{i}" if key < P else f"p{i}.inner"
-                net = cache[key] = Network(
-                    key=f"{pool.path.name}/{name}/{prec}", layers=pool.actor(key), precision=prec
-                )
-            return net, i
+            key = deployed.key(target)
+            return deployed.network(key), key % deployed.P
 
         bounds = None
         ts = pool.meta.get("task_space")
@@ -433,7 +301,7 @@ class Controller:
                 bounds = SphericalBounds.from_dict(ts)
             except TypeError:
                 bounds = None
-        return cls(robot, chooser, P, accelerator=accelerator, bounds=bounds, **kw)
+        return cls(robot, chooser, pool.P, accelerator=accelerator, bounds=bounds, **kw)
 
     # ---- the loop --------------------------------------------------------------------
     def calibration_obs(self, n: int = 512, seed: int = 12345) -> np.ndarray:
@@ -454,64 +322,62 @@ class Controller:
         self, target: Sequence[float] | np.ndarray, q_start: np.ndarray | None = None
     ) -> TaskTrace:
         """Run one task to ``target`` (metres) from the arm's current state (or q_start)."""
-        from star.kinematics.task_space import partition_of
-
-        robot = self.robot
         tar = np.asarray(target, dtype=np.float64).reshape(3)
         self.bounds.check(tar)
         if q_start is not None:
             self.reset_arm(q_start)
         self.calls.append(("task", None))
         t0 = time.perf_counter()
-        lo, hi = robot.joint_limits
-        use = Usage()
-        host_inf = 0.0
-        motion = 0.0
-        p = robot.ee_pos(self.data)
-        start_part = int(partition_of(p, self.P))
-        visited = [start_part]
-        nets: list[str] = []
-        d = float(np.linalg.norm(p - tar))
-        k = 0
-        while k < self.max_inferences and d > self.tau:
-            net, part = self.chooser(tar, p)
-            if not nets or nets[-1] != net.key:
-                nets.append(net.key)
-            if net.precision == "int16" and net.calib is None:
-                net.calib = self.calibration_obs()
-            q = np.asarray(self.data.qpos[self._qadr], dtype=np.float64)
-            obs = observation(q[None], p[None], tar[None]).astype(np.float32)
-            compute, charged = net.compute_net(), net.charged_net()
-            ti = time.perf_counter()
-            use.add(self.acc.load(charged), charged)
-            if compute is charged:
-                y, r = self.acc.infer(compute, obs)
-            else:  # a stand-in computes with its small layers, is charged for its full shape
-                y, r = compute.forward(obs), self.acc.account(charged, obs.shape[0])
-            use.add(r, charged)
-            host_inf += time.perf_counter() - ti
-            self.calls += [("load", net), ("infer", net)]
-            self.inference_states.append((tar, p.copy()))
-            y = np.asarray(y, dtype=np.float64).reshape(-1)
-            if net.mapping == RELATIVE:
-                if net.max_step is not None:
-                    y = np.clip(y, -net.max_step, net.max_step)
-                q_cmd = np.clip(q + y, lo, hi)
-            else:
-                q_cmd = np.clip(y, lo, hi)
-            s = robot.settle(self.data, q_cmd, max_seconds=self.settle_seconds)
-            motion += s if math.isfinite(s) else self.settle_seconds
-            k += 1
-            p = robot.ee_pos(self.data)
-            d = float(np.linalg.norm(p - tar))
+        task = _TaskCost()
+        ep = run_episode(
+            self.robot,
+            self.data,
+            tar,
+            lambda q, p, t: self._act(q, p, t, task),
+            self.max_inferences,
+            self.tau,
+            self.settle_seconds,
+        )
+        return self._trace(tar, ep, task, time.perf_counter() - t0)
+
+    def _act(self, q: np.ndarray, p: np.ndarray, tar: np.ndarray, task: _TaskCost) -> np.ndarray:
+        """One inference of the episode: the chooser's network, loaded unless resident,
+        run on the accelerator (its costs added to `task`); the joint command (rad)."""
+        net, _ = self.chooser(tar, p)
+        if not task.networks or task.networks[-1] != net.key:
+            task.networks.append(net.key)
+        if net.precision == "int16" and net.calib is None:
+            net.calib = self.calibration_obs()
+        obs = observation(q[None], p[None], tar[None]).astype(np.float32)
+        compute, charged = net.compute_net(), net.charged_net()
+        ti = time.perf_counter()
+        task.use.add(self.acc.load(charged), charged)
+        if compute is charged:
+            y, r = self.acc.infer(compute, obs)
+        else:  # a stand-in computes with its small layers, is charged for its full shape
+            y, r = compute.forward(obs), self.acc.account(charged, obs.shape[0])
+        task.use.add(r, charged)
+        task.host_infer_s += time.perf_counter() - ti
+        self.calls += [("load", net), ("infer", net)]
+        self.inference_states.append((tar, p.copy()))
+        y = np.asarray(y, dtype=np.float64).reshape(-1)
+        if net.mapping == RELATIVE:  # a joint change, added to the joints (then clipped)
+            return q + (y if net.max_step is None else np.clip(y, -net.max_step, net.max_step))
+        return y
+
+    def _trace(self, tar: np.ndarray, ep: Episode, task: _TaskCost, wall_s: float) -> TaskTrace:
+        """The task's TaskTrace: its episode, its accelerator costs, its partitions."""
+        use = task.use
+        visited = [int(partition_of(ep.start, self.P))]
+        for p in ep.positions:
             cur = int(partition_of(p, self.P))
             if cur != visited[-1]:
                 visited.append(cur)
         return TaskTrace(
             target=tar.tolist(),
-            success=d <= self.tau,
-            final_distance_m=d,
-            inferences=k,
+            success=ep.final_distance <= self.tau,
+            final_distance_m=ep.final_distance,
+            inferences=ep.inferences,
             loads=use.loads,
             bursts=use.bursts,
             bytes_loaded=int(use.bytes_loaded),
@@ -523,13 +389,13 @@ class Controller:
             compute_pj=use.compute_pj,
             activation_pj=use.activation_pj,
             static_pj=use.static_pj,
-            motion_s=motion,
-            wall_s=time.perf_counter() - t0,
-            host_infer_s=host_inf,
-            start_partition=start_part,
+            motion_s=ep.sim_seconds,
+            wall_s=wall_s,
+            host_infer_s=task.host_infer_s,
+            start_partition=visited[0],
             target_partition=int(partition_of(tar, self.P)),
             partitions_visited=visited,
-            networks=nets,
+            networks=task.networks,
             backend=f"{BACKEND}, spec {self.acc.spec.name}",
         )
 
@@ -543,12 +409,10 @@ class Controller:
         return out
 
 
-def check_pool_robot(pool: Any, robot: Any) -> None:
-    """PoolError (a ValueError) unless `robot` is the arm `pool` was made for
-    (WeightPool.robot: the same file or name, end effector, locks and DoF): the actors of
-    another arm would fail far from the cause, or answer nonsense."""
-    pool.robot(robot, check_model=False)
+@dataclass
+class _TaskCost:
+    """What one task's inferences cost so far (Controller._act adds to it)."""
 
-
-class MissingPartitionError(LookupError):
-    """A target falls in a partition a partial weight pool has not trained."""
+    use: Usage = field(default_factory=Usage)
+    host_infer_s: float = 0.0  # host seconds in inference calls
+    networks: list[str] = field(default_factory=list)  # keys, in the order they ran

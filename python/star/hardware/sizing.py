@@ -28,6 +28,8 @@ from __future__ import annotations
 import re
 
 BYTES_PER_PARAM: dict[str, int] = {"fp32": 4, "int16": 2}
+#: the precisions an actor is deployed at, the one list (the accelerator's arithmetic)
+PRECISIONS: tuple[str, ...] = tuple(BYTES_PER_PARAM)
 N_HIDDEN_LAYERS = 4
 
 _UNITS: dict[str, int] = {
@@ -92,6 +94,13 @@ def actor_params(dof: int, K: int) -> int:
 def actor_bytes(dof: int, K: int, precision: str = "fp32") -> int:
     """Bytes the actor occupies at `precision` ("fp32" or "int16")."""
     return actor_params(dof, K) * _bytes_per_param(precision)
+
+
+def check_precision(precision: str) -> str:
+    """`precision` if it is one of PRECISIONS, else ValueError naming them."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    return precision
 
 
 def _bytes_per_param(precision: str) -> int:

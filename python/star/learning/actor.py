@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from star.learning.envs import TorchReachEnv
+from star.learning.episode import rollout
 
 
 def mlp(n_in: int, width: int, n_out: int, out_gain: float) -> nn.Sequential:
@@ -210,24 +211,19 @@ def rollout_checks(
 ) -> list[torch.Tensor]:
     """Relative mapping: final distances (m) of each actor's policy mean run kinematically
     from `starts` for up to env.cfg.episode_steps steps, a task stopping once d <= tau
-    (as the runtime stops it)."""
-    k = len(actors)
-    tar = targets.repeat(k, 1)
-    q = starts.repeat(k, 1).clone()
-    p = env._fk(q)
-    d = (p - tar).norm(dim=-1)
-    for _ in range(env.cfg.episode_steps):
-        act = d > env.cfg.tau
-        if not act.any():
-            break
+    (as the runtime stops it): star.learning.episode.rollout, all actors in one batch."""
+    n = len(targets)
+    max_step = cast(float, env.max_step)  # a relative env always has one
+
+    def step(q: torch.Tensor, p: torch.Tensor, tar: torch.Tensor) -> torch.Tensor:
         obs = _task_obs(env, q, tar)
-        dq = torch.cat([a(o) for a, o in zip(actors, obs.split(len(targets)), strict=True)])
-        step = cast(float, env.max_step)  # a relative env always has one
-        q_new = env.clip(q + dq.clamp(-step, step))
-        q = torch.where(act[:, None], q_new, q)
-        p = env._fk(q)
-        d = (p - tar).norm(dim=-1)
-    return list(d.split(len(targets)))
+        dq = torch.cat([a(o) for a, o in zip(actors, obs.split(n), strict=True)])
+        return env.clip(q + dq.clamp(-max_step, max_step))
+
+    k, cfg = len(actors), env.cfg
+    q0, tar = starts.repeat(k, 1), targets.repeat(k, 1)
+    _, d, _ = rollout(step, env._fk, q0, tar, cfg.episode_steps, cfg.tau, gather=False)
+    return list(d.split(n))
 
 
 def held_out_tasks(env: TorchReachEnv, n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -19,7 +19,8 @@ Two implementations share `observation` and `reward`:
   stiff position servo is taken to reach the commanded (clipped) target, so
   the next state is FK of it; thousands of environments step at once.
 * ReachEnv (Gymnasium, ids star/PandaReach-v0 and star/DRV90LReach-v0): full
-  MuJoCo physics, the PD position servo settles on the commanded target.
+  MuJoCo physics, the PD position servo settles on the commanded target; its step is
+  star.learning.episode.physics_step, the one the physics episode loop repeats.
   Registered by ``import star`` (string entry points, nothing heavy imported).
 """
 
@@ -33,6 +34,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from star.learning.config_flags import cli
+from star.learning.episode import physics_step
 
 try:
     import gymnasium as gym
@@ -507,7 +509,7 @@ if gym is not None:
             self._t = 0
 
         def _obs(self) -> Any:
-            q = np.asarray(self.data.qpos[: self.robot.dof], dtype=np.float64)
+            q = self.robot.joint_angles(self.data)
             p = np.asarray(self.robot.ee_pos(self.data), dtype=np.float64)
             if self.goal_conditioned:
                 return {
@@ -565,12 +567,13 @@ if gym is not None:
             return a
 
         def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict]:
+            """One inference of an outside agent: the step run_episode repeats
+            (star.learning.episode.physics_step), scored by Eq. (4)."""
             # a NaN, inf or complex command is refused, not clipped into a real one
-            q_tar = self.robot.clip_q(self._vector(action, self.robot.dof, "the action (rad)"))
-            sim_s = self.robot.settle(self.data, q_tar, max_seconds=self.settle_seconds)
+            q_tar = self._vector(action, self.robot.dof, "the action (rad)")
+            sim_s, _, d = physics_step(self.robot, self.data, self._tar, q_tar, self.settle_seconds)
             self._t += 1
             obs = self._obs()
-            d = self._distance()
             r = float(reward(np.float64(d), self.cfg))
             terminated = d <= self.cfg.tau
             truncated = (not terminated) and self._t >= self.cfg.episode_steps

@@ -8,9 +8,10 @@ with star.kinematics.task_space.sample_targets (from one partition; star.deploy.
 draws from the whole task space with the weight selector picking the partition).
 Inference k feeds the Eq. (2) observation to the actor (`policy`: float, or int16 on
 the fixed-point core), the PD servo settles on the clipped output (Robot.settle), and
-the task succeeds as soon as the flange is within tau of the target. At most
-`max_inferences` per task (15 by default); "one-shot" success counts tasks done after
-the first.
+the task succeeds as soon as the flange is within tau of the target: the episode loop
+star.learning.episode.run_episode, the one the runtime runs. At most `max_inferences`
+per task (15 by default), the first always run; "one-shot" success counts tasks done
+after the first.
 
 Reported (`run_tasks`): success rates (one-shot and within max_inferences), median and
 95th-percentile final distance (after the last inference performed), the
@@ -20,14 +21,25 @@ median one-shot distance, mean inferences, and mean simulated seconds per task.
 from __future__ import annotations
 
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from star import _core
+from star.hardware.quantize import quantize
+from star.hardware.sizing import PRECISIONS, check_precision
+from star.kinematics.task_space import sample_targets
+from star.layers import Layers
 from star.learning.envs import calibration_observations, check_task_settings, observation
+from star.learning.episode import Act, run_episode
 from star.pool import layers_forward
 
-PRECISIONS = ("fp32", "int16")
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
+
+#: obs (1, n + 7) -> joint targets (1, n) rad: an actor as the host runs it (`policy`)
+Policy = Callable[[np.ndarray], np.ndarray]
 
 # Memory an evaluation's per-task arrays may take (bytes): targets, starts and results
 # are drawn and kept for every task at once.
@@ -48,23 +60,34 @@ def check_eval_size(n_targets: int, dof: int) -> None:
         )
 
 
-def policy(robot: Any, layers: list[tuple[np.ndarray, np.ndarray]], precision: str) -> Any:
+def core_network(
+    layers: Layers, precision: str, calib: np.ndarray | None = None, tag: str = ""
+) -> Any:
+    """The actor as star._core runs it: an Fp32Network (float32), or ("int16") the actor
+    quantised on the observations `calib` (N, n + 7) by star.hardware.quantize, as an
+    Int16Network. tag names it in the core's reports."""
+    check_precision(precision)
+    if precision == "fp32":
+        return _core.Fp32Network(layers, tag)
+    if calib is None:
+        raise ValueError("an int16 network needs calibration observations (calib)")
+    return quantize(layers, calib).to_core(tag)
+
+
+def policy(robot: Robot, layers: Layers, precision: str) -> Policy:
     """obs (1, n + 7) -> joint targets (1, n) rad: the float actor ("fp32", float64
     reference arithmetic), or ("int16") the actor quantised on the runtime's calibration
     observations and run by star._core's fixed-point core, as it is deployed."""
+    check_precision(precision)
     if precision == "fp32":
         return lambda obs: layers_forward(layers, obs)
-    if precision == "int16":
-        from star.hardware.quantize import quantize
-
-        net = quantize(layers, calibration_observations(robot)).to_core()
-        return lambda obs: np.asarray(net.forward(obs.astype(np.float32)), dtype=np.float64)
-    raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    net = core_network(layers, "int16", calibration_observations(robot))
+    return lambda obs: np.asarray(net.forward(obs.astype(np.float32)), dtype=np.float64)
 
 
 def evaluate_actor(
-    robot: Any,
-    layers: list[tuple[np.ndarray, np.ndarray]],
+    robot: Robot,
+    layers: Layers,
     P: int,
     partition: int,
     n_targets: int = 2000,
@@ -77,8 +100,6 @@ def evaluate_actor(
 ) -> dict[str, Any]:
     """Success and distances of one partition's actor on n_targets physics tasks (metres);
     with r_xy_max (m), on the partition's inner band only."""
-    from star.kinematics.task_space import sample_targets
-
     check_eval_size(n_targets, robot.dof)
     act = policy(robot, layers, precision)
     rng = np.random.default_rng([seed, 99])
@@ -88,43 +109,43 @@ def evaluate_actor(
     return {"P": P, "partition": partition, "seed": seed, "precision": precision, **res}
 
 
+def host_act(pol: Policy) -> Act:
+    """A policy on Eq. (2) observations as run_episode's act (q, p, target -> command)."""
+    return lambda q, p, tar: pol(observation(q[None], p[None], tar[None]))[0]
+
+
 def run_tasks(
-    robot: Any,
+    robot: Robot,
     tar: np.ndarray,
     starts: np.ndarray,
-    policies: list[Any],
+    policies: list[Policy],
     max_inferences: int,
     tau: float,
     settle_seconds: float,
 ) -> dict[str, Any]:
-    """Run each task (start q, target, policy: obs -> joint targets) in MuJoCo physics;
-    aggregate the results."""
+    """Run each task (start q, target, policy: obs -> joint targets) in MuJoCo physics
+    (star.learning.episode.run_episode, the first inference always run); aggregate the
+    results."""
     if max_inferences < 1:
         raise ValueError(f"max_inferences must be >= 1, got {max_inferences}")
     check_task_settings(tau, settle_seconds)
     n = len(tar)
-    one_shot = np.zeros(n)
-    final = np.zeros(n)
+    one_shot, final, sim_s = np.zeros(n), np.zeros(n), np.zeros(n)
     n_inf = np.zeros(n, dtype=np.int64)
-    sim_s = np.zeros(n)
     t0 = time.monotonic()
     for j in range(n):
-        data = robot.new_data(starts[j])
-        act = policies[j]
-        for k in range(max_inferences):
-            q = np.asarray(data.qpos[: robot.dof], dtype=np.float64)
-            p = robot.ee_pos(data)
-            obs = observation(q[None], p[None], tar[j][None])
-            q_cmd = robot.clip_q(act(obs)[0])
-            s = robot.settle(data, q_cmd, max_seconds=settle_seconds)
-            sim_s[j] += s if np.isfinite(s) else settle_seconds
-            d = float(np.linalg.norm(robot.ee_pos(data) - tar[j]))
-            if k == 0:
-                one_shot[j] = d
-            n_inf[j] = k + 1
-            final[j] = d
-            if d <= tau:
-                break
+        ep = run_episode(
+            robot,
+            robot.new_data(starts[j]),
+            tar[j],
+            host_act(policies[j]),
+            max_inferences,
+            tau,
+            settle_seconds,
+            infer_first=True,
+        )
+        one_shot[j], final[j] = ep.distances[0], ep.final_distance
+        n_inf[j], sim_s[j] = ep.inferences, ep.sim_seconds
     return {
         "targets": n,
         "tau_m": tau,
@@ -144,8 +165,11 @@ def run_tasks(
 __all__ = [
     "MAX_EVAL_BYTES",
     "PRECISIONS",
+    "Policy",
     "check_eval_size",
+    "core_network",
     "evaluate_actor",
+    "host_act",
     "policy",
     "run_tasks",
 ]

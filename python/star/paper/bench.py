@@ -48,7 +48,7 @@ import numpy as np
 
 from star.deploy.runtime import BACKEND, Controller, replay, summarize
 from star.hardware.accelerator import make_accelerator, with_fields
-from star.hardware.sizing import DESIGN_BYTES
+from star.hardware.sizing import DESIGN_BYTES, PRECISIONS
 from star.provenance import recorded_command
 
 HEURISTIC_P = (8, 16, 32, 64, 128, 256, 512)
@@ -649,7 +649,7 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
         s //= 2
     rows: dict[tuple, dict] = {}
     for size in sizes:
-        for prec in ("fp32", "int16"):
+        for prec in PRECISIONS:
             rows[(size, prec)] = {
                 "size_bytes": size,
                 "precision": prec,
@@ -683,7 +683,7 @@ def run_fig9(inp: Inputs, spec: Any, n_tasks: int, seed: int, min_bytes: int) ->
             )
     # Shipped pools, measured here through the runtime at both precisions.
     for pool in inp.pools:
-        for prec in [p for p in ("fp32", "int16") if getattr(spec, f"supports_{p}")]:
+        for prec in [p for p in PRECISIONS if getattr(spec, f"supports_{p}")]:
             nb = actor_bytes(pool.dof, pool.K, prec)
             size = _nearest_size(sizes, nb)
             _log(f"{robot.name} fig9: {pool.path.name} as {prec} ({n_tasks} tasks)")

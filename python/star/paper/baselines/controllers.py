@@ -4,32 +4,39 @@ and the kinematic rollout their checks share (see star.paper.baselines)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from star.deploy.runtime import RELATIVE, Controller, Network
+from star.hardware.sizing import DESIGN_BYTES, layer_sizes, max_hidden_width
+from star.kinematics.task_space import partition_of
 from star.layers import Layers
+from star.learning.envs import observation
+from star.learning.episode import rollout
+from star.learning.physics import core_network
+from star.learning.transfer import turn_actor
+
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
 
 MEMORY_RICH_BYTES = 1024 * 1024  # the paper's "up to 1 MB" network (read as 1 MiB)
 RELATIVE_MAX_STEP = 0.25  # rad, the largest joint change per inference of every relative net
 RELATIVE_STEPS = 50  # inferences per task of every relative net, in training and at run time
 
 
-def partition_network(robot: Any, layers: Layers, i: int, P: int) -> Layers:
+def partition_network(robot: Robot, layers: Layers, i: int, P: int) -> Layers:
     """The heuristic's relative network of partition i of P: the partition-0 network
     turned into sector i (star.learning.transfer; a joint change needs no output shift). Valid
     where `layers` was trained with starts in partition 0 of P' <= P, P' dividing P
     (the turned start region then covers partition i)."""
     if P == 1 or i == 0:
         return layers
-    from star.learning.transfer import turn_actor
-
     return turn_actor(robot, layers, 0, i, P, relative=True)
 
 
 def kinematic_rollout(
-    robot: Any,
+    robot: Robot,
     layers: Layers,
     max_step: float,
     q0: np.ndarray,
@@ -38,47 +45,35 @@ def kinematic_rollout(
     tau: float = 0.005,
     partitions: int = 1,
 ) -> np.ndarray:
-    """Final distances (m) of a relative network run kinematically for up to `steps`.
+    """Final distances (m) of a relative network run kinematically for up to `steps`
+    (star.learning.episode.rollout), in the float32 arithmetic the runtime deploys.
 
     partitions > 1: the heuristic's switching; `layers` is the network of partition 0
     and each step runs the network of the partition the end effector is in
     (`partition_network`)."""
-    from star import _core
-    from star.kinematics.task_space import partition_of
-    from star.learning.envs import observation
-
-    lo, hi = robot.joint_limits
     nets: dict[int, Any] = {}
 
-    def net(i: int) -> Any:  # the float32 arithmetic the runtime deploys
+    def net(i: int) -> Any:
         if i not in nets:
-            nets[i] = _core.Fp32Network(partition_network(robot, layers, i, partitions))
+            nets[i] = core_network(partition_network(robot, layers, i, partitions), "fp32")
         return nets[i]
 
-    q = np.array(q0, dtype=np.float64)
-    p = robot.fk(q)
-    d = np.linalg.norm(p - tar, axis=1)
-    for _ in range(steps):
-        act = np.flatnonzero(d > tau)
-        if act.size == 0:
-            break
-        part = np.zeros(act.size, np.int64) if partitions == 1 else partition_of(p[act], partitions)
+    def step(q: np.ndarray, p: np.ndarray, t: np.ndarray) -> np.ndarray:
+        part = np.zeros(len(q), np.int64) if partitions == 1 else partition_of(p, partitions)
+        out = np.empty_like(q)
         for i in np.unique(part):
-            rows = act[part == i]
-            obs = observation(q[rows], p[rows], tar[rows]).astype(np.float32)
-            dq = net(int(i)).forward(obs)
-            q[rows] = np.clip(q[rows] + np.clip(dq, -max_step, max_step), lo, hi)
-        p[act] = robot.fk(q[act])
-        d[act] = np.linalg.norm(p[act] - tar[act], axis=1)
-    return d
+            rows = part == i
+            dq = net(int(i)).forward(observation(q[rows], p[rows], t[rows]).astype(np.float32))
+            out[rows] = robot.clip_q(q[rows] + np.clip(dq, -max_step, max_step))
+        return out
+
+    return rollout(step, robot.fk, q0, tar, steps, tau)[1]
 
 
 def memory_rich_shape(
     dof: int, precision: str, budget: int = MEMORY_RICH_BYTES
 ) -> list[tuple[int, int]]:
     """Layer sizes of the largest 4 x [K] tanh network within `budget` bytes."""
-    from star.hardware.sizing import layer_sizes, max_hidden_width
-
     return layer_sizes(dof, max_hidden_width(budget, dof, precision))
 
 
@@ -89,17 +84,15 @@ def heuristic_bytes(P: int, floor_bytes: int, total: int = MEMORY_RICH_BYTES) ->
     return max(total // int(P), int(floor_bytes))
 
 
-def heuristic_width(robot: Any, P: int, precision: str = "fp32") -> int:
+def heuristic_width(robot: Robot, P: int, precision: str = "fp32") -> int:
     """K of the heuristic's networks at P partitions (heuristic_bytes with STAR's
     design-point size as the floor)."""
-    from star.hardware.sizing import DESIGN_BYTES, max_hidden_width
-
     floor = DESIGN_BYTES.get(robot.name, {}).get(precision, 0)
     return max_hidden_width(heuristic_bytes(P, floor), robot.dof, precision)
 
 
 def memory_rich_controller(
-    robot: Any,
+    robot: Robot,
     layers: Layers,
     meta: dict[str, Any],
     precision: str = "fp32",
@@ -139,7 +132,7 @@ def memory_rich_controller(
 
 
 def heuristic_controller(
-    robot: Any,
+    robot: Robot,
     layers: Layers,
     meta: dict[str, Any],
     P: int,
@@ -154,8 +147,6 @@ def heuristic_controller(
     meta["partitions"], which must divide P); partition i's is it turned into sector i
     (``partition_network``), loaded over SPI each time the end effector enters i.
     """
-    from star.kinematics.task_space import partition_of
-
     trained_at = int(meta.get("partitions", 0))
     if trained_at < 1 or P % trained_at:
         raise ValueError(
@@ -189,7 +180,7 @@ def heuristic_controller(
 
 
 def relative_controller(
-    robot: Any,
+    robot: Robot,
     layers: Layers,
     meta: dict[str, Any],
     P: int,
