@@ -262,3 +262,31 @@ def test_quick_bench_ik_table_has_each_solver_with_and_without_restarts(setup):
         assert 0 < float(r["median_ms"]) <= float(r["ms_per_task"]) * 3
     # restarts only start where the first descent missed: never a lower success
     assert float(rows[want[1]]["success_5mm"]) >= float(rows[want[0]]["success_5mm"])
+
+
+def test_stdout_has_no_cut_labels_scientific_cells_or_duplicate_headline_rows(setup):
+    _, out = setup
+    text = (out / "stdout.txt").read_text()
+    assert "~" not in text and "e+0" not in text
+    assert "STAR (cold SRAM per task)" in text  # in full
+    head = text.split("Headline", 1)[1].split("\n\n", 1)[0].splitlines()[2:]
+    runs = [line.split("  ")[1].strip() for line in head if line.startswith("drv90l")]
+    assert runs and len(runs) == len(set(runs))
+
+
+def test_abbreviate_runs_and_cells():
+    from star.paper.bench import _cell, _same_as_warm, abbreviate_runs
+
+    cmd = "--retrain " + " ".join(map(str, range(1, 512))) + " --out x 3 4 5"
+    assert abbreviate_runs(cmd) == "--retrain 1 2 ... 511 (511 numbers) --out x 3 4 5"
+    assert (_cell(1033502.4), _cell(0.00352), _cell(12.5)) == ("1,033,502", "0.00352", "12.5")
+    warm = {
+        "robot": "a",
+        "run": "fp32, Memory-rich / STAR",
+        "time": 2.0,
+        "energy": 3.0,
+        "memory": 4,
+    }
+    cold = {**warm, "run": "fp32, Memory-rich / STAR cold"}
+    assert _same_as_warm(cold, [warm, cold]) and not _same_as_warm(warm, [warm, cold])
+    assert not _same_as_warm({**cold, "time": 2.5}, [warm, cold])

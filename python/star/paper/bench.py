@@ -93,6 +93,14 @@ FIG7_LEGEND = (
 )
 
 
+#: The paper's headline (Sec. IV-B, DRV90L best case): Memory-rich / STAR.
+PAPER_HEADLINE = {"time": 8.09, "energy": 10.93, "memory": 128.0}
+PAPER_LINE = (
+    f"paper: {PAPER_HEADLINE['time']:g}x time, {PAPER_HEADLINE['energy']:g}x energy, "
+    f"{PAPER_HEADLINE['memory']:g}x memory"
+)
+
+
 def _log(msg: str) -> None:
     print(f"[star-bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
@@ -128,10 +136,10 @@ def md_table(rows: list[dict[str, Any]], cols: list[str]) -> str:
     return "\n".join(out)
 
 
-#: Fig. 7's columns on stdout (the CSV and results.md have all of them)
+#: Fig. 7's columns on stdout (the CSV and results.md have all of them; P is in the
+#: method's name where it varies)
 FIG7_SHORT = [
     "method",
-    "P",
     "net_bytes",
     "accel_ms",
     "energy_uj",
@@ -150,31 +158,31 @@ def _cell(v: Any) -> str:
         if math.isnan(v):
             return "n/a"
         a = abs(v)
-        return f"{v:.3g}" if (a < 0.01 or a >= 1e5) else f"{v:.3f}".rstrip("0").rstrip(".")
+        if a >= 1e5:  # 122,934 rather than 1.23e+05: the same column stays comparable
+            return f"{v:,.0f}"
+        if a < 0.01:
+            return f"{v:.2g}" if a < 1e-6 else f"{v:.6f}".rstrip("0")
+        return f"{v:.3f}".rstrip("0").rstrip(".")
     return "-" if v is None else str(v)
 
 
-def text_table(rows: list[dict[str, Any]], cols: list[str], width: int = 120) -> str:
-    """Rows as aligned plain-text columns for a terminal; a cell too wide for `width`
-    columns in all is cut with '~'."""
+def text_table(rows: list[dict[str, Any]], cols: list[str]) -> str:
+    """Rows as aligned plain-text columns for a terminal, every cell in full (a label cut
+    to fit a width would say less than the CSV does)."""
     cells = [[_cell(r.get(c)) for c in cols] for r in rows]
     w = [max(len(c), *(len(row[k]) for row in cells)) for k, c in enumerate(cols)]
-    room = width - 2 * (len(cols) - 1) - sum(w[1:])
-    if w[0] > max(room, 12):  # the first column (names) gives way first
-        w[0] = max(room, 12)
     lines = []
     for row in [list(cols), *cells]:
-        out = []
-        for k, c in enumerate(row):
-            c = c if len(c) <= w[k] else c[: w[k] - 1] + "~"
-            out.append(c.ljust(w[k]) if k == 0 or not _numeric(c) else c.rjust(w[k]))
-        lines.append("  ".join(out).rstrip()[:width])
+        out = [
+            c.ljust(w[k]) if k == 0 or not _numeric(c) else c.rjust(w[k]) for k, c in enumerate(row)
+        ]
+        lines.append("  ".join(out).rstrip())
     return "\n".join(lines)
 
 
 def _numeric(c: str) -> bool:
     try:
-        float(c)
+        float(c.replace(",", ""))
     except ValueError:
         return False
     return True
@@ -578,7 +586,11 @@ def run_fig8(
                 max_inferences=RELATIVE_STEPS,
             )
     rng = np.random.default_rng([seed, 8])
-    for k in parts:
+    t0 = time.monotonic()
+    for n, k in enumerate(parts):
+        if n and n % 8 == 0:  # a line every few seconds: Fig. 8 is the bench's longest stage
+            left = (time.monotonic() - t0) / n * (len(parts) - n)
+            _log(f"{robot.name} fig8: {n} of {len(parts)} initial partitions, ~{left:.0f} s left")
         _, q0 = sample_targets(robot, FIG8_P, k, per_partition, rng)
         tar, _ = sample_targets(robot, FIG8_P, 0, 4 * per_partition, rng)
         tar = tar[fit_task_space(robot).contains(tar)][:per_partition]
@@ -817,6 +829,7 @@ class RobotReport:
     full: str
     short: list[str]
     provenance: list[str]
+    headline: dict[str, dict[str, float]] = field(default_factory=dict)  # this run's ratios
 
 
 @dataclass
@@ -1029,9 +1042,9 @@ def headline_section(
     rows.append(
         {
             "run": "paper (DRV90L, best case)",
-            "time x": 8.09,
-            "energy x": 10.93,
-            "runtime memory x": 128.0,
+            "time x": PAPER_HEADLINE["time"],
+            "energy x": PAPER_HEADLINE["energy"],
+            "runtime memory x": PAPER_HEADLINE["memory"],
         }
     )
     cols = ["run", "time x", "energy x", "runtime memory x", "success STAR", "success Memory-rich"]
@@ -1135,7 +1148,7 @@ def bench_robot(name: str, args: argparse.Namespace, spec: Any, out: Path) -> Ro
     rep += fig9_section(name, inp, args, spec, out)
     prov = provenance(inp, args, spec)
     rep.md += [f"### Provenance ({name})", "", *prov, ""]
-    return RobotReport(name, "\n".join(rep.md), rep.short, prov)
+    return RobotReport(name, "\n".join(rep.md), rep.short, prov, headline)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -1176,14 +1189,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--out", default="out/bench", help="folder for CSV, PNG and results.md")
     ap.add_argument("--tasks", type=int, default=20, help="Fig. 7 tasks per method")
-    ap.add_argument("--precision", nargs="+", default=["fp32", "int16"], choices=["fp32", "int16"])
-    ap.add_argument("--heuristic-p", type=int, nargs="+", default=list(HEURISTIC_P))
+    ap.add_argument(
+        "--precision",
+        nargs="+",
+        default=["fp32", "int16"],
+        choices=list(PRECISIONS),
+        help="the precisions to bench every method at (default: fp32 int16)",
+    )
+    ap.add_argument(
+        "--heuristic-p",
+        type=int,
+        nargs="+",
+        default=list(HEURISTIC_P),
+        help="the Heuristic baseline's partition counts (default: "
+        + " ".join(map(str, HEURISTIC_P))
+        + ")",
+    )
     ap.add_argument(
         "--verbose", action="store_true", help="print the full tables, not the compact ones"
     )
     ap.add_argument("--fig8-tasks", type=int, default=10, help="tasks per initial partition")
     ap.add_argument("--fig9-tasks", type=int, default=100, help="runtime tasks per pool")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the tasks every table draws")
     ap.add_argument("--quick", action="store_true", help="smoke mode: few tasks, fp32 only")
     ap.add_argument(
         "--fig3",
@@ -1269,20 +1296,13 @@ def _main(argv: list[str] | None) -> int:
     for name in args.robot:
         reports.append(bench_robot(name, args, spec, out))
         parts.append(reports[-1].full)
-    summary = []
-    for name in [r.robot for r in reports]:
-        f = out / f"{name}_headline.csv"
-        if f.is_file():
-            with open(f) as fh:
-                summary += [{"robot": name, **r} for r in csv.DictReader(fh)]
-    for r in summary:
-        for k in ("time", "energy", "memory", "success_star", "success_mr"):
-            r[k] = float(r[k]) if r.get(k) not in (None, "") else None
+    # this run's rows only: a CSV an earlier run left in --out does not count
+    summary = [{"robot": r.robot, "run": p, **h} for r in reports for p, h in r.headline.items()]
     head_cols = ["robot", "run", "time", "energy", "memory", "success_star", "success_mr"]
     if summary:
         head = (
-            f"## Headline, all robots (Memory-rich / STAR; paper: 8.09x time, 10.93x energy, "
-            f"128x memory) [spec `{spec.name}`]\n\n{md_table(summary, head_cols)}\n"
+            f"## Headline, all robots (Memory-rich / STAR; {PAPER_LINE}) [spec `{spec.name}`]"
+            f"\n\n{md_table(summary, head_cols)}\n"
         )
         parts.append(head)
     parts.append(f"\n(total wall time {time.monotonic() - t0:.0f} s)\n")
@@ -1291,6 +1311,35 @@ def _main(argv: list[str] | None) -> int:
     atomic_write_bytes(out / "results.md", "\n".join(parts).encode(), "--out")
     _log(f"wrote {out}/results.md, CSV and PNG files in {time.monotonic() - t0:.0f} s")
     return 0
+
+
+def abbreviate_runs(text: str, least: int = 6) -> str:
+    """Runs of `least` or more consecutive integers ('--retrain 1 2 3 ... 511') written as
+    '1 2 ... 511 (511 numbers)', for a terminal; results.md keeps the commands in full."""
+    words, out, i = text.split(" "), [], 0
+    while i < len(words):
+        j = i
+        while j + 1 < len(words) and words[j].isdigit() and words[j + 1].isdigit():
+            if int(words[j + 1]) != int(words[j]) + 1:
+                break
+            j += 1
+        if j - i + 1 >= least:
+            out += [words[i], words[i + 1], "...", f"{words[j]} ({j - i + 1} numbers)"]
+            i = j + 1
+        else:
+            out.append(words[i])
+            i += 1
+    return " ".join(out)
+
+
+def _same_as_warm(row: dict[str, Any], rows: list[dict[str, Any]]) -> bool:
+    """A `... / STAR cold` headline row whose ratios equal its `... / STAR` twin's."""
+    if not row["run"].endswith(" / STAR cold"):
+        return False
+    warm = row["run"].removesuffix(" cold")
+    twin = [r for r in rows if r["robot"] == row["robot"] and r["run"] == warm]
+    keys = ("time", "energy", "memory")
+    return bool(twin) and all(math.isclose(row[k], twin[0][k], rel_tol=1e-9) for k in keys)
 
 
 def render_stdout(
@@ -1313,18 +1362,25 @@ def render_stdout(
         )
     lines += [f"hardware spec {spec.name}; full tables: {out}/results.md and CSV / PNG files", ""]
     if summary:
+        shown = [r for r in summary if not _same_as_warm(r, summary)]
         lines += [
-            "Headline, Memory-rich / STAR (paper: 8.09x time, 10.93x energy, 128x memory):",
-            text_table(summary, head_cols),
-            "",
+            f"Headline, Memory-rich / STAR ({PAPER_LINE}):",
+            text_table(shown, head_cols),
         ]
+        if len(shown) < len(summary):
+            lines.append(
+                "(STAR with a cold SRAM per task gives the same ratios, as each STAR task loads "
+                "its actor anyway: the `... / STAR cold` rows are in results.md and the CSVs)"
+            )
+        lines.append("")
     for rep in reports:
         lines += [f"== {rep.robot} ==", ""]
         lines += [rep.full] if args.verbose else rep.short
     lines += ["Provenance (pools, networks, the commands that made them):"]
     for rep in reports:
         for item in rep.provenance:
-            lines += textwrap.wrap(item, 120, subsequent_indent="    ", break_on_hyphens=False)
+            short = abbreviate_runs(item)
+            lines += textwrap.wrap(short, 120, subsequent_indent="    ", break_on_hyphens=False)
     return "\n".join(lines)
 
 
