@@ -9,9 +9,9 @@ updates included):
 - STAR PPO: star.learning.ppo.train_ppo with `star train`'s configuration (default_ppo_config)
   on the batched kinematic torch environment (star.learning.envs.TorchReachEnv).
 - STAR PPO, step by step: the same run with the rollout's num_steps steps taken one at a
-  time (ppo._collect_steps) and torch.optim.Adam + clip_grad_norm_ instead of FlatAdam,
-  the code before issue 16's speed-up. It computes the same numbers (tests pin both
-  paths together), so the ratio of the two rows is the speed-up alone.
+  time (star.learning.ppo.rollout.collect_steps) and torch.optim.Adam + clip_grad_norm_
+  instead of FlatAdam, the code before issue 16's speed-up. It computes the same numbers
+  (tests pin both paths together), so the ratio of the two rows is the speed-up alone.
 - STAR FK trainer: star.learning.fk_trainer.train_fk, one sample = one (start, target) task.
 - SB3 PPO, kinematic: Stable-Baselines3's PPO on the same TorchReachEnv through a small
   VecEnv adapter (128 environments, rollouts and minibatches of STAR's sizes, the
@@ -43,9 +43,10 @@ import torch
 
 from star.hardware.sizing import max_hidden_width, parse_budget
 from star.kinematics.robots import load_robot
-from star.learning import ppo
 from star.learning.fk_trainer import FKConfig, train_fk
+from star.learning.ppo import loop as ppo_loop
 from star.learning.ppo import train_ppo
+from star.learning.ppo.rollout import collect_steps
 from star.learning.search import TrainSpec, default_ppo_config, default_reach_config, ppo_env
 
 DESIGN = {"panda": ("32KiB", 128), "drv90l": ("8KiB", 512)}
@@ -73,12 +74,12 @@ class _TorchAdam(torch.optim.Adam):
 @contextlib.contextmanager
 def step_by_step() -> Iterator[None]:
     """train_ppo with the step loop and torch.optim.Adam while inside."""
-    saved = ppo.FlatAdam, ppo._collect
-    ppo.FlatAdam, ppo._collect = _TorchAdam, ppo._collect_steps
+    saved = ppo_loop.FlatAdam, ppo_loop.collect
+    ppo_loop.FlatAdam, ppo_loop.collect = _TorchAdam, collect_steps
     try:
         yield
     finally:
-        ppo.FlatAdam, ppo._collect = saved
+        ppo_loop.FlatAdam, ppo_loop.collect = saved
 
 
 def star_ppo_steps(robot: Any, K: int, P: int, seconds: float) -> tuple[int, float]:

@@ -87,6 +87,11 @@ def test_console_script_runs():
         (["--bound-coef", "-1"], "(--bound-coef) -1.0: must be >= 0"),
         (["--hard-task-power", "0"], "(--hard-task-power) 0.0: must be > 0"),
         (["--hard-task-share", "0.5", "--actor-inputs", "all"], "(--actor-inputs target)"),
+        (["--set", "ppo.std_joint_ratio=0.5"], "(--std-joint-ratio) 0.5: must be 0"),
+        (["--set", "ppo.std_feedback=0"], "needs the steered std"),
+        (["--set", "ppo.ema_decay=1.5"], "ema_decay (--ema-decay) 1.5: must be in (0, 1)"),
+        (["--set", "reach.episode_steps=3"], "needs one-shot tasks"),
+        (["--preset", "paper", "--set", "ppo.group_size=8"], "needs one-shot tasks"),
     ],
 )
 def test_train_refuses_bad_ppo_options_before_making_a_pool(tmp_path, capsys, extra, message):
@@ -95,6 +100,72 @@ def test_train_refuses_bad_ppo_options_before_making_a_pool(tmp_path, capsys, ex
     assert main([*args, "--group-size", "8", *extra, "--out", str(out)]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()  # nothing written, so a corrected command can use the folder
+
+
+def _train_args(*extra):
+    from star.cli import build_parser
+
+    argv = ["train", "--robot", "panda", "--budget", "1KiB", "--partitions", "4"]
+    return build_parser().parse_args([*argv, *extra, "--out", "unused"])
+
+
+def _recipe(*extra):
+    from star.cli.train import _preset_defaults, build_spec
+
+    args = _train_args(*extra)
+    _preset_defaults(args)
+    spec, _ = build_spec(args, 7)
+    return args, spec
+
+
+def test_train_presets_and_settings():
+    """--preset picks the reach task, PPO and transfer; --set and a former flag are the
+    same setting, the last of a key wins."""
+    from star.learning.envs import ReachConfig
+    from star.learning.ppo import PPOConfig, TaskGroups
+    from star.learning.presets import default_ppo_config, default_reach_config
+
+    args, spec = _recipe()
+    assert (args.transfer, args.arm_families) == (True, True)
+    assert spec.reach == default_reach_config() and spec.ppo.groups == TaskGroups(8)
+    want = default_ppo_config().to_dict()
+    want.update(max_iterations=100_000, max_seconds=600.0, stop_success=0.99)
+    assert spec.ppo.to_dict() == want
+    args, paper = _recipe("--preset", "paper")
+    assert (args.transfer, args.arm_families) == (False, False)
+    assert paper.reach == ReachConfig() and paper.ppo.options() == []
+    assert paper.ppo.to_dict() == dict(PPOConfig().to_dict(), **{
+        k: want[k] for k in ("max_iterations", "max_seconds", "stop_success")})  # fmt: skip
+    _, former = _recipe(
+        "--lr", "1e-4", "--no-keep-best", "--group-size", "1", "--episode-steps", "3"
+    )
+    _, new = _recipe(
+        "--set", "ppo.learning_rate=1e-4", "--set", "ppo.keep_best=false",
+        "--set", "ppo.group_size=1", "--set", "reach.episode_steps=3",
+    )  # fmt: skip
+    assert former == new and new.ppo.groups is None and not new.ppo.keep_best
+    assert (new.ppo.learning_rate, new.reach.episode_steps) == (1e-4, 3)
+    _, last = _recipe("--set", "ppo.learning_rate=1e-4", "--lr", "2e-4")
+    assert last.ppo.learning_rate == 2e-4
+    args, _ = _recipe("--preset", "paper", "--transfer")
+    assert args.transfer and not args.arm_families
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--set", "ppo.nonsense=1"], "KEY one of ppo.learning_rate"),
+        (["--set", "ppo.max_seconds=5"], "KEY one of"),  # star train's own --max-seconds
+        (["--set", "ppo.learning_rate"], "give KEY=VALUE"),
+        (["--set", "ppo.batch_size=1.5"], "ppo.batch_size=1.5: must be an integer"),
+        (["--set", "ppo.keep_best=maybe"], "must be true or false"),
+        (["--lr", "nan"], "ppo.learning_rate=nan: must be a finite number"),
+    ],
+)
+def test_train_refuses_a_setting_it_cannot_read(capsys, extra, message):
+    with pytest.raises(SystemExit):
+        _train_args(*extra)
+    assert message in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

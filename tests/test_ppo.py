@@ -8,7 +8,6 @@ import pytest
 import torch
 
 from star.kinematics.robots import load_robot
-from star.learning import ppo
 from star.learning.actor import (
     bank_distances,
     joint_sensitivity,
@@ -18,12 +17,20 @@ from star.learning.actor import (
 )
 from star.learning.envs import ReachConfig, TorchReachEnv
 from star.learning.ppo import (
+    AlphaAdapt,
+    BoundPenalty,
+    HardTasks,
     PPOConfig,
+    StdSteering,
+    TaskGroups,
+    WeightAverage,
     gae_advantages,
     gaussian_log_prob,
     group_advantages,
     train_ppo,
 )
+from star.learning.ppo.loop import new_run
+from star.learning.ppo.rollout import collect, collect_steps
 from star.pool import layers_forward
 
 TINY = dict(
@@ -65,6 +72,55 @@ def test_table_one_defaults():
     assert c.num_envs == 2048
 
 
+def test_the_record_keeps_the_keys_pools_store():
+    """to_dict is the flat record of pool.json's train_config.ppo (the 40 keys, in their
+    order); from_dict reads it back, an option off where its switch is."""
+    from star.learning.ppo import RECORD_KEYS
+    from star.learning.presets import default_ppo_config
+
+    paper, star = PPOConfig(), default_ppo_config()
+    assert list(paper.to_dict()) == list(RECORD_KEYS) and len(RECORD_KEYS) == 40
+    off = paper.to_dict()
+    assert (off["group_size"], off["std_feedback"], off["ema_decay"], off["keep_best"]) == (
+        1, 0.0, 0.0, False)  # fmt: skip
+    assert (off["max_seconds"], off["stop_success"]) == (None, None)  # JSON has no inf
+    for cfg in (paper, star):
+        assert PPOConfig.from_dict(cfg.to_dict()) == cfg
+    assert PPOConfig.from_dict({}) == paper  # a missing key keeps Table I's value
+    rec = star.to_dict()
+    assert (rec["std_joint_ratio"], rec["hard_task_share"], rec["bound_coef"]) == (
+        10.0,
+        0.5,
+        1000.0,
+    )
+    # an option switched off by its switch; what only it reads is left at its default
+    no_alpha = star.updated({"alpha_adapt": 0.0})
+    assert no_alpha.alpha is None and no_alpha.to_dict()["alpha_stat"] == "median"
+    assert star.updated({"group_size": 1}).groups is None
+    with pytest.raises(ValueError, match="not PPOConfig record keys"):
+        PPOConfig.from_dict({"lr": 1e-4})
+    with pytest.raises(ValueError, match="even group_size"):
+        PPOConfig.from_dict({"antithetic": True})
+
+
+def test_one_place_checks_the_options():
+    for bad, match in [
+        (dict(groups=TaskGroups(1)), "group_size"),
+        (dict(groups=TaskGroups(3, antithetic=True)), "even group_size"),
+        (dict(groups=TaskGroups(7)), "must divide the 2048"),
+        (dict(average=WeightAverage(1.0)), "ema_decay"),
+        (dict(alpha=AlphaAdapt(3.0, stat="max")), "alpha_stat"),
+        (dict(bound=BoundPenalty(-1.0)), "bound_coef"),
+        (dict(hard_tasks=HardTasks(0.5, power=0.0), actor_inputs="target"), "hard_task_power"),
+        (dict(lr_schedule="cosine"), "lr_schedule"),
+        (dict(num_minibatches=0), "num_minibatches"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            PPOConfig(**bad).check()
+    with pytest.raises(ValueError, match="needs one-shot tasks"):
+        PPOConfig(groups=TaskGroups(8)).check(episode_steps=15)
+
+
 def test_gae_matches_algorithm_2_sums():
     torch.manual_seed(0)
     T, N, g, lam = 6, 3, 0.8, 0.9
@@ -103,7 +159,7 @@ def test_group_advantages_are_per_task_and_scale_free():
 
 
 def test_group_size_must_match_env():
-    cfg = PPOConfig(group_size=4, num_steps=1, batch_size=64)
+    cfg = PPOConfig(groups=TaskGroups(4), num_steps=1, batch_size=64)
     env = TorchReachEnv(load_robot("panda"), 64, 1, 64, ReachConfig(episode_steps=1), bank_size=500)
     with pytest.raises(ValueError, match="group=4"):
         train_ppo(env, 8, cfg, progress=False)
@@ -174,7 +230,13 @@ def test_a_warm_start_never_continues_another_starts_checkpoint(tmp_path):
 def test_weight_average_and_best_actor_resume_exactly(tmp_path):
     torch.set_num_threads(1)
     # a learning rate far too high, so the held-out success jumps up and down
-    kw = dict(TINY, ema_decay=0.5, keep_best=True, learning_rate=0.05, lr_schedule="constant")
+    kw = dict(
+        TINY,
+        average=WeightAverage(0.5),
+        keep_best=True,
+        learning_rate=0.05,
+        lr_schedule="constant",
+    )
     cfg = PPOConfig(max_iterations=8, **kw)
 
     def _loose_env(cfg):  # a loose tau so that the tiny run's success rates differ
@@ -208,13 +270,13 @@ def test_weight_average_and_best_actor_resume_exactly(tmp_path):
         np.testing.assert_array_equal(Wa, Wr)
 
 
-@pytest.mark.parametrize(
-    "bad", [dict(std_joint_ratio=0.5, std_feedback=2.0), dict(std_joint_ratio=4.0)]
-)
-def test_joint_std_ratio_needs_steering(bad):
-    cfg = PPOConfig(max_iterations=1, **TINY, **bad)
+def test_joint_std_ratio_needs_steering():
+    cfg = PPOConfig(max_iterations=1, **TINY, std=StdSteering(2.0, joint_ratio=0.5))
     with pytest.raises(ValueError, match="std_joint_ratio"):
         train_ppo(_env(cfg), 8, cfg, progress=False)
+    # a record asking for a joint ratio without the steered std
+    with pytest.raises(ValueError, match="needs the steered std"):
+        PPOConfig.from_dict({"std_joint_ratio": 4.0})
 
 
 def _group_env(cfg, group):
@@ -296,7 +358,7 @@ def test_prioritised_target_draws():
 
 
 def test_hard_task_share_needs_a_target_only_actor():
-    cfg = PPOConfig(max_iterations=1, **TINY, hard_task_share=0.5)
+    cfg = PPOConfig(max_iterations=1, **TINY, hard_tasks=HardTasks(0.5))
     with pytest.raises(ValueError, match="needs actor_inputs 'target'"):
         train_ppo(_env(cfg), 8, cfg, progress=False)
 
@@ -306,13 +368,12 @@ def test_joint_std_and_hard_tasks_without_a_critic_resume_exactly(tmp_path):
     kw = dict(
         TINY,
         num_steps=1,
-        group_size=8,
-        std_feedback=2.0,
-        std_joint_ratio=4.0,
+        groups=TaskGroups(8),
+        std=StdSteering(2.0, joint_ratio=4.0),
         init_log_std=-2.0,
-        alpha_adapt=1.0,
+        alpha=AlphaAdapt(1.0),
         actor_inputs="target",
-        hard_task_share=0.5,
+        hard_tasks=HardTasks(0.5),
     )
     cfg = PPOConfig(max_iterations=30, **kw)
     a = train_ppo(_group_env(cfg, 8), 8, cfg, seed=3, run_dir=tmp_path / "a", progress=False)
@@ -339,19 +400,20 @@ def test_joint_std_and_hard_tasks_without_a_critic_resume_exactly(tmp_path):
 
 @pytest.mark.parametrize("antithetic", [False, True])
 def test_one_shot_rollout_in_one_batch_equals_the_step_loop(antithetic):
-    """_collect's batched path for one-step task groups gives the step loop's batch,
+    """collect's batched path for one-step task groups gives the step loop's batch,
     and leaves both random generators where the loop leaves them."""
     torch.set_num_threads(1)
-    cfg = PPOConfig(**dict(TINY, batch_size=384, num_steps=3, group_size=4, antithetic=antithetic))
-    runs = [ppo._new_run(_group_env(cfg, 4), 8, cfg, 5, None) for _ in "ab"]
+    groups = TaskGroups(4, antithetic=antithetic)
+    cfg = PPOConfig(**dict(TINY, batch_size=384, num_steps=3, groups=groups))
+    runs = [new_run(_group_env(cfg, 4), 8, cfg, 5, None) for _ in "ab"]
     (fast, slow), obs_f, obs_s = runs, runs[0].env.reset(), runs[1].env.reset()
-    assert not fast.uses_critic  # so _collect takes the batched path
+    assert not fast.uses_critic  # so collect takes the batched path
     for _ in range(2):
         state = torch.get_rng_state()
-        bf, obs_f = ppo._collect(fast, obs_f)
+        bf, obs_f = collect(fast, obs_f)
         after = torch.get_rng_state()
         torch.set_rng_state(state)
-        bs, obs_s = ppo._collect_steps(slow, obs_s)
+        bs, obs_s = collect_steps(slow, obs_s)
         assert not fast.buffers  # the step loop's storage: the batched path ran
         assert torch.equal(after, torch.get_rng_state())
         assert fast.env.rng.bit_generator.state == slow.env.rng.bit_generator.state
@@ -363,7 +425,7 @@ def test_one_shot_rollout_in_one_batch_equals_the_step_loop(antithetic):
 @pytest.mark.parametrize("coef", [0.0, 1000.0])
 def test_bound_penalty_pulls_a_mean_back_inside_the_limits(coef):
     torch.set_num_threads(1)
-    cfg = PPOConfig(max_iterations=10, **TINY, bound_coef=coef)
+    cfg = PPOConfig(max_iterations=10, **TINY, bound=BoundPenalty(coef) if coef else None)
 
     def beyond_the_limit(actor):  # joint 2's mean starts at 1.5 half ranges from centre
         with torch.no_grad():
@@ -403,8 +465,8 @@ def test_ppo_learns_tiny_partition(group):
         critic_width=32,
         eval_targets=512,
         init_log_std=-2.0,
-        alpha_adapt=1.0,
-        group_size=group,
+        alpha=AlphaAdapt(1.0),
+        groups=TaskGroups(group) if group > 1 else None,
     )
     env = TorchReachEnv(
         load_robot("panda"),
@@ -478,7 +540,7 @@ def test_relative_check_is_the_runtime_rollout():
     np.testing.assert_allclose(d.numpy(), want, atol=2e-4)
 
 
-@pytest.mark.parametrize("bad", [dict(std_feedback=2.0), dict(actor_inputs="target")])
+@pytest.mark.parametrize("bad", [dict(std=StdSteering(2.0)), dict(actor_inputs="target")])
 def test_relative_mapping_refuses_one_shot_options(bad):
     cfg = PPOConfig(max_iterations=1, **TINY, **bad)
     with pytest.raises(ValueError, match="relative mapping"):

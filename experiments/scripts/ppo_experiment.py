@@ -4,7 +4,7 @@
         --aa 3 --logstd -2 --batch 7680 --kl 0.03 --st 2 --run runs/L     # run L
 
 Writes RUN/log.csv (the per-iteration PPO log) and RUN/checkpoint.pt. Flags map to
-star.learning.ppo.PPOConfig / star.learning.envs.ReachConfig fields: --ep episode_steps,
+PPOConfig record keys (star.learning.ppo) / ReachConfig fields: --ep episode_steps,
 --aa alpha_adapt, --astat alpha_stat, --st std_feedback, --zn zero_init_nuisance, --lss
 log_std_lr_scale, --anti antithetic, --group group_size, --clip clip_coef, --tau tau (m,
 the reward's and the logged success's threshold), --inputs actor_inputs, --kl desired_kl,
@@ -61,32 +61,34 @@ def main() -> None:
     add("--run", default=None)
     a = ap.parse_args()
     torch.set_num_threads(1)
-    cfg = PPOConfig(
-        batch_size=a.batch,
-        max_seconds=a.secs,
-        max_iterations=a.iters,
-        stop_success=0.995,
-        lr_schedule=a.lr_schedule,
-        desired_kl=a.kl,
-        update_epochs=a.epochs,
-        num_minibatches=a.mb,
-        init_log_std=a.logstd,
-        critic_width=a.cw,
-        alpha_adapt=a.aa,
-        alpha_stat=a.astat,
-        std_feedback=a.st,
-        zero_init_nuisance=bool(a.zn),
-        log_std_lr_scale=a.lss,
-        antithetic=bool(a.anti),
-        group_size=a.group,
-        clip_coef=a.clip,
-        ema_decay=a.ema,
-        keep_best=bool(a.best),
-        actor_inputs=a.inputs,
-        std_joint_ratio=a.jr,
-        hard_task_share=a.hard,
-        hard_task_power=a.hpow,
-        bound_coef=a.bound,
+    cfg = PPOConfig.from_dict(
+        dict(
+            batch_size=a.batch,
+            max_seconds=a.secs,
+            max_iterations=a.iters,
+            stop_success=0.995,
+            lr_schedule=a.lr_schedule,
+            desired_kl=a.kl,
+            update_epochs=a.epochs,
+            num_minibatches=a.mb,
+            init_log_std=a.logstd,
+            critic_width=a.cw,
+            alpha_adapt=a.aa,
+            alpha_stat=a.astat,
+            std_feedback=a.st,
+            zero_init_nuisance=bool(a.zn),
+            log_std_lr_scale=a.lss,
+            antithetic=bool(a.anti),
+            group_size=a.group,
+            clip_coef=a.clip,
+            ema_decay=a.ema,
+            keep_best=bool(a.best),
+            actor_inputs=a.inputs,
+            std_joint_ratio=a.jr,
+            hard_task_share=a.hard,
+            hard_task_power=a.hpow,
+            bound_coef=a.bound,
+        )
     )
     reach = ReachConfig(tau=a.tau, alpha=a.alpha, c=a.c, episode_steps=a.ep)
     env = TorchReachEnv(load_robot(a.robot), a.P, 0, cfg.num_envs, reach, seed=0, group=a.group)

@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shutil
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -37,12 +35,13 @@ from star.learning.search import default_ppo_config, default_reach_config
 def run(
     robot: Robot, P: int, K: int, run_dir: Path, iterations: int, over: dict
 ) -> tuple[PPOResult, TorchReachEnv]:
-    cfg = replace(
-        default_ppo_config(),
-        max_iterations=iterations,
-        max_seconds=1e9,
-        stop_success=math.inf,  # every variant runs to the same iteration
-        **over,
+    cfg = default_ppo_config().updated(
+        {
+            "max_iterations": iterations,
+            "max_seconds": 1e9,
+            "stop_success": None,  # every variant runs to the same iteration
+            **over,
+        }
     )
     env = TorchReachEnv(
         robot, P, 0, cfg.num_envs, default_reach_config(0.005), seed=0, group=cfg.group_size
@@ -63,7 +62,8 @@ def main() -> None:
         action="append",
         metavar=("NAME", "JSON"),
         default=[],
-        help="PPOConfig fields to change after the base iteration, as JSON",
+        help="PPOConfig record keys (pool.json's train_config.ppo) to change after the "
+        "base iteration, as JSON",
     )
     ap.add_argument("--run", default="runs/late")
     a = ap.parse_args()

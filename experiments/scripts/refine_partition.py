@@ -49,7 +49,7 @@ def main() -> None:
         K=pool.K,
         seed=args.seed,
         reach=ReachConfig(**cfg["reach"]),
-        ppo=PPOConfig(**cfg["ppo"]),
+        ppo=PPOConfig.from_dict(cfg["ppo"]),
         bank_size=cfg.get("bank_size", 200_000),
         arm_families=cfg.get("arm_families", True),
     )

@@ -1,19 +1,28 @@
 """`star train`: size the actor to a memory budget, search P, train a weight pool.
 
 star train --robot panda --budget 32KiB --precision fp32 (--partitions P | --search)
-           [--rho 0.98] [--workers N] [--trainer ppo|fk|fk+ppo] [--seed S] --out DIR
+           [--rho 0.98] [--workers N] [--trainer ppo|fk|fk+ppo] [--seed S]
+           [--preset star|paper] [--set ppo.KEY=VALUE ...] --out DIR
 
-The reach-task and PPO options are built from the config dataclasses
-(star.learning.config_flags).
+The reach task and PPO come from a preset (star.learning.presets); `--set` changes
+one setting of it by the key pool.json records it under (star.learning.config_flags).
+The former one-value PPO flags (--lr, --group-size, ...) still work, hidden from --help,
+so that the commands recorded in pool.json files and in the docs run as they did.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
+from typing import TYPE_CHECKING
 
 from star.cli.common import HelpFormatter, add_robot_args, check_ranges, robot_from_args
+
+if TYPE_CHECKING:
+    from star.learning.envs import ReachConfig
+    from star.learning.ppo import PPOConfig
 
 # Far beyond any useful split (the paper's largest is 512) and small enough that a
 # pool's bookkeeping stays in memory.
@@ -32,10 +41,11 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
     x.add_argument(
         "--transfer",
         action=argparse.BooleanOptionalAction,
-        default=True,
+        default=None,
         help="train seed partitions in full, start every other one from its trained "
         "neighbours' turned actors and fine-tune it by PPO only while it is below --rho "
-        "(default; --no-transfer trains every partition from scratch)",
+        "(default: the preset's, on for star; --no-transfer trains every partition from "
+        "scratch)",
     )
     x.add_argument(
         "--seeds",
@@ -69,19 +79,60 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
         "--fine-tune-seconds (0 = turn and fine-tune it like any other)",
     )
     x.add_argument(
-        "--no-arm-families",
-        dest="arm_families",
-        action="store_false",
-        help="train sectors behind the base over joint 1's whole range (mixes the arm's "
+        "--arm-families",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="(default: the preset's, on for star) train a sector behind the base in one "
+        "arm family's joint-1 window; --no-arm-families: over joint 1's whole range (mixes "
+        "the arm's "
         "two ways of reaching them; about 0.85 there against 0.96 with a window)",
     )
 
 
-def _add_train(sub: argparse._SubParsersAction) -> None:
-    from star.learning.config_flags import add_config_flags
-    from star.learning.envs import ReachConfig
-    from star.learning.ppo import PPOConfig
+# star train's former PPO flags, each now `--set KEY=VALUE`: kept, hidden from --help, so
+# that the commands recorded in pool.json files and the docs still run
+_FORMER_PPO_FLAGS = {
+    "--lr": "ppo.learning_rate",
+    "--batch-size": "ppo.batch_size",
+    "--num-steps": "ppo.num_steps",
+    "--target-kl": "ppo.desired_kl",
+    "--init-log-std": "ppo.init_log_std",
+    "--alpha-adapt": "ppo.alpha_adapt",
+    "--alpha-stat": "ppo.alpha_stat",
+    "--std-joint-ratio": "ppo.std_joint_ratio",
+    "--bound-coef": "ppo.bound_coef",
+    "--hard-task-share": "ppo.hard_task_share",
+    "--hard-task-power": "ppo.hard_task_power",
+    "--group-size": "ppo.group_size",
+    "--actor-inputs": "ppo.actor_inputs",
+    "--ema-decay": "ppo.ema_decay",
+    "--keep-best": "ppo.keep_best",
+}
+# record keys star train sets from flags of its own (--max-seconds, ...), and --tau
+_OWN_FLAGS = ("ppo.max_iterations", "ppo.max_seconds", "ppo.stop_success", "reach.tau")
 
+
+def _add_recipe_flags(p: argparse.ArgumentParser) -> None:
+    """--preset, --set KEY=VALUE and the former reach and PPO flags (hidden)."""
+    from star.learning.config_flags import add_settings, field_kinds, former_flags
+    from star.learning.envs import ReachConfig
+    from star.learning.ppo import record_types
+    from star.learning.presets import DEFAULT_PRESET, PRESETS
+
+    r = p.add_argument_group("how to train (the reach task and PPO; docs/training.md)")
+    r.add_argument(
+        "--preset",
+        choices=list(PRESETS),
+        default=DEFAULT_PRESET,
+        help="; ".join(f"{name}: {preset.summary}" for name, preset in PRESETS.items()),
+    )
+    kinds = {f"ppo.{k}": t for k, t in record_types().items()}
+    kinds.update(field_kinds(ReachConfig, "reach"))
+    kinds = {k: t for k, t in kinds.items() if k not in _OWN_FLAGS}
+    add_settings(r, kinds, {**former_flags(ReachConfig, "reach"), **_FORMER_PPO_FLAGS})
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
         help="size the actor to a memory budget, search P, train a weight pool (Algorithm 1)",
@@ -161,19 +212,14 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
         help="stop when the kinematic held-out one-shot success reaches this "
         "(default: rho + 0.01, capped at 1)",
     )
-    r = p.add_argument_group("reach task and PPO (defaults: Table I + docs/training.md)")
-    add_config_flags(r, ReachConfig)
-    add_config_flags(r, PPOConfig)
+    _add_recipe_flags(p)
     p.set_defaults(func=cmd_train)
 
 
 def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
     from star.hardware.sizing import max_hidden_width, parse_budget
-    from star.learning.config_flags import apply_config_flags
-    from star.learning.envs import ReachConfig
     from star.learning.fk_trainer import FKConfig
-    from star.learning.ppo import PPOConfig
-    from star.learning.search import TrainSpec, default_ppo_config, default_reach_config
+    from star.learning.search import TrainSpec
 
     budget = parse_budget(args.budget)
     K = args.hidden or max_hidden_width(budget, robot_dof, args.precision)
@@ -182,27 +228,13 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
             f"--budget {args.budget}: sizes the actor to K = {K} hidden units, beyond the "
             f"{_TRAIN_RANGES['hidden'][1]} this trainer supports; give a smaller budget"
         )
-    reach: ReachConfig = default_reach_config(args.tau)
-    ppo: PPOConfig = default_ppo_config()
-    apply_config_flags(args, reach)
-    apply_config_flags(args, ppo)
+    reach, ppo = _recipe(args)
     stop = args.stop_success if args.stop_success is not None else min(1.0, args.rho + 0.01)
     ppo.max_seconds = args.max_seconds
     ppo.max_iterations = args.max_iterations
     ppo.stop_success = stop
-    if args.trainer != "fk" and ppo.group_size > 1:  # refuse before a pool folder is made
-        if reach.episode_steps != 1:
-            raise ValueError(
-                f"--group-size {ppo.group_size} needs one-shot tasks (--episode-steps 1); "
-                "use --group-size 1 for multi-step tasks"
-            )
-        if ppo.num_envs % ppo.group_size:
-            raise ValueError(
-                f"--group-size {ppo.group_size} must divide the {ppo.num_envs} environments "
-                f"(--batch-size {ppo.batch_size} / --num-steps {ppo.num_steps})"
-            )
-    if args.trainer != "fk":
-        ppo.check()
+    if args.trainer != "fk":  # refuse before a pool folder is made
+        ppo.check(episode_steps=reach.episode_steps)
     fk = FKConfig(max_steps=args.fk_steps, max_seconds=args.max_seconds, stop_success=stop)
     spec = TrainSpec(
         robot=args.robot,
@@ -218,6 +250,28 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
         arm_families=args.arm_families,
     )
     return spec, budget
+
+
+def _recipe(args: argparse.Namespace) -> tuple[ReachConfig, PPOConfig]:
+    """The preset's reach task and PPO config with the --set (and former flag) values."""
+    from star.learning.config_flags import settings_of
+    from star.learning.presets import PRESETS
+
+    preset = PRESETS[args.preset]
+    settings = settings_of(args)
+    reach = dataclasses.replace(preset.reach(args.tau), **settings.get("reach", {}))
+    return reach, preset.ppo().updated(settings.get("ppo", {}))
+
+
+def _preset_defaults(args: argparse.Namespace) -> None:
+    """--transfer and --arm-families not given: the preset's."""
+    from star.learning.presets import PRESETS
+
+    preset = PRESETS[args.preset]
+    if args.transfer is None:
+        args.transfer = preset.transfer
+    if args.arm_families is None:
+        args.arm_families = preset.arm_families
 
 
 def _retrain_arg(values: list[str] | None) -> list[int] | str | None:
@@ -259,6 +313,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
     check_ranges(args, _TRAIN_RANGES)
+    _preset_defaults(args)
     from star.files import check_output_dir, probe_writable
 
     check_output_dir(args.out, "--out")

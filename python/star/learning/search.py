@@ -42,6 +42,9 @@ from star.learning.envs import ReachConfig
 from star.learning.fk_trainer import FKConfig
 from star.learning.physics import evaluate_actor
 from star.learning.ppo import PPOConfig
+
+# the defaults of `star train` are its "star" preset's (re-exported here)
+from star.learning.presets import default_ppo_config, default_reach_config
 from star.learning.transfer import wave_parents
 from star.pool import N_LAYERS, PoolError, WeightPool, check_layers
 from star.provenance import recorded_command
@@ -81,45 +84,6 @@ class TrainSpec:
             "bank_size": self.bank_size,
             "arm_families": self.arm_families,
         }
-
-
-def default_reach_config(tau: float = 0.005) -> ReachConfig:
-    """The reach task `star train` uses unless told otherwise (see docs/training.md)."""
-    return ReachConfig(tau=tau, c=1.0, alpha=10.0, episode_steps=1)
-
-
-def default_ppo_config() -> PPOConfig:
-    """What `star train` uses: Table I except where docs/training.md measured better.
-
-    Changed from Table I: one-shot tasks, each tried by 8 actions whose advantages are
-    taken relative to their own group (group_size 8); batch 3,840 (256 environments x
-    15 steps) instead of 30,720, because progress is limited by the number of updates,
-    not samples; a KL-adaptive learning rate (starting at Table I's 3e-4, target KL
-    0.1); exploration std steered to twice the current error; the reward's alpha set
-    to 3 / (current mean one-shot distance); the actor reads p_tar only (its weights on
-    q_cur, p_cur, d held at zero); the returned actor is the best, on the held-out check,
-    of an exponential moving average of the weights (decay 0.99 per iteration); the
-    steered std is shaped across joints by their effect on the end effector (widest at
-    most 10x the narrowest); with task groups no critic is trained; half of the training
-    targets are drawn in proportion to the actor's current error on them; a policy mean
-    outside the joint limits is penalised (bound_coef 1000).
-    PPOConfig() itself is Table I.
-    """
-    return PPOConfig(
-        batch_size=3840,
-        desired_kl=0.1,
-        init_log_std=-2.0,
-        alpha_adapt=3.0,
-        alpha_stat="mean",
-        std_feedback=2.0,
-        actor_inputs="target",
-        group_size=8,
-        ema_decay=0.99,
-        keep_best=True,
-        std_joint_ratio=10.0,
-        hard_task_share=0.5,
-        bound_coef=1000.0,
-    )
 
 
 def family_window(spec: TrainSpec, robot: Any, P: int, key: int) -> Any:
@@ -212,7 +176,7 @@ def train_partition(spec: TrainSpec, P: int, i: int, run_dir: str | None) -> dic
                 spec.ppo,
                 actor_inputs="all",
                 init_log_std=min(spec.ppo.init_log_std, -5.0),
-                hard_task_share=0.0,
+                hard_tasks=None,
             )
 
             def warm(actor: Any) -> None:
@@ -347,7 +311,7 @@ def transfer_partition(
         stop_success=rho,
         keep_best=True,
         actor_inputs="target" if target_only else "all",
-        hard_task_share=cfg.hard_task_share if target_only else 0.0,
+        hard_tasks=cfg.hard_tasks if target_only else None,
     )
     res = train_ppo(
         env,
@@ -1067,6 +1031,8 @@ __all__ = [
     "TRAINERS",
     "TrainSpec",
     "TransferSpec",
+    "default_ppo_config",
+    "default_reach_config",
     "next_candidate",
     "prior_bounds",
     "run_search",

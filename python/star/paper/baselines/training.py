@@ -190,7 +190,7 @@ def relative_ppo_config(max_iterations: int, max_seconds: float) -> Any:
     episodes of up to RELATIVE_STEPS joint changes, reward Eq. (4) per step with the
     adaptive alpha, a critic with GAE (the multi-step return needs one). Measured in
     docs/training.md; the one-shot options (steered std, task groups) do not apply."""
-    from star.learning.ppo import PPOConfig
+    from star.learning.ppo import AlphaAdapt, PPOConfig
 
     return PPOConfig(
         batch_size=2048 * 16,
@@ -201,7 +201,7 @@ def relative_ppo_config(max_iterations: int, max_seconds: float) -> Any:
         desired_kl=0.01,
         init_log_std=-1.0,
         critic_width=128,
-        alpha_adapt=3.0,
+        alpha=AlphaAdapt(3.0),
         keep_best=True,
         eval_targets=1024,
         max_iterations=max_iterations,
