@@ -1316,15 +1316,21 @@ def _main(argv: list[str] | None) -> int:
 def abbreviate_runs(text: str, least: int = 6) -> str:
     """Runs of `least` or more consecutive integers ('--retrain 1 2 3 ... 511') written as
     '1 2 ... 511 (511 numbers)', for a terminal; results.md keeps the commands in full."""
-    words, out, i = text.split(" "), [], 0
+    words = text.split(" ")
+    num = [int(w.rstrip(";,)")) if w.rstrip(";,)").isdigit() else None for w in words]
+    out, i = [], 0
     while i < len(words):
         j = i
-        while j + 1 < len(words) and words[j].isdigit() and words[j + 1].isdigit():
-            if int(words[j + 1]) != int(words[j]) + 1:
-                break
+        while (
+            num[i] is not None
+            and j + 1 < len(words)
+            and words[j] == words[j].rstrip(";,)")  # punctuation ends a run
+            and num[j + 1] == num[j] + 1  # type: ignore[operator]
+        ):
             j += 1
         if j - i + 1 >= least:
-            out += [words[i], words[i + 1], "...", f"{words[j]} ({j - i + 1} numbers)"]
+            tail = words[j][len(str(num[j])) :]
+            out += [words[i], words[i + 1], "...", f"{num[j]} ({j - i + 1} numbers){tail}"]
             i = j + 1
         else:
             out.append(words[i])
@@ -1368,10 +1374,10 @@ def render_stdout(
             text_table(shown, head_cols),
         ]
         if len(shown) < len(summary):
-            lines.append(
-                "(STAR with a cold SRAM per task gives the same ratios, as each STAR task loads "
-                "its actor anyway: the `... / STAR cold` rows are in results.md and the CSVs)"
-            )
+            lines += [
+                "(STAR with a cold SRAM per task gives the same ratios, as each STAR task loads",
+                "its actor anyway: the `... / STAR cold` rows are in results.md and the CSVs)",
+            ]
         lines.append("")
     for rep in reports:
         lines += [f"== {rep.robot} ==", ""]
