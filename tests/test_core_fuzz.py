@@ -85,6 +85,10 @@ FUZZ = textwrap.dedent(
         lambda: _core.mac_rate_probe(float(rng.choice([-1.0, 0.0, float("nan"), 1e300, 1e-4]))),
         lambda: _core.tanh_coefficients(),
         lambda: _core.simd_kernel(),
+        lambda: _core.set_kernel(value()),
+        # every kernel this CPU runs takes its turn with the calls around it
+        lambda: _core.set_kernel(str(rng.choice(_core.kernels_supported()))),
+        lambda: _core.kernels_supported(),
         lambda: fp.layers(),
         lambda: iq.formats(),
     ]

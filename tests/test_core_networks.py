@@ -7,6 +7,15 @@ from star import _core
 from star.hardware.quantize import float_forward, quantize
 
 
+@pytest.fixture(params=_core.kernels_supported())
+def kernel(request):
+    """Each kernel this CPU runs (tests/test_kernels.py covers them in depth)."""
+    before = _core.kernel()
+    _core.set_kernel(request.param)
+    yield request.param
+    _core.set_kernel(before)
+
+
 def actor(rng, dims):
     return [
         (
@@ -18,7 +27,7 @@ def actor(rng, dims):
 
 
 @pytest.mark.parametrize("dims", [[14, 48, 48, 48, 48, 7], [13, 5, 6], [1, 1], [3, 200, 2]])
-def test_fp32_network_matches_numpy_and_torch(dims):
+def test_fp32_network_matches_numpy_and_torch(dims, kernel):
     rng = np.random.default_rng(len(dims))
     layers = actor(rng, dims)
     net = _core.Fp32Network(layers, "t")
@@ -119,10 +128,10 @@ def test_bad_layers_are_rejected():
 
 def test_mac_rate_probe_is_positive():
     assert _core.mac_rate_probe(0.01) > 1e8
-    assert _core.simd_kernel() in {"avx2+avx512vnni", "avx2", "sse2", "scalar"}
+    assert _core.simd_kernel() in _core.kernels_supported()
 
 
-def test_forward_over_threads_matches_one_thread():
+def test_forward_over_threads_matches_one_thread(kernel):
     """forward(x, threads=) splits rows over threads: int16 bit for bit, fp32 to rounding;
     errors name the first bad row whichever thread meets it."""
     rng = np.random.default_rng(3)

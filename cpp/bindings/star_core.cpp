@@ -320,13 +320,31 @@ double mac_rate_probe(double seconds) {
   std::uint64_t macs = 0;
   const auto t0 = std::chrono::steady_clock::now();
   double elapsed = 0.0;
-#if defined(STAR_HAVE_AVX2_KERNELS)
+#if defined(STAR_HAVE_X86_KERNELS)
   if (star::use_avx2()) {
+    // The active kernel's multiply-add: vpmaddwd + vpaddd or vpdpwssd, on ymm or zmm.
+    std::int32_t (*burst)(long) noexcept = &star::detail::avx2::madd_burst;
+    std::uint64_t per_step = star::detail::avx2::kBurstChains * 16;
+    switch (star::active_kernel()) {
+      case star::Kernel::avxvnni:
+        burst = &star::detail::avxvnni::madd_burst;
+        break;
+      case star::Kernel::avx512:
+        burst = &star::detail::avx512::madd_burst;
+        per_step = star::detail::avx512::kBurstChains * 32;
+        break;
+      case star::Kernel::avx512vnni:
+        burst = &star::detail::avx512vnni::madd_burst;
+        per_step = star::detail::avx512vnni::kBurstChains * 32;
+        break;
+      default:
+        break;
+    }
     constexpr long kInner = 1 << 16;
     std::int32_t sink = 0;
     do {
-      sink ^= star::detail::avx2::madd_burst(kInner);
-      macs += std::uint64_t(kInner) * star::detail::avx2::kBurstChains * 16;
+      sink ^= burst(kInner);
+      macs += std::uint64_t(kInner) * per_step;
       elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     } while (elapsed < seconds);
     volatile std::int32_t keep = sink;
@@ -415,8 +433,71 @@ PYBIND11_MODULE(_core, m) {
         throw py::value_error("input element " + std::to_string(i) + " is not finite (NaN or inf)");
       },
       py::arg("x"), py::arg("frac"), "sat16(floor(x * 2^frac + 0.5)) of float32 x, elementwise.");
+  // ---- kernels (star/simd.hpp) ----------------------------------------------
+  // STAR_KERNEL names the kernel to run; an unknown or unsupported one stops the import.
+  if (!star::kernel_env_error().empty()) throw py::import_error(star::kernel_env_error());
   m.def("simd_kernel", &star::simd_kernel_name,
-        "Which int16 kernel this build uses (avx2, sse2, scalar, ...).");
+        "The kernel that runs now (scalar, avx2, avxvnni, avx512, avx512vnni); same as kernel().");
+  m.def(
+      "kernel", [] { return std::string(star::kernel_name(star::active_kernel())); },
+      "The kernel that runs now: the best this CPU supports, or STAR_KERNEL's, or set_kernel's.");
+  m.def(
+      "kernels",
+      [] {
+        std::vector<std::string> v;
+        for (int i = 0; i < star::kNumKernels; ++i)
+          v.emplace_back(star::kernel_name(static_cast<star::Kernel>(i)));
+        return v;
+      },
+      "Every kernel this build carries, slowest first.");
+  m.def(
+      "kernels_supported",
+      [] {
+        std::vector<std::string> v;
+        for (int i = 0; i < star::kNumKernels; ++i) {
+          const auto k = static_cast<star::Kernel>(i);
+          if (star::kernel_supported(k)) v.emplace_back(star::kernel_name(k));
+        }
+        return v;
+      },
+      "The kernels this CPU runs, slowest first (scalar always).");
+  m.def(
+      "best_kernel", [] { return std::string(star::kernel_name(star::best_kernel())); },
+      "The fastest kernel this CPU runs (the default).");
+  m.def(
+      "set_kernel",
+      [](const std::string& name) {
+        star::Kernel k = star::Kernel::scalar;
+        if (!star::parse_kernel(name.c_str(), &k)) {
+          throw py::value_error("no kernel '" + name + "'; the kernels are " +
+                                star::kernel_list(false));
+        }
+        if (!star::set_kernel(k)) {
+          throw py::value_error("this CPU does not run kernel '" + name + "'; it runs " +
+                                star::kernel_list(true));
+        }
+      },
+      py::arg("name"),
+      "Run kernel `name` from now on (for tests and comparisons; every kernel gives the same "
+      "results). ValueError for an unknown kernel or one this CPU does not run.");
+  m.def(
+      "cpu_features",
+      [] {
+        const star::CpuFeatures& f = star::cpu_features();
+        py::dict d;
+        d["avx2"] = f.avx2;
+        d["fma"] = f.fma;
+        d["avxvnni"] = f.avxvnni;
+        d["avx512f"] = f.avx512f;
+        d["avx512bw"] = f.avx512bw;
+        d["avx512dq"] = f.avx512dq;
+        d["avx512vl"] = f.avx512vl;
+        d["avx512vnni"] = f.avx512vnni;
+        d["os_ymm"] = f.os_ymm;
+        d["os_zmm"] = f.os_zmm;
+        return d;
+      },
+      "What CPUID and XGETBV report (os_ymm / os_zmm: the OS saves that register state).");
   m.def(
       "mac_rate_probe", &mac_rate_probe, py::arg("seconds") = 0.2,
       "Peak int16 multiply-adds per second of this CPU with the instruction the int16 kernels use "

@@ -4,13 +4,16 @@
 // cost accounting. No framework (CHECK: cpp/tests/check.hpp). CMake builds it
 // several ways: the build's SIMD kernels, STAR_NO_SIMD (the scalar fallback),
 // the 16-sample int16 layout and this machine's own instruction set.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "check.hpp"
@@ -720,25 +723,85 @@ static void test_emulator_residency() {
   CHECK(acc.counters().inferences == 0);
 }
 
+// Every kernel's vector tanh against tanh_q15 (int16, every input) and std::tanh (fp32).
+static void test_vector_tanh_all() {
+#if defined(STAR_HAVE_X86_KERNELS)
+  std::vector<std::int16_t> z(65536 + 5), want(z.size()), y(z.size());
+  for (std::size_t i = 0; i < z.size(); ++i) {
+    z[i] = static_cast<std::int16_t>(int(i % 65536) - 32768);
+    want[i] = star::tanh_q15(z[i]);
+  }
+  using Fn = void (*)(const std::int16_t*, std::size_t, std::int16_t*) noexcept;
+  const std::pair<star::Kernel, Fn> fns[] = {
+      {star::Kernel::avxvnni, &star::detail::avxvnni::tanh_q15_vec},
+      {star::Kernel::avx512vnni, &star::detail::vnni256::tanh_q15_vec},
+      {star::Kernel::avx512, &star::detail::avx512::tanh_q15_vec},
+      {star::Kernel::avx512vnni, &star::detail::avx512vnni::tanh_q15_vec}};
+  for (const auto& [k, fn] : fns) {
+    if (!star::kernel_supported(k)) continue;
+    for (std::size_t n : {z.size(), std::size_t(31), std::size_t(0)}) {
+      std::fill(y.begin(), y.end(), std::int16_t(7));
+      fn(z.data(), n, y.data());
+      CHECK(std::equal(y.begin(), y.begin() + std::ptrdiff_t(n), want.begin()));
+      CHECK(n == z.size() || y[n] == 7);  // nothing written past n
+    }
+  }
+  if (star::kernel_supported(star::Kernel::avx512)) {
+    std::vector<float> x;
+    for (int i = -200000; i <= 200000; ++i) x.push_back(static_cast<float>(i) * 1e-4f);
+    for (float v : {1e-30f, -1e-30f, 1e-8f, 0.0625f, -0.0625f, 30.0f, -1e30f, 0.0f}) x.push_back(v);
+    std::vector<float> t(x.size());
+    star::detail::avx512::tanh_f32(x.data(), x.size(), t.data());
+    double worst = 0.0;
+    for (std::size_t i = 0; i < x.size(); ++i)
+      worst = std::max(worst, std::fabs(double(t[i]) - std::tanh(double(x[i]))));
+    std::printf("tanh_ps (avx512): max |error| vs tanh = %.3e\n", worst);
+    CHECK(worst < 1e-6);
+    CHECK(t[x.size() - 1] == 0.0f);
+  }
+#endif
+}
+
+// The kernel dispatch: names, the supported set, set_kernel.
+static void test_dispatch() {
+  star::Kernel k = star::Kernel::avx2;
+  CHECK(star::parse_kernel("scalar", &k) && k == star::Kernel::scalar);
+  CHECK(star::parse_kernel("avx512vnni", &k) && k == star::Kernel::avx512vnni);
+  CHECK(!star::parse_kernel("sse9", &k));
+  CHECK(star::kernel_supported(star::Kernel::scalar));
+  CHECK(star::kernel_supported(star::best_kernel()));
+  CHECK(star::kernel_env_error().empty() || std::getenv("STAR_KERNEL") != nullptr);
+  const star::Kernel was = star::active_kernel();
+  for (int i = 0; i < star::kNumKernels; ++i) {
+    const auto ki = static_cast<star::Kernel>(i);
+    CHECK(star::set_kernel(ki) == star::kernel_supported(ki));
+    if (star::kernel_supported(ki)) CHECK(star::active_kernel() == ki);
+  }
+  star::set_kernel(was);
+}
+
 int main() {
-  std::printf("star_core_tests: int16 kernel = %s\n", star::simd_kernel_name());
+  std::printf("star_core_tests: kernel = %s (this CPU runs %s)\n", star::simd_kernel_name(),
+              star::kernel_list(true).c_str());
   test_rounding();
   test_saturation();
-  test_quantize_input();
   test_tanh_unit();
-  test_int16_kernels();
   test_int16_validation();
-  test_fp32();
   test_tanh_q15_vec();
   test_tanh_ps();
-  if (star::cpu_has_avx2()) {  // the portable kernels, which other CPUs run
-    star::set_avx2_allowed(false);
-    std::printf("star_core_tests: again with kernel = %s\n", star::simd_kernel_name());
+  test_vector_tanh_all();
+  test_dispatch();
+  // Every kernel this CPU runs (scalar: the portable code other CPUs run).
+  const star::Kernel was = star::active_kernel();
+  for (int i = 0; i < star::kNumKernels; ++i) {
+    const auto k = static_cast<star::Kernel>(i);
+    if (!star::set_kernel(k)) continue;
+    std::printf("star_core_tests: kernel = %s\n", star::simd_kernel_name());
     test_quantize_input();
     test_int16_kernels();
     test_fp32();
-    star::set_avx2_allowed(true);
   }
+  star::set_kernel(was);
   test_spec_validation();
   test_emulator_costs();
   test_emulator_residency();

@@ -1,5 +1,6 @@
-// Batched kernel of the float32 network (used by star/mlp.hpp), AVX2 + FMA,
-// chosen when the program runs (star/simd.hpp).
+// Batched kernels of the float32 network (used by star/mlp.hpp): AVX2 + FMA
+// (16 samples a block, below) and AVX-512 (32 samples, star::detail::avx512,
+// at the end), chosen when the program runs (star/simd.hpp).
 //
 // Sixteen samples at a time, one per float lane of two vectors: a block
 // stores feature f of the 16 samples at elements 16 f .. 16 f + 15, so two
@@ -11,6 +12,7 @@
 // reference.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
@@ -233,4 +235,111 @@ inline void f32_layer_single(const float* wg, const float* b, int in, int ng, bo
 
 }  // namespace star::detail::avx2
 STAR_AVX2_END
+
+// ------------------------------------------------------------ AVX-512
+//
+// Thirty-two samples a block, two zmm vectors: feature f of the 32 samples at
+// elements 32 f .. 32 f + 31. A row group of 8 rows at a time (Fp32Packed's
+// layout: the 8 weights of feature f contiguous): 16 accumulators, each
+// weight broadcast once for two FMAs. The tanh is tanh_ps's rational function
+// with the division as vrcp14ps and one Newton step (relative error about
+// 2^-23, so at most 1 ulp more than tanh_ps; tested to 1e-6 like it); it is
+// taken in registers, before the group's rows are stored.
+STAR_TARGET_BEGIN(STAR_TARGET_AVX512)
+namespace star::detail::avx512 {
+
+inline constexpr int kFp32Block = 32;
+
+inline __m512 tanh_ps(__m512 x) noexcept {
+  const __m512 c = _mm512_max_ps(_mm512_min_ps(x, _mm512_set1_ps(8.5f)), _mm512_set1_ps(-8.5f));
+  const __m512 z = _mm512_mul_ps(c, c);
+  __m512 p = _mm512_set1_ps(2.0274625728289308e-11f);
+  p = _mm512_fmadd_ps(p, z, _mm512_set1_ps(-1.3530138787132273e-08f));
+  p = _mm512_fmadd_ps(p, z, _mm512_set1_ps(9.505911293672398e-06f));
+  p = _mm512_fmadd_ps(p, z, _mm512_set1_ps(0.0029459884390234947f));
+  p = _mm512_fmadd_ps(p, z, _mm512_set1_ps(0.1294233500957489f));
+  p = _mm512_fmadd_ps(p, z, _mm512_set1_ps(0.9999998211860657f));
+  __m512 q = _mm512_set1_ps(0.00023164154845289886f);
+  q = _mm512_fmadd_ps(q, z, _mm512_set1_ps(0.023865388706326485f));
+  q = _mm512_fmadd_ps(q, z, _mm512_set1_ps(0.46275606751441956f));
+  q = _mm512_fmadd_ps(q, z, _mm512_set1_ps(1.0f));
+  __m512 r = _mm512_rcp14_ps(q);
+  r = _mm512_fmadd_ps(_mm512_fnmadd_ps(q, r, _mm512_set1_ps(1.0f)), r, r);
+  return _mm512_mul_ps(_mm512_mul_ps(c, p), r);
+}
+
+// y[i] = tanh_ps(x[i]) for i < n (the tests' view of tanh_ps).
+inline void tanh_f32(const float* x, std::size_t n, float* y) noexcept {
+  std::size_t i = 0;
+  for (; i + 16 <= n; i += 16) _mm512_storeu_ps(y + i, tanh_ps(_mm512_loadu_ps(x + i)));
+  if (i == n) return;
+  const auto k = static_cast<__mmask16>((1u << (n - i)) - 1u);
+  _mm512_mask_storeu_ps(y + i, k, tanh_ps(_mm512_maskz_loadu_ps(k, x + i)));
+}
+
+// Block from m <= 32 rows of nin floats (rows past m become zeros).
+inline void fill_block_f32(const float* x, int m, int nin, float* blk) noexcept {
+  const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  STAR_UNROLL
+  for (int h = 0; h < 2; ++h) {
+    const int live_n = std::min(16, std::max(0, m - 16 * h));
+    const auto live = static_cast<__mmask16>(live_n >= 16 ? 0xFFFFu : (1u << live_n) - 1u);
+    const __m512i idx = _mm512_mullo_epi32(_mm512_add_epi32(lane, _mm512_set1_epi32(16 * h)),
+                                           _mm512_set1_epi32(nin));
+    for (int f = 0; f < nin; ++f)
+      _mm512_storeu_ps(blk + 32 * f + 16 * h,
+                       _mm512_mask_i32gather_ps(_mm512_setzero_ps(), live, idx, x + f, 4));
+  }
+}
+
+// Row group g (rows 8 g .. 8 g + rows - 1) of a layer for a block: into the
+// next block (nblk, after the tanh if any) or, for the last layer, into
+// y[s * ystride + 8 g + r]. wg, b: Fp32Packed's w and b.
+inline void f32_group(const float* wg, const float* b, int in, int g, int rows, bool tanh,
+                      const float* blk, float* nblk, float* y, int ystride) noexcept {
+  __m512 lo[8], hi[8];
+  STAR_UNROLL
+  for (int r = 0; r < 8; ++r) lo[r] = hi[r] = _mm512_set1_ps(b[8 * g + r]);
+  const float* w = wg + std::size_t(g) * std::size_t(in) * 8;
+  for (int f = 0; f < in; ++f) {
+    const __m512 x0 = _mm512_loadu_ps(blk + 32 * f);
+    const __m512 x1 = _mm512_loadu_ps(blk + 32 * f + 16);
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) {
+      const __m512 wv = _mm512_set1_ps(w[8 * f + r]);
+      lo[r] = _mm512_fmadd_ps(wv, x0, lo[r]);
+      hi[r] = _mm512_fmadd_ps(wv, x1, hi[r]);
+    }
+  }
+  if (nblk != nullptr) {
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) {
+      if (r >= rows) break;
+      float* dst = nblk + 32 * (8 * g + r);
+      _mm512_storeu_ps(dst, tanh ? tanh_ps(lo[r]) : lo[r]);
+      _mm512_storeu_ps(dst + 16, tanh ? tanh_ps(hi[r]) : hi[r]);
+    }
+    return;
+  }
+  alignas(64) float v[8][32];
+  STAR_UNROLL
+  for (int r = 0; r < 8; ++r) {
+    _mm512_store_ps(v[r], lo[r]);
+    _mm512_store_ps(v[r] + 16, hi[r]);
+  }
+  for (int s = 0; s < 32; ++s) {
+    for (int r = 0; r < rows; ++r)
+      y[std::size_t(s) * std::size_t(ystride) + std::size_t(8 * g + r)] = v[r][s];
+  }
+}
+
+// One layer for the 32 samples of a block.
+inline void f32_layer_block(const float* wg, const float* b, int in, int out, bool tanh,
+                            const float* blk, float* nblk, float* y, int ystride) noexcept {
+  for (int g = 0; 8 * g < out; ++g)
+    f32_group(wg, b, in, g, std::min(8, out - 8 * g), tanh, blk, nblk, y, ystride);
+}
+
+}  // namespace star::detail::avx512
+STAR_TARGET_END
 #endif

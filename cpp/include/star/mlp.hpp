@@ -294,11 +294,34 @@ class Fp32Mlp {
     return false;
   }
 
-  // forward with the AVX2 block kernel; false (nothing done) where it does not run.
+  // forward with a block kernel (AVX-512's where it runs, else AVX2's); false
+  // (nothing done) where none runs.
   bool forward_blocks([[maybe_unused]] const float* x, [[maybe_unused]] std::size_t n,
                       [[maybe_unused]] float* y, [[maybe_unused]] Workspace& ws) const noexcept {
 #if defined(STAR_HAVE_AVX2_KERNELS)
     if (!use_avx2()) return false;
+    if (use_avx512()) {
+      constexpr int B = detail::avx512::kFp32Block;
+      // room for a last row group of 8 rows past max_width
+      const std::size_t width = std::size_t(B) * (std::size_t(shape_.max_width()) + 8);
+      float* blk[2] = {ws.f32(0, width), ws.f32(1, width)};
+      const int nin = input_dim();
+      const int nout = output_dim();
+      float* ytmp = ws.f32(2, std::size_t(B) * std::size_t(nout));
+      for (std::size_t r0 = 0; r0 < n; r0 += B) {
+        const int m = static_cast<int>(std::min<std::size_t>(B, n - r0));
+        detail::avx512::fill_block_f32(x + r0 * std::size_t(nin), m, nin, blk[0]);
+        for (std::size_t l = 0; l < W_.size(); ++l) {
+          const LayerShape& s = shape_.layers()[l];
+          const bool last = (l + 1 == W_.size());
+          const detail::Fp32Packed& P = packed_[l];
+          detail::avx512::f32_layer_block(P.w.data(), P.b.data(), s.in, s.out, s.tanh, blk[l % 2],
+                                          last ? nullptr : blk[1 - l % 2], ytmp, nout);
+        }
+        std::copy_n(ytmp, std::size_t(m) * std::size_t(nout), y + r0 * std::size_t(nout));
+      }
+      return true;
+    }
     constexpr int B = detail::avx2::kFp32Block;
     const std::size_t width = std::size_t(B) * std::size_t(shape_.max_width());
     float* blk[2] = {ws.f32(0, width), ws.f32(1, width)};
@@ -424,7 +447,7 @@ class Int16Mlp {
       }
       const double h = P.shift > 0 ? std::ldexp(1.0, P.shift - 1) : 0.0;
       const bool f64 = bound + h < std::ldexp(1.0, 52);  // a margin of 2x under 2^53
-      P.hi_lo = detail::hi_lo_split(P.shift, P.weight.chunk_end.size(), bound);
+      P.hi_lo = detail::hi_lo_split(P.shift, P.weight.max_chunks, bound);
       P.sums = P.hi_lo > 0 ? BlockSums::int32_parts : f64 ? BlockSums::float64 : BlockSums::int64;
       packed_.push_back(std::move(P));
     }
@@ -584,37 +607,67 @@ class Int16Mlp {
     }
   }
 
-  // forward_q with the AVX2 block kernel; false (nothing done) where it does not run.
+  // forward_q with a block kernel; false (nothing done) where none runs (the
+  // scalar kernel).
   bool forward_q_blocks([[maybe_unused]] const std::int16_t* xq, [[maybe_unused]] std::size_t n,
                         [[maybe_unused]] std::int16_t* yq,
                         [[maybe_unused]] Workspace& ws) const noexcept {
-#if defined(STAR_HAVE_AVX2_KERNELS)
-    if (!use_avx2()) return false;
-    constexpr int B = detail::kBlock;
-    const std::size_t blk = std::size_t(16) * std::size_t(detail::num_pairs(shape_.max_width()));
+#if defined(STAR_HAVE_X86_KERNELS)
+    switch (active_kernel()) {
+      case Kernel::scalar:
+        return false;
+      case Kernel::avx2:
+        run_blocks<detail::kBlock, 4>(xq, n, yq, ws, &detail::avx2::fill_block,
+                                      &detail::avx2::layer_block);
+        return true;
+      case Kernel::avxvnni:
+        run_blocks<detail::kBlock, 4>(xq, n, yq, ws, &detail::avxvnni::fill_block,
+                                      &detail::avxvnni::layer_block);
+        return true;
+      case Kernel::avx512:
+        run_blocks<detail::kBlock512, 8>(xq, n, yq, ws, &detail::avx512::fill_block,
+                                         &detail::avx512::layer_block);
+        return true;
+      case Kernel::avx512vnni:
+        run_blocks<detail::kBlock512, 8>(xq, n, yq, ws, &detail::avx512vnni::fill_block,
+                                         &detail::avx512vnni::layer_block);
+        return true;
+    }
+#endif
+    return false;
+  }
+
+  // The block loop of forward_q_blocks: B samples a block, the last layer's
+  // rows written RS at a time (its output stride a multiple of RS).
+  using FillFn = void (*)(const std::int16_t*, int, int, std::int16_t*) noexcept;
+  using LayerFn = void (*)(const detail::BlockLayer&, const std::int16_t*, std::int16_t*,
+                           std::int16_t*, int) noexcept;
+  template <int B, int RS>
+  void run_blocks(const std::int16_t* xq, std::size_t n, std::int16_t* yq, Workspace& ws,
+                  FillFn fill, LayerFn layer_fn) const noexcept {
+    // 2 B elements per feature pair, and room for a last row group's pairs.
+    const std::size_t blk =
+        std::size_t(2 * B) * std::size_t(detail::num_pairs(shape_.max_width()) + 4);
     std::int16_t* cur[2] = {ws.i16(0, blk), ws.i16(1, blk)};
     const int nin = input_dim();
     const int nout = output_dim();
-    const int ystride = (nout + 3) / 4 * 4;  // layer_block writes rows 4 at a time
+    const int ystride = (nout + RS - 1) / RS * RS;
     std::int16_t* ytmp = ws.i16(2, std::size_t(B) * std::size_t(ystride));
     for (std::size_t r0 = 0; r0 < n; r0 += B) {
       const int m = static_cast<int>(std::min<std::size_t>(B, n - r0));
-      detail::avx2::fill_block(xq + r0 * std::size_t(nin), m, nin, cur[0]);
+      fill(xq + r0 * std::size_t(nin), m, nin, cur[0]);
       for (std::size_t l = 0; l < packed_.size(); ++l) {
         const Packed& P = packed_[l];
-        const detail::avx2::BlockLayer L{
+        const detail::BlockLayer L{
             &P.weight, P.bias_acc.data(), P.shift, shape_.layers()[l].tanh, P.sums, P.hi_lo};
         const bool last = (l + 1 == packed_.size());
-        detail::avx2::layer_block(L, cur[l % 2], last ? nullptr : cur[1 - l % 2], ytmp, ystride);
+        layer_fn(L, cur[l % 2], last ? nullptr : cur[1 - l % 2], ytmp, ystride);
       }
       for (int s = 0; s < m; ++s) {
         std::copy_n(ytmp + std::size_t(s) * std::size_t(ystride), std::size_t(nout),
                     yq + (r0 + std::size_t(s)) * std::size_t(nout));
       }
     }
-    return true;
-#endif
-    return false;
   }
 
   MlpShape shape_;

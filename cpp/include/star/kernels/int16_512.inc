@@ -1,0 +1,387 @@
+// The 512-bit batched int16 kernel (AVX-512 F/BW/DQ/VL), included once per
+// instruction set by star/int16_kernels.hpp inside that set's target region
+// (star/simd.hpp). Before each inclusion:
+//   STAR_K_NS  the namespace (star::detail::STAR_K_NS)
+//   STAR_K_DP  the multiply-add: 0 vpmaddwd + vpaddd, 2 AVX-512 VNNI's vpdpwssd
+// No include guard: it is meant to be included several times.
+//
+// The 8-sample kernel of int16_256.inc on twice the lanes: 16 samples, one per
+// int32 lane of a zmm register. A block holds feature pair j of the 16
+// samples at elements 32 j + 2 s + t, so one 512-bit load gives every
+// sample's pair and one vpdpwssd against the broadcast weight pair adds the
+// pair's products to each sample's lane. Eight rows (a whole row group of
+// PackedWeights) at a time: 8 chunk sums and 16 running-sum vectors stay in
+// the 32 registers. The chunks are the row group's own
+// (PackedWeights::group_end), so a chunk's lane sums are exact in int32, and
+// the running sums are those of int16_256.inc (AccHL, AccF64, Acc8), lane for
+// lane the same arithmetic. The tanh is tanh_unit.hpp's int16 arithmetic on
+// 32 lanes, its coefficients looked up with vpermw.
+namespace star::detail::STAR_K_NS {
+
+inline __m512i load512(const std::int16_t* p) noexcept { return _mm512_loadu_si512(p); }
+
+inline __m512i dp_i16(__m512i acc, __m512i a, __m512i b) noexcept {
+#if STAR_K_DP == 2
+  return _mm512_dpwssd_epi32(acc, a, b);
+#else
+  return _mm512_add_epi32(acc, _mm512_madd_epi16(a, b));
+#endif
+}
+
+// Fill a block from m <= 16 rows of nin int16 features (rows past m become
+// zeros): one gather per feature pair.
+inline void fill_block(const std::int16_t* x, int m, int nin, std::int16_t* blk) noexcept {
+  const int full = nin / 2;
+  const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  const __m512i idx = _mm512_mullo_epi32(lane, _mm512_set1_epi32(nin));
+  const auto live = static_cast<__mmask16>(m >= 16 ? 0xFFFFu : (1u << m) - 1u);
+  for (int j = 0; j < full; ++j) {
+    const __m512i v = _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), live, idx,
+                                                  reinterpret_cast<const int*>(x + 2 * j), 2);
+    _mm512_storeu_si512(blk + 32 * j, v);
+  }
+  if (nin % 2 != 0) {
+    for (int s = 0; s < 16; ++s) {
+      blk[32 * full + 2 * s] =
+          s < m ? x[std::size_t(s) * std::size_t(nin) + std::size_t(nin - 1)] : std::int16_t(0);
+      blk[32 * full + 2 * s + 1] = 0;
+    }
+  }
+}
+
+// C_k of tanh_unit.hpp, words 0..15 (vpermw reads index & 31; 16..31 unused).
+struct TanhWords {
+  alignas(64) std::int16_t c[kTanhDegree + 1][32];
+};
+inline constexpr TanhWords make_tanh_words() noexcept {
+  TanhWords t{};
+  for (int k = 0; k <= kTanhDegree; ++k) {
+    for (int i = 0; i < 32; ++i) t.c[k][i] = kTanhCoef[k][i % kTanhSegments];
+  }
+  return t;
+}
+inline constexpr TanhWords kTanhWords = make_tanh_words();
+
+// tanh_q15 of 32 int16 lanes, lane for lane the same as tanh_q15.
+inline __m512i tanh_q15_epi16(__m512i z) noexcept {
+  const __m512i a = _mm512_min_epu16(_mm512_abs_epi16(z), _mm512_set1_epi16(32767));
+  const __m512i s = _mm512_srli_epi16(a, kTanhSegmentShift);
+  const __m512i t = _mm512_xor_si512(_mm512_slli_epi16(a, 15 - kTanhSegmentShift + 1),
+                                     _mm512_set1_epi16(static_cast<short>(0x8000)));
+  static_assert(kTanhDegree == 4, "the Horner steps below are written out for degree 4");
+  auto coef = [&](int k) {
+    return _mm512_permutexvar_epi16(s, _mm512_load_si512(kTanhWords.c[k]));
+  };
+  __m512i p = coef(4);
+  p = _mm512_add_epi16(coef(3), _mm512_mulhrs_epi16(t, p));
+  p = _mm512_add_epi16(coef(2), _mm512_mulhrs_epi16(t, p));
+  p = _mm512_add_epi16(coef(1), _mm512_mulhrs_epi16(t, p));
+  p = _mm512_add_epi16(coef(0), _mm512_srai_epi16(_mm512_mulhrs_epi16(t, p), kTanhExtraBits));
+  // sign(z) p: negate the lanes where z < 0 (tanh_q15 returns -y there)
+  return _mm512_mask_sub_epi16(p, _mm512_movepi16_mask(z), _mm512_setzero_si512(), p);
+}
+
+// y[i] = tanh_q15(z[i]) for i < n through tanh_q15_epi16 (the tests' view).
+inline void tanh_q15_vec(const std::int16_t* z, std::size_t n, std::int16_t* y) noexcept {
+  std::size_t i = 0;
+  for (; i + 32 <= n; i += 32) _mm512_storeu_si512(y + i, tanh_q15_epi16(load512(z + i)));
+  if (i == n) return;
+  const auto k = static_cast<__mmask32>((1ull << (n - i)) - 1ull);
+  const __m512i v = _mm512_maskz_loadu_epi16(k, z + i);
+  _mm512_mask_storeu_epi16(y + i, k, tanh_q15_epi16(v));
+}
+
+// The running sums (see int16_256.inc), 16 lanes.
+struct AccHL {
+  __m512i lo, hi;
+  __m128i b;
+  void reset(std::int64_t bias, int bits) noexcept {
+    lo = _mm512_set1_epi32(static_cast<std::int32_t>(static_cast<std::uint32_t>(bias)));
+    hi = _mm512_set1_epi32(static_cast<std::int32_t>(bias >> bits));
+    b = _mm_cvtsi32_si128(bits);
+  }
+  void add(__m512i a) noexcept {
+    lo = _mm512_add_epi32(lo, a);
+    hi = _mm512_add_epi32(hi, _mm512_sra_epi32(a, b));
+  }
+  __m512i requantize(__m128i rest) const noexcept {
+    const __m512i d = _mm512_sub_epi32(lo, _mm512_sll_epi32(hi, b));
+    return _mm512_sra_epi32(_mm512_add_epi32(hi, _mm512_srl_epi32(d, b)), rest);
+  }
+};
+
+struct AccF64 {
+  __m512d t0, t1;
+  void reset(std::int64_t bias) noexcept { t0 = t1 = _mm512_set1_pd(static_cast<double>(bias)); }
+  void add(__m512i a) noexcept {
+    t0 = _mm512_add_pd(t0, _mm512_cvtepi32_pd(_mm512_castsi512_si256(a)));
+    t1 = _mm512_add_pd(t1, _mm512_cvtepi32_pd(_mm512_extracti64x4_epi64(a, 1)));
+  }
+  __m512i requantize(__m512d scale, __m512d h) const noexcept {
+    const __m512d lo = _mm512_set1_pd(kInt16Min), hi = _mm512_set1_pd(kInt16Max);
+    auto q = [&](__m512d t) {
+      const __m512d f = _mm512_roundscale_pd(_mm512_fmadd_pd(t, scale, h),
+                                             _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC);
+      return _mm512_cvttpd_epi32(_mm512_max_pd(_mm512_min_pd(f, hi), lo));
+    };
+    return _mm512_inserti64x4(_mm512_castsi256_si512(q(t0)), q(t1), 1);
+  }
+};
+
+struct Acc8 {
+  __m512i t0, t1;
+  void reset(std::int64_t bias) noexcept { t0 = t1 = _mm512_set1_epi64(bias); }
+  void add(__m512i a) noexcept {
+    t0 = _mm512_add_epi64(t0, _mm512_cvtepi32_epi64(_mm512_castsi512_si256(a)));
+    t1 = _mm512_add_epi64(t1, _mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64(a, 1)));
+  }
+  // sat16((t + 2^(s-1)) >> s) as 16 int32 lanes, s >= 1.
+  __m512i requantize(__m128i count, std::int64_t half) const noexcept {
+    const __m512i h = _mm512_set1_epi64(half);
+    const __m512i hi = _mm512_set1_epi64(kInt16Max), lo = _mm512_set1_epi64(kInt16Min);
+    auto q = [&](__m512i t) {
+      const __m512i v = _mm512_sra_epi64(_mm512_add_epi64(t, h), count);
+      return _mm512_cvtepi64_epi32(_mm512_max_epi64(_mm512_min_epi64(v, hi), lo));
+    };
+    return _mm512_inserti64x4(_mm512_castsi256_si512(q(t0)), q(t1), 1);
+  }
+  void store(std::int64_t* p) const noexcept {
+    _mm512_storeu_si512(p, t0);
+    _mm512_storeu_si512(p + 8, t1);
+  }
+};
+
+// One chunk of the 8 rows of a group for the 16 samples of a block: T[r] +=
+// the int32 lane sums over the chunk's pairs [xp, xe). wp: row 0's weight
+// pair at the chunk's first pair (row r's at wp + 2 r, the next pair 16
+// elements on). Returns with xp = xe and wp past the chunk.
+//
+// Inline assembly, not intrinsics: from intrinsics GCC 12 copied every
+// accumulator into another register and back on every step (16 moves per 8
+// multiply-adds), as it did in int16_256.inc, and did not fold the weight
+// broadcast into vpdpwssd's memory operand. Here each step is one load of the
+// samples' pair and 8 vpdpwssd with the weight pair broadcast from memory
+// ({1to16}); without VNNI, vpbroadcastd + vpmaddwd + vpaddd (vpmaddwd has
+// no broadcast form). The chunk's sums go to a0..a7.
+template <class Acc>
+inline void add_chunk8(const std::int16_t*& xp, const std::int16_t* xe, const std::int16_t*& wp,
+                       Acc T[8]) noexcept {
+  __m512i x, a0, a1, a2, a3, a4, a5, a6, a7;
+#if STAR_K_DP == 2
+  __asm__(
+      "vpxord %[a0], %[a0], %[a0]\n\t"
+      "vpxord %[a1], %[a1], %[a1]\n\t"
+      "vpxord %[a2], %[a2], %[a2]\n\t"
+      "vpxord %[a3], %[a3], %[a3]\n\t"
+      "vpxord %[a4], %[a4], %[a4]\n\t"
+      "vpxord %[a5], %[a5], %[a5]\n\t"
+      "vpxord %[a6], %[a6], %[a6]\n\t"
+      "vpxord %[a7], %[a7], %[a7]\n"
+      "1:\n\t"
+      "vmovdqu64 (%[xp]), %[x]\n\t"
+      "vpdpwssd (%[wp])%{1to16%}, %[x], %[a0]\n\t"
+      "vpdpwssd 4(%[wp])%{1to16%}, %[x], %[a1]\n\t"
+      "vpdpwssd 8(%[wp])%{1to16%}, %[x], %[a2]\n\t"
+      "vpdpwssd 12(%[wp])%{1to16%}, %[x], %[a3]\n\t"
+      "vpdpwssd 16(%[wp])%{1to16%}, %[x], %[a4]\n\t"
+      "vpdpwssd 20(%[wp])%{1to16%}, %[x], %[a5]\n\t"
+      "vpdpwssd 24(%[wp])%{1to16%}, %[x], %[a6]\n\t"
+      "vpdpwssd 28(%[wp])%{1to16%}, %[x], %[a7]\n\t"
+      "add $64, %[xp]\n\t"
+      "add $32, %[wp]\n\t"
+      "cmp %[xe], %[xp]\n\t"
+      "jne 1b"
+      : [a0] "=&v"(a0), [a1] "=&v"(a1), [a2] "=&v"(a2), [a3] "=&v"(a3), [a4] "=&v"(a4),
+        [a5] "=&v"(a5), [a6] "=&v"(a6), [a7] "=&v"(a7), [x] "=&v"(x), [xp] "+r"(xp), [wp] "+r"(wp)
+      : [xe] "r"(xe)
+      : "cc", "memory");
+#else
+  __m512i t;
+#define STAR_MADD_ROW(r, off, op) \
+  "vpbroadcastd " off             \
+  "(%[wp]), %[t]\n\t"             \
+  "vpmaddwd %[x], %[t], " op "\n\t"
+#define STAR_MADD_ADD(r, off)     \
+  "vpbroadcastd " off             \
+  "(%[wp]), %[t]\n\t"             \
+  "vpmaddwd %[x], %[t], %[t]\n\t" \
+  "vpaddd %[t], %[a" #r "], %[a" #r "]\n\t"
+  // The first pair initialises a0..a7, so nothing needs zeroing.
+  __asm__(
+      "vmovdqu64 (%[xp]), %[x]\n\t"
+      STAR_MADD_ROW(0, "0", "%[a0]") STAR_MADD_ROW(1, "4", "%[a1]")
+      STAR_MADD_ROW(2, "8", "%[a2]") STAR_MADD_ROW(3, "12", "%[a3]")
+      STAR_MADD_ROW(4, "16", "%[a4]") STAR_MADD_ROW(5, "20", "%[a5]")
+      STAR_MADD_ROW(6, "24", "%[a6]") STAR_MADD_ROW(7, "28", "%[a7]")
+      "add $64, %[xp]\n\t"
+      "add $32, %[wp]\n\t"
+      "cmp %[xe], %[xp]\n\t"
+      "je 2f\n"
+      "1:\n\t"
+      "vmovdqu64 (%[xp]), %[x]\n\t"
+      STAR_MADD_ADD(0, "0") STAR_MADD_ADD(1, "4") STAR_MADD_ADD(2, "8") STAR_MADD_ADD(3, "12")
+      STAR_MADD_ADD(4, "16") STAR_MADD_ADD(5, "20") STAR_MADD_ADD(6, "24") STAR_MADD_ADD(7, "28")
+      "add $64, %[xp]\n\t"
+      "add $32, %[wp]\n\t"
+      "cmp %[xe], %[xp]\n\t"
+      "jne 1b\n"
+      "2:"
+      : [a0] "=&v"(a0), [a1] "=&v"(a1), [a2] "=&v"(a2), [a3] "=&v"(a3), [a4] "=&v"(a4),
+        [a5] "=&v"(a5), [a6] "=&v"(a6), [a7] "=&v"(a7), [x] "=&v"(x), [t] "=&v"(t),
+        [xp] "+r"(xp), [wp] "+r"(wp)
+      : [xe] "r"(xe)
+      : "cc", "memory");
+#undef STAR_MADD_ROW
+#undef STAR_MADD_ADD
+#endif
+  T[0].add(a0);
+  T[1].add(a1);
+  T[2].add(a2);
+  T[3].add(a3);
+  T[4].add(a4);
+  T[5].add(a5);
+  T[6].add(a6);
+  T[7].add(a7);
+}
+
+// Rows o..o+7 (o % 8 == 0: row group o / 8) of a layer for the 16 samples of
+// a block, of which the first `rows` count: to the next layer's block (nblk)
+// or, for the last layer, to y[s * ystride + o + r] (ystride >= o + 8).
+template <class Acc>
+[[gnu::always_inline]] inline void block_rows(const BlockLayer& L, int o, int rows,
+                                              const std::int16_t* blk, std::int16_t* nblk,
+                                              std::int16_t* y, int ystride) noexcept {
+  const PackedWeights& P = *L.w;
+  const int g = o / 8;
+  Acc T[8];
+  STAR_UNROLL
+  for (int r = 0; r < 8; ++r) {
+    const std::int64_t bias = r < rows ? L.bias_acc[o + r] : 0;
+    if constexpr (std::is_same_v<Acc, AccHL>) {
+      T[r].reset(bias + (std::int64_t(1) << (L.shift - 1)), L.hi_lo);
+    } else {
+      T[r].reset(bias);
+    }
+  }
+  const std::int16_t* xp = blk;
+  const std::int16_t* wp = P.data() + std::size_t(g) * std::size_t(P.np) * 16;
+  for (int c = P.group_begin[std::size_t(g)]; c < P.group_begin[std::size_t(g) + 1]; ++c)
+    add_chunk8(xp, blk + 32 * std::size_t(P.group_end[std::size_t(c)]), wp, T);
+  __m512i Z[8];
+  if constexpr (std::is_same_v<Acc, AccHL>) {
+    const __m128i rest = _mm_cvtsi32_si128(L.shift - L.hi_lo);
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) Z[r] = T[r].requantize(rest);
+  } else if constexpr (std::is_same_v<Acc, AccF64>) {
+    const __m512d scale = _mm512_set1_pd(std::ldexp(1.0, -L.shift));
+    const __m512d h = _mm512_set1_pd(L.shift > 0 ? 0.5 : 0.0);
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) Z[r] = T[r].requantize(scale, h);
+  } else if (L.shift > 0) {
+    const __m128i cnt = _mm_cvtsi32_si128(L.shift);
+    const std::int64_t half = std::int64_t(1) << (L.shift - 1);
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) Z[r] = T[r].requantize(cnt, half);
+  } else {
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) {
+      std::int64_t t[16];
+      alignas(64) std::int32_t z[16];
+      T[r].store(t);
+      for (int l = 0; l < 16; ++l) z[l] = requantize(t[l], L.shift);
+      Z[r] = _mm512_load_si512(z);
+    }
+  }
+  // Rows (o + 2p, o + 2p + 1) as int16 lanes [z(s0), z'(s0), z(s1), ...]:
+  // packs saturates and gives, per 128-bit lane, 4 samples of one row then of
+  // the other; the byte shuffle interleaves them.
+  const __m512i inter =
+      _mm512_broadcast_i32x4(_mm_setr_epi8(0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15));
+  __m512i v[4];
+  STAR_UNROLL
+  for (int p = 0; p < 4; ++p) {
+    v[p] = _mm512_setzero_si512();
+    if (2 * p >= rows) continue;
+    v[p] = _mm512_shuffle_epi8(_mm512_packs_epi32(Z[2 * p], Z[2 * p + 1]), inter);
+    if (L.tanh && nblk == nullptr) v[p] = tanh_q15_epi16(v[p]);
+  }
+  if (nblk != nullptr) {
+    STAR_UNROLL
+    for (int p = 0; p < 4; ++p) {
+      if (2 * p < rows) _mm512_storeu_si512(nblk + 16 * o + 32 * p, v[p]);
+    }
+    return;
+  }
+  // Rows o..o+7 of each sample (16 bytes): a 4 x 4 transpose of dwords per
+  // 128-bit lane; lane q of s[k] holds sample 4 q + k.
+  const __m512i a = _mm512_unpacklo_epi32(v[0], v[1]), b = _mm512_unpackhi_epi32(v[0], v[1]);
+  const __m512i c = _mm512_unpacklo_epi32(v[2], v[3]), d = _mm512_unpackhi_epi32(v[2], v[3]);
+  const __m512i s[4] = {_mm512_unpacklo_epi64(a, c), _mm512_unpackhi_epi64(a, c),
+                        _mm512_unpacklo_epi64(b, d), _mm512_unpackhi_epi64(b, d)};
+  alignas(64) std::int16_t t[4][32];
+  STAR_UNROLL
+  for (int k = 0; k < 4; ++k) _mm512_store_si512(t[k], s[k]);
+  for (int q = 0; q < 4; ++q) {
+    for (int k = 0; k < 4; ++k) {
+      std::memcpy(y + std::size_t(4 * q + k) * std::size_t(ystride) + std::size_t(o), t[k] + 8 * q,
+                  16);
+    }
+  }
+}
+
+// One layer for the 16 samples of a block, a row group at a time. The last
+// layer (nblk null) writes y with a row stride of at least out rounded up to 8.
+inline void layer_block(const BlockLayer& L, const std::int16_t* blk, std::int16_t* nblk,
+                        std::int16_t* y, int ystride) noexcept {
+  const int out = L.w->out;
+  for (int o = 0; o < out; o += 8) {
+    const int rows = std::min(8, out - o);
+    switch (L.sums) {
+      case BlockSums::int32_parts:
+        block_rows<AccHL>(L, o, rows, blk, nblk, y, ystride);
+        break;
+      case BlockSums::float64:
+        block_rows<AccF64>(L, o, rows, blk, nblk, y, ystride);
+        break;
+      case BlockSums::int64:
+        block_rows<Acc8>(L, o, rows, blk, nblk, y, ystride);
+        break;
+    }
+  }
+  if (L.tanh && nblk != nullptr) {
+    for (int k = 0; k < num_pairs(out); ++k) {
+      std::int16_t* q = nblk + 32 * k;
+      _mm512_storeu_si512(q, tanh_q15_epi16(load512(q)));
+    }
+  }
+}
+
+// The peak-rate probe's work on zmm (int16_256.inc's madd_burst, 32 MACs an
+// instruction).
+inline constexpr int kBurstChains = 10;
+inline std::int32_t madd_burst(long steps) noexcept {
+  __m512i a0 = _mm512_set1_epi16(1), a1 = _mm512_set1_epi16(2), a2 = _mm512_set1_epi16(3),
+          a3 = _mm512_set1_epi16(4), a4 = _mm512_set1_epi16(5), a5 = _mm512_set1_epi16(6),
+          a6 = _mm512_set1_epi16(7), a7 = _mm512_set1_epi16(8), a8 = _mm512_set1_epi16(9),
+          a9 = _mm512_set1_epi16(10);
+  __m512i w = _mm512_set1_epi16(3);
+  for (long i = 0; i < steps; ++i) {
+    a0 = dp_i16(a0, a0, w);
+    a1 = dp_i16(a1, a1, w);
+    a2 = dp_i16(a2, a2, w);
+    a3 = dp_i16(a3, a3, w);
+    a4 = dp_i16(a4, a4, w);
+    a5 = dp_i16(a5, a5, w);
+    a6 = dp_i16(a6, a6, w);
+    a7 = dp_i16(a7, a7, w);
+    a8 = dp_i16(a8, a8, w);
+    a9 = dp_i16(a9, a9, w);
+    __asm__ volatile("" : "+v"(w));
+  }
+  const __m512i s =
+      _mm512_add_epi32(_mm512_add_epi32(_mm512_add_epi32(a0, a1), _mm512_add_epi32(a2, a3)),
+                       _mm512_add_epi32(_mm512_add_epi32(a4, a5), _mm512_add_epi32(a6, a7)));
+  return _mm512_reduce_add_epi32(_mm512_add_epi32(s, _mm512_add_epi32(a8, a9)));
+}
+
+}  // namespace star::detail::STAR_K_NS
