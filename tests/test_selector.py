@@ -1,4 +1,7 @@
-"""The weight selector: Python (star.kinematics.task_space) and C++ (star._core) agree exactly."""
+"""The weight selector: Python (star.kinematics.task_space) and C++ (star._core) agree exactly.
+
+Both are the exact integer selector (docs/embedded.md), which the exported C header has
+too (tests/test_export.py, tests/test_embedded.py run it against these)."""
 
 import math
 
@@ -22,8 +25,9 @@ def test_agree_on_a_million_random_points():
     scale = rng.choice([1.0, 1e-9, 1e6], size=(n, 1), p=[0.8, 0.1, 0.1])
     xyz = rng.uniform(-1.0, 1.0, size=(n, 3)) * scale
     for P in PS:
-        py, cpp = _both(xyz, P)
-        assert py.shape == (n,)
+        m = n if P < 2**24 else n // 20  # beyond 2^20 the core computes boundaries per point
+        py, cpp = _both(xyz[:m], P)
+        assert py.shape == (m,)
         assert np.array_equal(py, cpp), f"P={P}: {np.count_nonzero(py != cpp)} disagreements"
         assert py.min() >= 0 and py.max() < P
 
@@ -98,3 +102,85 @@ def test_bad_shapes():
         _core.partition_of(np.zeros((4, 2)), 8)
     with pytest.raises(ValueError, match="partition index"):
         sector_bounds(8, 8)
+
+
+@pytest.mark.parametrize("P", [1, 2, 3, 4, 7, 8, 12, 128, 512, 4096, 100003])
+def test_boundaries_are_one_table_within_half_a_unit(P):
+    """Python's and C++'s boundary directions are the same integers, within 2^-53 (about
+    half a unit of 2^-52) of the true (sin, cos)(2 pi k / P), exact on the axes."""
+    from star.kinematics.task_space import sector_directions
+
+    d = sector_directions(P)
+    assert np.array_equal(d, _core.sector_directions(P))
+    assert d.dtype == np.int64 and d.shape == (P, 2)
+    a = 2 * np.pi * np.arange(P) / P
+    ref = np.stack([np.sin(a), np.cos(a)], 1) * 2.0**52
+    assert np.abs(d - ref).max() < 8  # float sin / cos of a rounded angle: a few units
+    mpmath = pytest.importorskip("mpmath")
+    mpmath.mp.prec = 160
+    for k in np.linspace(0, P - 1, 64).astype(int):
+        a = 2 * mpmath.pi * int(k) / P
+        for got, true in ((d[k, 0], mpmath.sin(a)), (d[k, 1], mpmath.cos(a))):
+            assert abs(float(int(got) - true * 2**52)) < 0.51, (P, k)
+    quarter = [k for k in range(P) if (4 * k) % P == 0]
+    axes = {0: (0, 1), 1: (1, 0), 2: (0, -1), 3: (-1, 0)}
+    for k in quarter:
+        assert tuple(d[k] // 2**52) == axes[4 * k // P] and 0 in d[k]
+    big = sector_directions(2**31 - 1, np.array([0, 1, 2**30, 2**31 - 2]))
+    assert big[0].tolist() == [0, 2**52] and big[1, 0] > 0 and big[3, 0] < 0
+
+
+@pytest.mark.parametrize("P", [3, 8, 512])
+def test_points_exactly_on_a_boundary_go_to_the_higher_sector(P):
+    """A point on boundary k (its direction, scaled by powers of two and not) is in sector
+    k, one ulp before it in sector k - 1 (or k: the ulp may not cross), the same in both."""
+    from star.kinematics.task_space import sector_directions
+
+    d = sector_directions(P).astype(np.float64) / 2.0**52
+    for scale in (1.0, 0.25, 3.0, 1e-12, 1e12):
+        on = np.c_[d * scale, np.zeros(P)]
+        py, cpp = _both(on, P)
+        assert np.array_equal(py, cpp)
+        if scale in (1.0, 0.25):  # exact multiples: exactly on the boundary
+            assert np.array_equal(py, np.arange(P))
+    before = np.c_[np.nextafter(d[:, 0], d[:, 0] - d[:, 1]), d[:, 1], np.zeros(P)]
+    py, cpp = _both(before, P)
+    assert np.array_equal(py, cpp)
+
+
+def test_inside_radius_is_exact_and_agrees():
+    """x^2 + y^2 < r^2 in Python and C++ alike, on the circle and off it; exact for
+    coordinates of few bits (where the rule is plain arithmetic)."""
+    from star.kinematics.task_space import inside_radius
+
+    rng = np.random.default_rng(3)
+    for r in (0.35, 0.2, 1.0, 1e-3):
+        u = rng.normal(size=(20000, 2))
+        xy = r * u / np.hypot(u[:, :1], u[:, 1:])
+        pts = np.c_[xy, np.zeros(len(xy))]
+        pts = np.concatenate([pts, np.nextafter(pts, 0), np.nextafter(pts, 1), pts * 3])
+        py = inside_radius(pts, r)
+        assert np.array_equal(py, _core.inside_radius(pts, r))
+        assert not py[-20000:].any()
+    # 3-4-5: exactly on the circle is outside; a hair inside is inside
+    pts = np.array([[0.3, 0.4, 0], [0.375, 0.5, 0], [0.75, 0.0, 0], [0.0, -0.5, 0]])
+    assert inside_radius(pts, 0.625).tolist() == [True, False, False, True]
+    assert inside_radius(np.array([[3.0, 4.0, 0], [3.0, 3.999999, 0]]), 5.0).tolist() == [
+        False,
+        True,
+    ]
+    assert _core.inside_radius(np.array([[3.0, 4.0, 0]]), 5.0).tolist() == [False]
+    with pytest.raises(ValueError, match="radius"):
+        inside_radius(pts, 0.0)
+
+
+def test_exact_selector_matches_the_atan2_one_away_from_boundaries():
+    """The integer selector gives what floor(atan2 / width) gives except within a few ulp
+    of a boundary: none of 200k random targets in the arms' box changes sector."""
+    from star.kinematics.task_space import azimuth
+
+    rng = np.random.default_rng(11)
+    xyz = rng.uniform(-1.2, 1.2, (200000, 3))
+    for P in (8, 128, 512):
+        old = np.minimum(np.floor(azimuth(xyz) / (TWO_PI / P)), P - 1).astype(np.int64)
+        assert np.array_equal(partition_of(xyz, P), old)

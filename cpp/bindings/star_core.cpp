@@ -36,8 +36,12 @@ py::array_t<std::int32_t> partition_of_batch(
   py::ssize_t bad_row = 0;
   {
     py::gil_scoped_release release;
+    // The boundaries once for a P of modest size, else computed per point.
+    const bool table = P <= (1 << 20) && static_cast<py::ssize_t>(P) < 32 * n;
+    const star::SectorTable dirs(table ? P : 1);
     for (py::ssize_t i = 0; i < n; ++i) {
-      res(i) = star::partition_of(in(i, 0), in(i, 1), in(i, 2), P);
+      res(i) = table ? dirs.partition(in(i, 0), in(i, 1), in(i, 2))
+                     : star::partition_of(in(i, 0), in(i, 1), in(i, 2), P);
       if (res(i) == star::kInvalidPartition && !bad) {
         bad = true;
         bad_row = i;
@@ -377,9 +381,42 @@ PYBIND11_MODULE(_core, m) {
   m.doc() = "STAR C++ core: weight selector, fixed-point MLP, accelerator emulator";
 
   m.def("partition_of", &partition_of_batch, py::arg("xyz"), py::arg("P"),
-        "Azimuth sector index of each row of xyz (N, 3), metres; same arithmetic as "
-        "star.task_space.partition_of.");
+        "Azimuth sector index of each row of xyz (N, 3), metres; the exact integer "
+        "arithmetic of star.kinematics.task_space.partition_of.");
   m.attr("INVALID_PARTITION") = star::kInvalidPartition;
+  m.def(
+      "sector_directions",
+      [](std::int32_t P) {
+        if (P < 1 || P > (1 << 24)) throw py::value_error("P must be in [1, 2^24]");
+        py::array_t<std::int64_t> out({static_cast<py::ssize_t>(P), py::ssize_t{2}});
+        auto o = out.mutable_unchecked<2>();
+        for (std::int32_t k = 0; k < P; ++k) {
+          const auto d = star::sector_direction(k, P);
+          o(k, 0) = d.s;
+          o(k, 1) = d.c;
+        }
+        return out;
+      },
+      py::arg("P"),
+      "The selector's sector boundaries (P, 2) int64: (sin, cos)(2 pi k / P) * 2^52 "
+      "(star.kinematics.task_space.sector_directions).");
+  m.def(
+      "inside_radius",
+      [](py::array_t<double, py::array::c_style | py::array::forcecast> xyz, double r) {
+        if (xyz.ndim() != 2 || xyz.shape(1) != 3) {
+          throw py::value_error("xyz must have shape (N, 3)");
+        }
+        py::array_t<bool> out(xyz.shape(0));
+        auto in = xyz.unchecked<2>();
+        auto o = out.mutable_unchecked<1>();
+        for (py::ssize_t i = 0; i < xyz.shape(0); ++i) {
+          o(i) = star::inside_radius(in(i, 0), in(i, 1), r);
+        }
+        return out;
+      },
+      py::arg("xyz"), py::arg("r"),
+      "x^2 + y^2 < r^2 per row, the inner actors' rule "
+      "(star.kinematics.task_space.inside_radius).");
 
   // ---- fixed point ----------------------------------------------------------
   m.attr("TANH_IN_FRAC") = star::kTanhInFrac;

@@ -1,11 +1,12 @@
 /* The embedded inference engine of `star export` (python/star/hardware/export.py).
  *
  * This is the C99 code of every exported header: the fixed-point helpers, the tanh
- * unit, the inference functions, the weight selectors, the joint clipping and the
- * robot's forward kinematics. The exporter writes one self-contained header from it: the
- * network's data (formats as macros, weight arrays, layer and network tables, the tanh
- * coefficients, joint limits, the robot's kinematic chain, the inner actors' table),
- * generated, with the sections of this file between them.
+ * unit, the inference functions, the blob loader of streamed weights, the weight
+ * selectors, the joint clipping and the robot's forward kinematics. The exporter writes
+ * one self-contained header from it: the network's data (formats as macros, weight
+ * arrays, layer and network tables, the tanh coefficients, joint limits, the robot's
+ * kinematic chain, the inner actors' table, the sector boundaries), generated, with the
+ * sections of this file between them. docs/embedded.md is the user's guide.
  *
  *   - A section runs from a line "// export: NAME" to the next "// export: end"; the
  *     exporter copies its lines verbatim (not the two marker lines). Everything outside
@@ -17,14 +18,56 @@
  *     NumPy reference (python/star/hardware/quantize.py); tests/test_export.py checks
  *     that exported headers compute what star._core computes, bit for bit, and that
  *     this file compiles on its own as strict C99 (with the stand-in data below).
+ *   - The selector is the integer arithmetic of cpp/include/star/selector.hpp and
+ *     star.kinematics.task_space (no libm, no floating-point rounding: exact on every
+ *     target and under any floating-point flags; tests/test_selector.py).
  *   - The tanh coefficients are not written here: the exporter emits star_tanh_coef
  *     from star._core.tanh_coefficients(), the table of cpp/include/star/tanh_unit.hpp.
  *     The segment shift (11) and the coefficients' extra bits (2) of the tanh unit are
  *     the literals of star_tanh_q15 (tests/test_export.py pins the unit to the core's
  *     on all 65536 inputs).
+ *   - No floating-point equality, no libm but in star_fk, non-finite inputs found from
+ *     the bit pattern (so -ffast-math cannot remove the checks); clean under -Wall
+ *     -Wextra -Wpedantic -Wfloat-equal -Wconversion -Wstack-usage -Werror, C99 and C++.
  */
 #include <math.h>
 #include <stdint.h>
+#include <string.h>
+
+// export: config
+/* Where the weights go, and how many copies (define these before including the header):
+ *   STAR_WEIGHTS_ATTR  an attribute written after every weight, bias and tanh array, e.g.
+ *                      __attribute__((section(".star_weights"))) for a linker section
+ *                      (external flash, a memory-mapped QSPI region);
+ *   STAR_AVR_PROGMEM   on AVR: those arrays in program memory (PROGMEM, the same bytes
+ *                      as avr-gcc's __flash), read with pgm_read_word;
+ *   STAR_SHARED_DATA   (in every file that includes the header): the data have external
+ *                      linkage, defined in the one file that also defines
+ *                      STAR_IMPLEMENTATION and declared in the others, so several C files
+ *                      share one copy. Without it the data are static: one copy per file. */
+#if defined(STAR_AVR_PROGMEM)
+#include <avr/pgmspace.h>
+#ifndef STAR_WEIGHTS_ATTR
+#define STAR_WEIGHTS_ATTR PROGMEM
+#endif
+#define STAR_RD16(p) ((int16_t)pgm_read_word(p))
+#else
+#define STAR_RD16(p) (*(p))
+#endif
+#ifndef STAR_WEIGHTS_ATTR
+#define STAR_WEIGHTS_ATTR
+#endif
+#if defined(STAR_SHARED_DATA) && !defined(STAR_IMPLEMENTATION)
+#define STAR_DECLARE_ONLY
+#endif
+#if !defined(STAR_SHARED_DATA)
+#define STAR_DATA static
+#elif defined(__cplusplus)
+#define STAR_DATA extern /* a const definition has internal linkage in C++ without it */
+#else
+#define STAR_DATA
+#endif
+// export: end
 
 // export: types
 /* Arithmetic right shift of negative values is implementation-defined in C99;
@@ -55,8 +98,11 @@ typedef struct {
 #define STAR_INPUT_DIM 1
 #define STAR_OUTPUT_DIM 1
 #define STAR_MAX_WIDTH 1
+#define STAR_MAX_LAYERS 1
 #define STAR_NUM_PARTITIONS 1
+#define STAR_NUM_DIRECT 1
 #define STAR_NUM_INNER 1
+#define STAR_BLOB_ID 0u
 static const int16_t star_stub_w[1] = {16384};
 static const int16_t star_stub_b[1] = {0};
 static const star_layer_t star_stub_layers[1] = {{star_stub_w, star_stub_b, 1, 1, 14, 0, 0}};
@@ -65,6 +111,7 @@ static const star_network_t star_networks[STAR_NUM_NETWORKS] = {{star_stub_layer
 static const int16_t star_tanh_coef[5][16] = {{0}};
 static const int32_t star_inner_partition[1] = {0};
 static const double star_inner_r_xy[1] = {0.1};
+static const int64_t star_sector_dir[STAR_NUM_PARTITIONS][2] = {{0, 4503599627370496}};
 static const float star_joint_lo[STAR_OUTPUT_DIM] = {-1.0f};
 static const float star_joint_hi[STAR_OUTPUT_DIM] = {1.0f};
 static const double star_fk_rot[STAR_OUTPUT_DIM][3][3] = {{{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}};
@@ -101,45 +148,60 @@ static inline int16_t star_tanh_q15(int16_t z) {
     if (a > 32767) a = 32767;
     s = a >> 11;
     t = ((a & ((1 << 11) - 1)) << (16 - 11)) - 32768;
-    p = star_tanh_coef[4][s];
-    for (k = 3; k >= 1; --k) p = star_tanh_coef[k][s] + star_mulhrs(t, p);
-    y = star_tanh_coef[0][s] + (star_mulhrs(t, p) >> 2);
+    p = STAR_RD16(&star_tanh_coef[4][s]);
+    for (k = 3; k >= 1; --k) p = STAR_RD16(&star_tanh_coef[k][s]) + star_mulhrs(t, p);
+    y = STAR_RD16(&star_tanh_coef[0][s]) + (star_mulhrs(t, p) >> 2);
     return (int16_t)(z < 0 ? -y : y);
 }
 
-static inline void star_layer(const star_layer_t *L, const int16_t *x, int16_t *y) {
-    int32_t o, i;
+/* sum_i w[i] x[i] + acc over n terms; ram: w in data memory (a loaded network), else
+ * where STAR_WEIGHTS_ATTR put it (read with STAR_RD16). */
+static inline int64_t star_dot(const int16_t *w, const int16_t *x, int32_t n, int64_t acc,
+                               int ram) {
+    int32_t i;
+    if (ram) {
+        for (i = 0; i < n; ++i) acc += (int32_t)w[i] * (int32_t)x[i];
+    } else {
+        for (i = 0; i < n; ++i) acc += (int32_t)STAR_RD16(&w[i]) * (int32_t)x[i];
+    }
+    return acc;
+}
+
+static inline void star_layer(const star_layer_t *L, const int16_t *x, int16_t *y, int ram) {
+    int32_t o;
     for (o = 0; o < L->out; ++o) {
-        const int16_t *w = L->w + (int64_t)o * L->in;
-        int64_t acc = (int64_t)L->b[o] * ((int64_t)1 << L->bias_shift);
-        int16_t z;
-        for (i = 0; i < L->in; ++i) acc += (int32_t)w[i] * (int32_t)x[i];
-        z = star_requantize(acc, L->shift);
+        const int16_t b = ram ? L->b[o] : STAR_RD16(&L->b[o]);
+        const int64_t acc = star_dot(L->w + (size_t)o * (size_t)L->in, x, L->in,
+                                     (int64_t)b * ((int64_t)1 << L->bias_shift), ram);
+        const int16_t z = star_requantize(acc, L->shift);
         y[o] = L->tanh ? star_tanh_q15(z) : z;
     }
 }
 
-/* Network k: int16 input (Q.input_frac) -> int16 output (Q.output_frac).
- * Returns 0, or -1 if k is out of range. Stack: 2 x STAR_MAX_WIDTH int16. */
-static inline int star_infer_q_net(int k, const int16_t *x, int16_t *y) {
+/* The layers of net: int16 input (Q.input_frac) -> int16 output (Q.output_frac).
+ * Stack: 2 x STAR_MAX_WIDTH int16 and a few words. */
+static inline void star_run_q(const star_network_t *net, int ram, const int16_t *x, int16_t *y) {
     int16_t buf[2][STAR_MAX_WIDTH];
-    const star_network_t *net;
     const int16_t *cur = x;
     int32_t l;
-    if (k < 0 || k >= STAR_NUM_NETWORKS) return -1;
-    net = &star_networks[k];
     for (l = 0; l < net->num_layers; ++l) {
         int16_t *dst = (l + 1 == net->num_layers) ? y : buf[l % 2];
-        star_layer(&net->layers[l], cur, dst);
+        star_layer(&net->layers[l], cur, dst, ram);
         cur = dst;
     }
-    return 0;
+}
+
+/* 1 if x is a finite float, from its bits (so -ffast-math cannot drop the test). */
+static inline int star_finite_f(float x) {
+    uint32_t u;
+    memcpy(&u, &x, sizeof u);
+    return (u & 0x7f800000u) != 0x7f800000u;
 }
 
 /* sat16(floor(x * 2^frac + 0.5)) in double, without libm; -1 for NaN / inf. */
 static inline int star_quantize_input(float x, int32_t frac, int16_t *q) {
     const double v = (double)x * (double)((int64_t)1 << frac);
-    if (!(v - v == 0.0)) return -1;
+    if (!star_finite_f(x)) return -1;
     if (v >= 32767.0) {
         *q = 32767;
     } else if (v <= -32768.0) {
@@ -153,19 +215,51 @@ static inline int star_quantize_input(float x, int32_t frac, int16_t *q) {
     return 0;
 }
 
-/* Network k, float in and out (exact conversions). 0, or -1 (bad k / non-finite input). */
-static inline int star_infer_net(int k, const float *x, float *y) {
+/* net on float input and output (exact conversions). 0, or -1 (non-finite input).
+ * Stack: (STAR_INPUT_DIM + STAR_OUTPUT_DIM) int16 more than star_run_q. */
+static inline int star_run_f(const star_network_t *net, int ram, const float *x, float *y) {
     int16_t xq[STAR_INPUT_DIM], yq[STAR_OUTPUT_DIM];
     int32_t i;
     float scale;
-    if (k < 0 || k >= STAR_NUM_NETWORKS) return -1;
     for (i = 0; i < STAR_INPUT_DIM; ++i) {
-        if (star_quantize_input(x[i], star_networks[k].input_frac, &xq[i]) != 0) return -1;
+        if (star_quantize_input(x[i], net->input_frac, &xq[i]) != 0) return -1;
     }
-    (void)star_infer_q_net(k, xq, yq);
-    scale = 1.0f / (float)((int64_t)1 << star_networks[k].output_frac);
+    star_run_q(net, ram, xq, yq);
+    scale = 1.0f / (float)((int64_t)1 << net->output_frac);
     for (i = 0; i < STAR_OUTPUT_DIM; ++i) y[i] = (float)yq[i] * scale;
     return 0;
+}
+
+/* The place of network `key` among this header's networks (and the blob's): a pool's
+ * partition i is key i, the inner actor of partition i key STAR_NUM_PARTITIONS + i (the
+ * keys of star.pool.WeightPool), at place STAR_NUM_PARTITIONS + j, j its rank among the
+ * inner actors; in a header without a pool network k is key k. -1: no such network. */
+static inline int32_t star_network_slot(int key) {
+    int32_t j;
+    if (key >= 0 && key < STAR_NUM_DIRECT) return (int32_t)key;
+    for (j = 0; j < STAR_NUM_INNER; ++j) {
+        if ((int32_t)key - STAR_NUM_DIRECT == star_inner_partition[j]) return STAR_NUM_DIRECT + j;
+    }
+    return -1;
+}
+// export: end
+
+// export: tables
+/* Network `key` (star_network_slot): int16 input (Q.input_frac) -> int16 output
+ * (Q.output_frac). Returns 0, or -1 if there is no such network. Stack: STAR_STACK_Q. */
+static inline int star_infer_q_net(int key, const int16_t *x, int16_t *y) {
+    const int32_t s = star_network_slot(key);
+    if (s < 0) return -1;
+    star_run_q(&star_networks[s], 0, x, y);
+    return 0;
+}
+
+/* Network `key`, float in and out (exact conversions). 0, or -1 (no such network, or a
+ * non-finite input). Stack: STAR_STACK_F. */
+static inline int star_infer_net(int key, const float *x, float *y) {
+    const int32_t s = star_network_slot(key);
+    if (s < 0) return -1;
+    return star_run_f(&star_networks[s], 0, x, y);
 }
 // export: end
 
@@ -179,37 +273,288 @@ static inline int star_infer(const float *x, float *y) { return star_infer_net(0
 // export: end
 // clang-format on
 
-// export: selector
-/* Weight selector (paper III-D), the arithmetic of cpp/include/star/selector.hpp:
- * phi = atan2(x, y) in [0, 2 pi) (0 on the z axis), sector floor(phi / (2 pi / P)),
- * the higher sector on a boundary; -1 for NaN / inf input. Needs libm (-lm). */
-static inline int star_select_partition(double x, double y, double z) {
-    const double two_pi = 6.283185307179586476925286766559;
-    const double width = two_pi / (double)STAR_NUM_PARTITIONS;
-    double phi, k;
-    if (!(x - x == 0.0) || !(y - y == 0.0) || !(z - z == 0.0)) return -1;
-    if (x == 0.0 && y == 0.0) {
-        phi = 0.0;
-    } else {
-        phi = atan2(x, y);
-        if (phi < 0.0) phi += two_pi;
-        if (!(phi < two_pi) || phi == 0.0) phi = 0.0;
+// export: stream
+/* Streamed weights (paper Fig. 6: the weights in external memory, one network brought
+ * into SRAM per task). The networks are in a blob (star export --blob FILE), laid out as
+ * docs/embedded.md says, little-endian:
+ *   header, 32 bytes: "STARBLOB", u32 version (1), u32 count (STAR_NUM_NETWORKS),
+ *     u32 blob id (CRC-32 of the table; STAR_BLOB_ID), u32 table offset (32),
+ *     u32 largest record (bytes), u32 CRC-32 of the 28 bytes before it;
+ *   table, count x 16 bytes, in slot order (star_network_slot): u32 key, u32 offset,
+ *     u32 size, u32 CRC-32 of the record;
+ *   records, each at a multiple of 4: u32 key, u16 layers, u8 input frac, u8 output frac,
+ *     per layer {u16 in, u16 out, i8 shift, i8 bias shift, u8 tanh, u8 0}, then per layer
+ *     its weights (out x in int16, row-major) and biases (out int16).
+ * CRC-32 is zlib's (IEEE 802.3, reflected, polynomial 0xEDB88320).
+ * The caller reads the blob (external flash, an SD card, a file) with a callback
+ * read(ctx, offset, dst, size) that returns 0 when it read all size bytes. */
+typedef int (*star_read_fn)(void *ctx, uint32_t offset, void *dst, uint32_t size);
+
+/* A network loaded into the caller's buffer: its layer table points into it. */
+typedef struct {
+    star_layer_t layers[STAR_MAX_LAYERS];
+    star_network_t net;
+    int32_t key;
+} star_loaded_t;
+
+/* What star_load_net returns: 0, or one of these. */
+#define STAR_E_KEY (-1)    /* no network of that key */
+#define STAR_E_READ (-2)   /* the read callback failed */
+#define STAR_E_BLOB (-3)   /* not this header's blob (magic, version, count, blob id) */
+#define STAR_E_SIZE (-4)   /* the record does not fit the buffer, or its size is wrong */
+#define STAR_E_CRC (-5)    /* the record's checksum does not match: corrupted */
+#define STAR_E_FORMAT (-6) /* the record's layers do not fit this header's formats */
+
+static inline uint32_t star_le16(const uint8_t *p) {
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8);
+}
+
+static inline uint32_t star_le32(const uint8_t *p) {
+    return star_le16(p) | (star_le16(p + 2) << 16);
+}
+
+/* zlib's CRC-32 of n bytes, continuing from crc (0 to start), 4 bits at a time. */
+static inline uint32_t star_crc32(uint32_t crc, const uint8_t *p, uint32_t n) {
+    static const uint32_t t[16] = {0x00000000u, 0x1db71064u, 0x3b6e20c8u, 0x26d930acu,
+                                   0x76dc4190u, 0x6b6b51f4u, 0x4db26158u, 0x5005713cu,
+                                   0xedb88320u, 0xf00f9344u, 0xd6d6a3e8u, 0xcb61b38cu,
+                                   0x9b64c2b0u, 0x86d3d2d4u, 0xa00ae278u, 0xbdbdf21cu};
+    uint32_t i;
+    crc = ~crc;
+    for (i = 0; i < n; ++i) {
+        crc ^= p[i];
+        crc = (crc >> 4) ^ t[crc & 15u];
+        crc = (crc >> 4) ^ t[crc & 15u];
     }
-    k = floor(phi / width);
-    if (k >= (double)STAR_NUM_PARTITIONS) return STAR_NUM_PARTITIONS - 1;
-    return (int)k;
+    return ~crc;
+}
+
+/* Load network `key` (star_network_slot) from the blob into buf (buf_size bytes, at least
+ * the record's size; STAR_NET_BUF_SIZE fits every network), check it (blob header,
+ * table entry, size, CRC-32, every layer's shape and formats against this header's) and
+ * point out's layer table into buf. 0, or a STAR_E_* code (out unusable then). Stack: 48
+ * bytes of buffers and a few words. */
+static inline int star_load_net(int key, star_read_fn read, void *ctx, int16_t *buf,
+                                uint32_t buf_size, star_loaded_t *out) {
+    uint8_t h[32];
+    const uint8_t *r = (const uint8_t *)buf;
+    const int32_t slot = star_network_slot(key);
+    uint32_t size, nl, l, at, prev;
+    if (slot < 0) return STAR_E_KEY;
+    if (read(ctx, 0, h, 32) != 0) return STAR_E_READ;
+    if (memcmp(h, "STARBLOB", 8) != 0 || star_le32(h + 8) != 1u ||
+        star_le32(h + 12) != (uint32_t)STAR_NUM_NETWORKS || star_le32(h + 16) != STAR_BLOB_ID ||
+        star_le32(h + 28) != star_crc32(0, h, 28))
+        return STAR_E_BLOB;
+    if (read(ctx, star_le32(h + 20) + 16u * (uint32_t)slot, h, 16) != 0) return STAR_E_READ;
+    if (star_le32(h) != (uint32_t)key) return STAR_E_BLOB;
+    size = star_le32(h + 8);
+    if (size > buf_size || size < 8u + 8u) return STAR_E_SIZE;
+    if (read(ctx, star_le32(h + 4), buf, size) != 0) return STAR_E_READ;
+    if (star_crc32(0, r, size) != star_le32(h + 12)) return STAR_E_CRC;
+    nl = star_le16(r + 4);
+    if (star_le32(r) != (uint32_t)key || nl < 1u || nl > (uint32_t)STAR_MAX_LAYERS || r[6] > 30 ||
+        r[7] > 30)
+        return STAR_E_FORMAT;
+    at = 8u + 8u * nl;
+    if (at > size) return STAR_E_SIZE;
+    prev = (uint32_t)STAR_INPUT_DIM;
+    for (l = 0; l < nl; ++l) {
+        const uint8_t *d = r + 8u + 8u * l;
+        star_layer_t *L = &out->layers[l];
+        const uint32_t in = star_le16(d), o = star_le16(d + 2);
+        const int32_t sh = (int32_t)d[4] - (d[4] > 127 ? 256 : 0);
+        const int32_t bs = (int32_t)d[5] - (d[5] > 127 ? 256 : 0);
+        if (in != prev || o < 1u || o > (uint32_t)STAR_MAX_WIDTH || sh < -30 || sh > 60 || bs < 0 ||
+            bs > 45 || d[6] > 1 || d[7] != 0)
+            return STAR_E_FORMAT;
+        if ((size - at) / 2u < (in + 1u) * o) return STAR_E_SIZE;
+        L->w = buf + at / 2u;
+        L->b = L->w + in * o;
+        L->in = (int32_t)in;
+        L->out = (int32_t)o;
+        L->shift = sh;
+        L->bias_shift = bs;
+        L->tanh = (int32_t)d[6];
+        at += 2u * (in + 1u) * o;
+        prev = o;
+    }
+    if (at != size) return STAR_E_SIZE;
+    if (prev != (uint32_t)STAR_OUTPUT_DIM) return STAR_E_FORMAT;
+    {
+        const uint16_t one = 1;
+        if (*(const uint8_t *)&one != 1) { /* a big-endian target: the int16 in place */
+            uint8_t *p = (uint8_t *)buf;
+            for (l = 8u + 8u * nl; l + 1u < size; l += 2u) {
+                const uint8_t c = p[l];
+                p[l] = p[l + 1u];
+                p[l + 1u] = c;
+            }
+        }
+    }
+    out->net.layers = out->layers;
+    out->net.num_layers = (int32_t)nl;
+    out->net.input_frac = (int32_t)r[6];
+    out->net.output_frac = (int32_t)r[7];
+    out->key = (int32_t)key;
+    return 0;
+}
+
+/* A loaded network, int16 in and out (as star_infer_q_net). Stack: STAR_STACK_Q. */
+static inline void star_infer_q_loaded(const star_loaded_t *n, const int16_t *x, int16_t *y) {
+    star_run_q(&n->net, 1, x, y);
+}
+
+/* A loaded network, float in and out (as star_infer_net): 0, or -1 for a non-finite
+ * input. Stack: STAR_STACK_F. */
+static inline int star_infer_loaded(const star_loaded_t *n, const float *x, float *y) {
+    return star_run_f(&n->net, 1, x, y);
+}
+// export: end
+
+// export: selector
+/* Weight selector (paper III-D), exact and without libm: the integer arithmetic of
+ * cpp/include/star/selector.hpp and star.kinematics.task_space.partition_of, so that
+ * every target, on every target machine and under any floating-point flags, gets the
+ * partition the Python and C++ selectors give it (docs/embedded.md).
+ *   - Sector k of P begins at the boundary direction star_sector_dir[k] = (sin, cos) of
+ *     2 pi k / P times 2^52, integers (star.kinematics.task_space.sector_directions);
+ *     it holds the azimuths phi = atan2(x, y) (from +y towards +x) from there to the next
+ *     boundary. A point on a boundary belongs to the higher sector, the z axis (x = y =
+ *     0) to sector 0.
+ *   - (x, y) is scaled by the power of two that gives its larger coordinate 62 bits and
+ *     truncated to integers (X, Y): the smaller coordinate loses what lies below 2^-62 of
+ *     the larger (less than 2^-61 rad of direction). The side of boundary (s, c) is the
+ *     sign of X c - Y s, exact in 128 bits; a binary search finds the sector.
+ * -1 for NaN / inf input. Stack: a few words. */
+typedef struct {
+    uint64_t hi, lo;
+} star_u128_t;
+
+/* a b, exact (128 bits). */
+static inline star_u128_t star_mul64(uint64_t a, uint64_t b) {
+    const uint64_t m = 0xffffffffu;
+    const uint64_t p00 = (a & m) * (b & m), p01 = (a & m) * (b >> 32);
+    const uint64_t p10 = (a >> 32) * (b & m), p11 = (a >> 32) * (b >> 32);
+    const uint64_t mid = (p00 >> 32) + (p01 & m) + (p10 & m);
+    star_u128_t r;
+    r.lo = (mid << 32) | (p00 & m);
+    r.hi = p11 + (p01 >> 32) + (p10 >> 32) + (mid >> 32);
+    return r;
+}
+
+/* -1, 0, 1: a < b, a = b, a > b. */
+static inline int star_cmp128(star_u128_t a, star_u128_t b) {
+    if (a.hi != b.hi) return a.hi < b.hi ? -1 : 1;
+    if (a.lo != b.lo) return a.lo < b.lo ? -1 : 1;
+    return 0;
+}
+
+/* |v| = m 2^(e - 1075): m < 2^53, e = max(biased exponent, 1); -1 for NaN / inf. */
+static inline int star_split(double v, uint64_t *m, int32_t *e) {
+    uint64_t u;
+    int32_t be;
+    memcpy(&u, &v, sizeof u);
+    be = (int32_t)((u >> 52) & 0x7ffu);
+    *m = 0u;
+    *e = 1;
+    if (be == 0x7ff) return -1;
+    *m = (u & 0xfffffffffffffu) | (be != 0 ? (uint64_t)1 << 52 : 0u);
+    *e = be != 0 ? be : 1;
+    return (int)(u >> 63);
+}
+
+/* m 2^s truncated (s < 0: the bits shifted out are dropped). */
+static inline uint64_t star_shift(uint64_t m, int32_t s) {
+    if (s >= 0) return m << s;
+    return s > -64 ? m >> -s : 0u;
+}
+
+/* (x, y) as the integers (X, Y) above; 0, or -1 for NaN / inf. */
+static inline int star_quantize_xy(double x, double y, int64_t *X, int64_t *Y) {
+    uint64_t mx, my;
+    int32_t ex, ey, e;
+    const int sx = star_split(x, &mx, &ex), sy = star_split(y, &my, &ey);
+    if (sx < 0 || sy < 0) return -1;
+    e = (ex > ey || (ex == ey && mx > my)) ? ex : ey; /* the exponent of the larger */
+    *X = (int64_t)star_shift(mx, ex - e + 9);
+    *Y = (int64_t)star_shift(my, ey - e + 9);
+    if (sx) *X = -*X;
+    if (sy) *Y = -*Y;
+    return 0;
+}
+
+/* The sign of a c - b d, exact, for |a|, |b| < 2^63 and |c|, |d| < 2^63. */
+static inline int star_cross_sign(int64_t a, int64_t c, int64_t b, int64_t d) {
+    const int sl = (a > 0) - (a < 0), sc = (c > 0) - (c < 0);
+    const int sb = (b > 0) - (b < 0), sd = (d > 0) - (d < 0);
+    const int s1 = sl * sc, s2 = sb * sd;
+    if (s1 != s2) return s1 > s2 ? 1 : -1;
+    if (s1 == 0) return 0;
+    return s1 * star_cmp128(star_mul64((uint64_t)(a < 0 ? -a : a), (uint64_t)(c < 0 ? -c : c)),
+                            star_mul64((uint64_t)(b < 0 ? -b : b), (uint64_t)(d < 0 ? -d : d)));
+}
+
+/* 1 if (X, Y) (not both 0) lies at or past boundary k: phi >= 2 pi k / P. Each half
+ * turn is decided by the half the point is in; inside one, by the side of the boundary. */
+static inline int star_at_or_past(int64_t X, int64_t Y, int32_t k) {
+    const int hp = (X > 0 || (X == 0 && Y > 0)) ? 0 : 1;
+    const int hk = 2 * (int64_t)k < (int64_t)STAR_NUM_PARTITIONS ? 0 : 1;
+    if (hp != hk) return hp > hk;
+    return star_cross_sign(X, star_sector_dir[k][1], Y, star_sector_dir[k][0]) >= 0;
+}
+
+static inline int star_select_partition(double x, double y, double z) {
+    int64_t X, Y;
+    int32_t lo = 0, hi = STAR_NUM_PARTITIONS;
+    uint64_t mz;
+    int32_t ez;
+    if (star_quantize_xy(x, y, &X, &Y) != 0 || star_split(z, &mz, &ez) < 0) return -1;
+    if (X == 0 && Y == 0) return 0;
+    while (hi - lo > 1) { /* boundary lo: at or past; boundary hi: not (hi = P: none) */
+        const int32_t mid = lo + (hi - lo) / 2;
+        if (star_at_or_past(X, Y, mid)) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    return (int)lo;
 }
 // export: end
 
 // export: network_selector
-/* The network to load for target (x, y, z) (m): its partition, or that partition's inner
- * actor where hypot(x, y) < its radius; -1 for NaN / inf input. Needs libm (-lm). */
+/* 1 if x^2 + y^2 < r^2 (r > 0), exact but for |x| and |y| truncated to multiples of 2^-62
+ * of the power of two above r (2^-61 r at most): the inner actors' rule, the same as
+ * star.kinematics.task_space.inside_radius. */
+static inline int star_inside_radius(double x, double y, double r) {
+    uint64_t mx, my, mr;
+    int32_t ex, ey, er;
+    star_u128_t s, rr;
+    (void)star_split(r, &mr, &er);
+    if (star_split(x, &mx, &ex) < 0 || star_split(y, &my, &ey) < 0) return 0;
+    if (ex > er || ey > er) return 0; /* |x| or |y| >= the power of two above r */
+    mx = star_shift(mx, ex - er + 9);
+    my = star_shift(my, ey - er + 9);
+    mr <<= 9;
+    s = star_mul64(mx, mx);
+    rr = star_mul64(my, my);
+    s.hi += rr.hi;
+    s.lo += rr.lo;
+    if (s.lo < rr.lo) ++s.hi;
+    return star_cmp128(s, star_mul64(mr, mr)) < 0;
+}
+
+/* The key of the network to load for target (x, y, z) (m): its partition i, or
+ * STAR_NUM_PARTITIONS + i, the inner actor of partition i, where x^2 + y^2 < r_i^2 (the
+ * numbering of star.pool.WeightPool.select); -1 for NaN / inf input. */
 static inline int star_select_network(double x, double y, double z) {
-    int k = star_select_partition(x, y, z), j;
+    const int k = star_select_partition(x, y, z);
+    int32_t j;
     if (k < 0) return -1;
     for (j = 0; j < STAR_NUM_INNER; ++j) {
-        if (star_inner_partition[j] == k)
-            return hypot(x, y) < star_inner_r_xy[j] ? STAR_NUM_PARTITIONS + j : k;
+        if (star_inner_partition[j] == (int32_t)k)
+            return star_inside_radius(x, y, star_inner_r_xy[j]) ? STAR_NUM_PARTITIONS + k : k;
     }
     return k;
 }

@@ -496,9 +496,11 @@ class WeightPool:
     def select(self, xyz: np.ndarray | list | tuple) -> np.ndarray | int:
         """The weight selector: the actor key of each target (metres), its azimuth
         sector i (star.kinematics.task_space.partition_of), or P + i where sector i has an inner
-        actor and the target lies nearer than its r_xy_max_m to the z axis. An int for
-        one point, else an int64 array."""
-        from star.kinematics.task_space import partition_of
+        actor and the target lies nearer than its r_xy_max_m to the z axis (x^2 + y^2 < r^2,
+        task_space.inside_radius). Both rules are exact integer arithmetic, the same in
+        the C++ core and the exported C header, whose star_select_network returns these
+        keys too (docs/embedded.md). An int for one point, else an int64 array."""
+        from star.kinematics.task_space import inside_radius, partition_of
 
         part = partition_of(xyz, self.P)
         radii = self.inner_radii()
@@ -506,10 +508,11 @@ class WeightPool:
             return part
         pts = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
         parts = np.atleast_1d(np.asarray(part, dtype=np.int64))
-        cut = np.full(len(parts), -np.inf)
+        keys = parts.copy()
         for i, r in radii.items():
-            cut[parts == i] = r
-        keys = parts + self.P * (np.hypot(pts[:, 0], pts[:, 1]) < cut)
+            at = np.flatnonzero(parts == i)
+            if at.size:
+                keys[at[inside_radius(pts[at], r)]] += self.P
         return int(keys[0]) if np.ndim(part) == 0 else keys
 
     def info(self, key: int) -> dict[str, Any]:

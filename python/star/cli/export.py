@@ -26,8 +26,9 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
         help="write int16 networks, or a whole pool with its selector, as one C99 header",
         description="Write one self-contained C99 header (weights, formats, inference "
         "functions; no malloc) for an int16 network file, or a weight pool with its selector, "
-        "joint limits and forward kinematics. The networks alone need no libm; a pool header's "
-        "selector and kinematics (and --partitions) need it: link with -lm.",
+        "joint limits and forward kinematics; with --blob, the streamed form: the weights in a "
+        "blob, a header that loads one network at a time. Only a pool header's forward "
+        "kinematics need libm (link with -lm); the selector is exact integer arithmetic.",
         formatter_class=HelpFormatter,
     )
     src = p.add_mutually_exclusive_group(required=True)
@@ -50,6 +51,13 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
         help="with --pool: export partition I only",
     )
     p.add_argument("--header", required=True, metavar="OUT.h", help="header file to write")
+    p.add_argument(
+        "--blob",
+        metavar="OUT.bin",
+        help="streamed form: write the weights to this blob (for external flash, an SD card, "
+        "a file) and a header without them that loads one network at a time (star_load_net; "
+        "docs/embedded.md)",
+    )
     add_pool_robot_arg(p)
     p.add_argument("--prefix", default="star", help="prefix of every C symbol")
     p.add_argument(
@@ -61,7 +69,7 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
         "--partitions",
         type=int,
         metavar="P",
-        help="also emit star_select_partition for P azimuth sectors (needs libm)",
+        help="also emit star_select_partition for P azimuth sectors",
     )
     p.set_defaults(func=run_export_command)
 
@@ -108,9 +116,11 @@ def _pool_networks(
 
 def run_export_command(args: argparse.Namespace) -> int:
     from star.files import atomic_write_bytes, check_output_file, load_npy
-    from star.hardware.export import export_header, render_header
+    from star.hardware.export import export_header, render_header, render_streamed
 
     check_output_file(args.header, "--header")  # before any work
+    if args.blob is not None:
+        check_output_file(args.blob, "--blob")
     calib = None
     if args.calibration:
         calib = load_npy(args.calibration, "--calibration file")
@@ -122,8 +132,7 @@ def run_export_command(args: argparse.Namespace) -> int:
         nets, P, source, robot, inner = _pool_networks(
             resolve_pool(args.pool), args.partition, calib, args.robot
         )
-        text = render_header(
-            nets if len(nets) > 1 else nets[0],
+        kw: dict[str, Any] = dict(
             prefix=args.prefix,
             source=source,
             partitions=P,
@@ -132,10 +141,26 @@ def run_export_command(args: argparse.Namespace) -> int:
             # the chain of robot.fk, for the header's star_fk (p_cur and d of the state)
             kinematics=(robot._chain.rot, robot._chain.trans, robot._chain.tip),
         )
+        one = nets if len(nets) > 1 else nets[0]
+        if args.blob is not None:
+            text, blob = render_streamed(one, **kw)
+            print(f"wrote {atomic_write_bytes(args.blob, blob, '--blob')} ({len(blob)} bytes)")
+        else:
+            text = render_header(one, **kw)
         print(f"wrote {atomic_write_bytes(args.header, text.encode(), '--header')}")
         return 0
     if args.partition is not None:
         raise ValueError("--partition needs --pool")
+    if args.blob is not None:
+        from star.hardware.export import load_networks
+
+        qnets = load_networks(args.network, calib)
+        text, blob = render_streamed(
+            qnets if len(qnets) > 1 else qnets[0], prefix=args.prefix, partitions=args.partitions
+        )
+        print(f"wrote {atomic_write_bytes(args.blob, blob, '--blob')} ({len(blob)} bytes)")
+        print(f"wrote {atomic_write_bytes(args.header, text.encode(), '--header')}")
+        return 0
     nets = args.network if len(args.network) > 1 else args.network[0]
     path = export_header(
         nets, args.header, prefix=args.prefix, calibration=calib, partitions=args.partitions

@@ -5,8 +5,10 @@ radius r (metres), elevation theta = acos(z / r) and azimuth phi = atan2(x, y)
 (radians, Eq. (1)), with phi folded into [0, 2*pi). The shell is split into P
 equal azimuth sectors; sector k covers [k * 2*pi/P, (k + 1) * 2*pi/P).
 
-`partition_of` is the weight selector. The C++ core has the same arithmetic in
-cpp/include/star/selector.hpp; tests/test_selector.py pins the two together.
+`partition_of` is the weight selector, and `inside_radius` its inner actors' rule: exact
+integer arithmetic on the coordinates' bits, the same in cpp/include/star/selector.hpp and
+the exported C header, so that every platform agrees on every point (docs/embedded.md);
+tests/test_selector.py pins the three together.
 """
 
 from __future__ import annotations
@@ -72,26 +74,6 @@ def azimuth(xyz: np.ndarray) -> np.ndarray:
     return _fold(np.arctan2(x, y), x, y)
 
 
-_libm_atan2 = np.frompyfunc(math.atan2, 2, 1)
-
-
-def _sector_coordinate(pts: np.ndarray, P: int) -> np.ndarray:
-    """phi / (2*pi / P), computed exactly as cpp/include/star/selector.hpp does.
-
-    np.arctan2's SIMD kernels may differ from the C library's atan2 (which the
-    C++ core calls) by an ulp, enough to flip a point on a sector boundary. The
-    fast result is kept where it is far from a boundary; near one, atan2 is
-    recomputed with math.atan2, the C library's own.
-    """
-    width = TWO_PI / float(P)
-    t = azimuth(pts) / width
-    near = np.abs(t - np.rint(t)) <= 1e-12 * (1.0 + np.abs(t))
-    if near.any():
-        x, y = pts[near, 0], pts[near, 1]
-        t[near] = _fold(_libm_atan2(x, y).astype(np.float64), x, y) / width
-    return t
-
-
 def to_spherical(xyz: np.ndarray | list | tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(r metres, theta radians in [0, pi], phi radians in [0, 2*pi)) of each point.
 
@@ -104,18 +86,184 @@ def to_spherical(xyz: np.ndarray | list | tuple) -> tuple[np.ndarray, np.ndarray
     return r, theta, azimuth(pts)
 
 
+# ---- the exact selector -------------------------------------------------------------
+# Integer arithmetic on the doubles' bit patterns, the same as cpp/include/star/selector.hpp
+# and the exported C header (cpp/embedded/star_engine.c): no libm and no floating-point
+# rounding, so that every platform picks the same sector for every point (docs/embedded.md).
+
+_U64 = np.uint64
+_M32 = _U64(0xFFFFFFFF)
+_ONE_Q62 = 1 << 62
+#: round(pi / 4 * 2^62)
+_PI4_Q62 = 3622009729038561421
+#: Number of terms of the sine and cosine series (theta <= pi / 4: error < 2^-70).
+_SERIES_TERMS = 9
+#: Largest P whose boundary table partition_of keeps (beyond, computed per point).
+_TABLE_MAX_P = 1 << 16
+
+
+def _mul128(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """a b exact, as (hi, lo) uint64, for uint64 arrays."""
+    a0, a1, b0, b1 = a & _M32, a >> _U64(32), b & _M32, b >> _U64(32)
+    p00, p01, p10, p11 = a0 * b0, a0 * b1, a1 * b0, a1 * b1
+    mid = (p00 >> _U64(32)) + (p01 & _M32) + (p10 & _M32)
+    lo = (mid << _U64(32)) | (p00 & _M32)
+    hi = p11 + (p01 >> _U64(32)) + (p10 >> _U64(32)) + (mid >> _U64(32))
+    return hi, lo
+
+
+def _mul_q62(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    hi, lo = _mul128(a, b)
+    return (hi << _U64(2)) | (lo >> _U64(62))
+
+
+def _cmp128(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """-1, 0, 1 per element: a < b, a = b, a > b."""
+    (ah, al), (bh, bl) = a, b
+    return np.where(ah != bh, np.where(ah < bh, -1, 1), np.where(al < bl, -1, (al > bl) * 1))
+
+
+def sector_directions(P: int, k: np.ndarray | None = None) -> np.ndarray:
+    """The sector boundaries of the exact selector: (sin, cos) of 2 pi k / P times 2^52,
+    rounded, int64 (n, 2), for k (default: 0 .. P - 1). Integer arithmetic only (the
+    angle reduced to an eighth of a turn, the sine and cosine series in Q2.62), the same
+    as cpp/include/star/selector.hpp's sector_direction: the exported C header carries
+    this table, so all three agree bit for bit."""
+    P = _check_partitions(P)
+    k = np.arange(P, dtype=np.int64) if k is None else np.asarray(k, dtype=np.int64)
+    if k.size and (k.min() < 0 or k.max() >= P):
+        raise ValueError(f"boundary index must be in [0, {P})")
+    o = (8 * k) // P
+    u = 8 * k - o * P
+    v = np.where(o % 2 == 1, P - u, u).astype(_U64)
+    Pu = _U64(P)
+    q1, r1 = (v << _U64(31)) // Pu, (v << _U64(31)) % Pu
+    t = (q1 << _U64(31)) | ((r1 << _U64(31)) // Pu)  # floor(v 2^62 / P)
+    theta = _mul_q62(t, np.full_like(t, _PI4_Q62))
+    th2 = _mul_q62(theta, theta)
+    one = np.full_like(t, _ONE_Q62)
+    fs, fc = one.copy(), one.copy()
+    for n in range(_SERIES_TERMS, 0, -1):
+        fs = one - _mul_q62(th2, fs) // _U64((2 * n) * (2 * n + 1))
+        fc = one - _mul_q62(th2, fc) // _U64((2 * n - 1) * (2 * n))
+    s = ((_mul_q62(theta, fs) + _U64(512)) >> _U64(10)).astype(np.int64)
+    c = ((fc + _U64(512)) >> _U64(10)).astype(np.int64)
+    odd = o % 2 == 1
+    sg, cg = np.where(odd, c, s), np.where(odd, s, c)
+    m = o // 2
+    bx = np.choose(m, [sg, cg, -sg, -cg])
+    by = np.choose(m, [cg, -sg, -cg, sg])
+    return np.stack([bx, by], axis=1)
+
+
+@functools.lru_cache(maxsize=8)
+def _direction_table(P: int) -> np.ndarray:
+    t = sector_directions(P)
+    t.flags.writeable = False
+    return t
+
+
+def _split(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """|v| = m 2^(e - 1075) of finite doubles: (m uint64 < 2^53, e int64 = max(biased
+    exponent, 1), sign bit)."""
+    u = np.ascontiguousarray(v, dtype=np.float64).view(_U64)
+    be = ((u >> _U64(52)) & _U64(0x7FF)).astype(np.int64)
+    m = (u & _U64(0xFFFFFFFFFFFFF)) | np.where(be != 0, _U64(1 << 52), _U64(0))
+    return m, np.maximum(be, 1), (u >> _U64(63)).astype(bool)
+
+
+def _shift(m: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """m 2^s truncated (the bits shifted out dropped), uint64."""
+    left = m << np.clip(s, 0, 63).astype(_U64)
+    right = np.where(s > -64, m >> np.clip(-s, 0, 63).astype(_U64), _U64(0))
+    return np.where(s >= 0, left, right)
+
+
+def _quantize_xy(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) scaled by the power of two that gives the larger 62 bits, truncated: int64."""
+    mx, ex, nx = _split(x)
+    my, ey, ny = _split(y)
+    e = np.where((ex > ey) | ((ex == ey) & (mx > my)), ex, ey)
+    X = _shift(mx, ex - e + 9).astype(np.int64)
+    Y = _shift(my, ey - e + 9).astype(np.int64)
+    return np.where(nx, -X, X), np.where(ny, -Y, Y)
+
+
+def _cross_sign(a: np.ndarray, c: np.ndarray, b: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The sign of a c - b d, exact (int64 inputs below 2^63 in magnitude)."""
+    s1, s2 = np.sign(a) * np.sign(c), np.sign(b) * np.sign(d)
+    mag = _cmp128(
+        _mul128(np.abs(a).astype(_U64), np.abs(c).astype(_U64)),
+        _mul128(np.abs(b).astype(_U64), np.abs(d).astype(_U64)),
+    )
+    return np.where(s1 != s2, np.sign(s1 - s2), s1 * mag)
+
+
+def _at_or_past(X: np.ndarray, Y: np.ndarray, k: np.ndarray, P: int) -> np.ndarray:
+    """phi >= 2 pi k / P for the quantised points (X, Y) (not both 0), k in [0, P)."""
+    if P <= _TABLE_MAX_P:
+        d = _direction_table(P)[k]
+    else:
+        d = sector_directions(P, k)
+    hp = ~((X > 0) | ((X == 0) & (Y > 0)))
+    hk = 2 * k >= P
+    return np.where(hp != hk, hp & ~hk, _cross_sign(X, d[:, 1], Y, d[:, 0]) >= 0)
+
+
+def _exact_partition(pts: np.ndarray, P: int) -> np.ndarray:
+    """The exact selector's sector of each (finite) point. atan2 only proposes: every
+    answer k is checked, and moved, until boundary k is at or behind the point and boundary
+    k + 1 ahead of it (exactly), which makes the result independent of atan2."""
+    X, Y = _quantize_xy(pts[:, 0], pts[:, 1])
+    k = np.floor(azimuth(pts) / (TWO_PI / float(P)))
+    k = np.clip(k, 0, P - 1).astype(np.int64)
+    axis = (X == 0) & (Y == 0)
+    k[axis] = 0
+    todo = np.flatnonzero(~axis)
+    while todo.size:
+        kt = k[todo]
+        down = ~_at_or_past(X[todo], Y[todo], kt, P)
+        up = ~down & (kt + 1 < P)
+        up[up] = _at_or_past(X[todo][up], Y[todo][up], kt[up] + 1, P)
+        k[todo[down]] -= 1
+        k[todo[up]] += 1
+        todo = todo[down | up]
+    return k
+
+
+def inside_radius(xyz: np.ndarray | list | tuple, r: float) -> np.ndarray:
+    """x^2 + y^2 < r^2 for each point (N, 3) (m; r > 0 m): the inner actors' rule of the
+    selector, exact in 128-bit integers after truncating |x| and |y| to multiples of 2^-62
+    of the power of two above r (2^-61 r at most), the same as the exported header's
+    star_inside_radius. Bool (N,)."""
+    pts = _as_points(xyz)
+    if not (r > 0 and math.isfinite(r)):
+        raise ValueError(f"radius must be a finite number > 0 m, got {r}")
+    mr, er, _ = _split(np.array([r]))
+    mx, ex, _ = _split(pts[:, 0])
+    my, ey, _ = _split(pts[:, 1])
+    near = (ex <= er) & (ey <= er)
+    X, Y = _shift(mx, ex - er + 9), _shift(my, ey - er + 9)
+    (xh, xl), (yh, yl) = _mul128(X, X), _mul128(Y, Y)
+    lo = xl + yl
+    hi = xh + yh + (lo < yl).astype(_U64)
+    R = mr << _U64(9)
+    return near & (_cmp128((hi, lo), _mul128(R, R)) < 0)
+
+
 def partition_of(xyz: np.ndarray | list | tuple, P: int) -> np.ndarray | int:
     """Azimuth sector in [0, P) of each target (the weight selector, paper III-D).
 
     xyz: (3,) or (N, 3) metres. Returns an int for a single point, else an int64
-    array (N,). Points on the z axis (the origin included) go to sector 0; a
-    point exactly on a boundary goes to the higher sector.
+    array (N,). Exact, on every platform (no libm: see sector_directions and
+    docs/embedded.md): sector k holds the points at or past boundary k and before boundary
+    k + 1; a point exactly on a boundary goes to the higher sector; points on the z axis
+    (the origin included) go to sector 0.
     """
     P = _check_partitions(P)
     single = np.ndim(xyz) == 1
     pts = _as_points(xyz)
-    k = np.floor(_sector_coordinate(pts, P))
-    k = np.minimum(k, float(P - 1)).astype(np.int64)
+    k = _exact_partition(pts, P)
     return int(k[0]) if single else k
 
 
