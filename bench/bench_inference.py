@@ -34,6 +34,13 @@ otherwise overflow them, and requantise and take the tanh of every activation).
 "batched / bound" is the C++ int16 batched MAC rate divided by that peak;
 the goal is >= 1/4. NumPy's int32 matmul rate is printed for comparison.
 
+Kernels: the C++ core carries one set of kernels per instruction set (scalar, avx2,
+avxvnni, avx512, avx512vnni; cpp/include/star/simd.hpp) and runs the best this CPU supports
+(`star info --cpu`; STAR_KERNEL=name forces one). The rows above use that one; the last
+table times the batched int16 and fp32 forward of every kernel this CPU runs, each paired
+with onnxruntime within the same repeats, and prints STAR / onnxruntime per kernel side by
+side (`--kernels avx2,avx512vnni` picks some).
+
 The machine may be shared: the load average before and after is printed.
 """
 
@@ -190,7 +197,21 @@ def numpy_forward(layers):
 ALL = "all threads"
 
 
-def measure_size(rng, budget: int, repeats: int) -> list[dict]:
+def kernel_call(fn, kernel: str):
+    """fn run with the given kernel (star._core.set_kernel), then the default restored."""
+    default = _core.kernel()
+
+    def run(x):
+        _core.set_kernel(kernel)
+        try:
+            return fn(x)
+        finally:
+            _core.set_kernel(default)
+
+    return run
+
+
+def measure_size(rng, budget: int, repeats: int, kernels: list[str]) -> list[dict]:
     """Every backend on one random actor of about `budget` int16 bytes."""
     import torch
 
@@ -224,6 +245,9 @@ def measure_size(rng, budget: int, repeats: int) -> list[dict]:
         run = onnx_runner(layers, threads)
         if run is not None:
             backends[name] = (run if threads == 1 else None, X[:1], run, X)
+    for k in kernels:  # every kernel, batched, in the same paired repeats
+        backends[f"C++ int16 [{k}]"] = (None, None, kernel_call(q.forward, k), X)
+        backends[f"C++ fp32 [{k}]"] = (None, None, kernel_call(f.forward, k), X)
     rates = paired_rates({k: (v[2], v[3]) for k, v in backends.items()}, repeats)
     out = []
     for name, (single, x1, _, _) in backends.items():
@@ -248,6 +272,8 @@ def print_table(res: dict, peak: float) -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for label, rows in res.items():
         for r in rows:
+            if r["backend"].endswith("]"):  # the per-kernel rows: print_kernel_table
+                continue
             rb, rm = max(r["rates"]), statistics.median(r["rates"])
             t = r["single"]
             single = f"{t[0] * 1e6:.2f} ({t[1] * 1e6:.2f})" if t else ""
@@ -304,16 +330,62 @@ def print_onnx_ratios(res: dict, get) -> None:
         print(f"- {label}: " + "; ".join(cells))
 
 
+def paired_ratio(r: dict, o: dict) -> float:
+    return statistics.median(a / b for a, b in zip(r["rates"], o["rates"], strict=True))
+
+
+def print_kernel_table(res: dict, get, kernels: list[str], repeats: int) -> None:
+    """STAR / onnxruntime, batched, 1 thread, for every kernel side by side."""
+    print(
+        f"\nSTAR / onnxruntime per kernel (batched, 1 thread each, median of {repeats} paired "
+        f"repeats; > 1 = STAR faster; default kernel: {_core.kernel()}):"
+    )
+    head = " | ".join(f"{k} int16 | {k} fp32" for k in kernels)
+    print(f"| actor | K | {head} |")
+    print("|---|---|" + "---|" * (2 * len(kernels)))
+    for label, _ in SIZES:
+        o = get(label, "onnxruntime fp32")
+        cells = []
+        for k in kernels:
+            for p in ("int16", "fp32"):
+                cells.append(f"{paired_ratio(get(label, f'C++ {p} [{k}]'), o):.2f}x")
+        print(f"| {label} | {o['K']} | " + " | ".join(cells) + " |")
+    k = _core.kernel()
+    if k in kernels:
+        print(f"\nGoals, kernel {k} (batched, 1 thread: int16 >= 1.5x, fp32 >= 1.0x onnxruntime):")
+        for label, _ in SIZES:
+            o = get(label, "onnxruntime fp32")
+            ri = paired_ratio(get(label, f"C++ int16 [{k}]"), o)
+            rf = paired_ratio(get(label, f"C++ fp32 [{k}]"), o)
+            print(
+                f"- {label}: int16 {ri:.2f}x ({'met' if ri >= 1.5 else 'NOT met'}), "
+                f"fp32 {rf:.2f}x ({'met' if rf >= 1.0 else 'NOT met'})"
+            )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats (noisier)")
+    ap.add_argument(
+        "--kernels",
+        default=None,
+        help="comma-separated kernels for the per-kernel table (default: every one this CPU "
+        f"runs: {', '.join(_core.kernels_supported())})",
+    )
     args = ap.parse_args(argv)
     repeats = 3 if args.quick else 9
+    kernels = _core.kernels_supported() if args.kernels is None else args.kernels.split(",")
+    for k in kernels:
+        if k not in _core.kernels_supported():
+            ap.error(f"--kernels: {k!r} is not one this CPU runs ({_core.kernels_supported()})")
 
     import torch
 
     torch.set_num_threads(1)
-    print(f"CPU: {cpu_name()}, {os.cpu_count()} logical CPUs; int16 kernel: {_core.simd_kernel()}")
+    print(
+        f"CPU: {cpu_name()}, {os.cpu_count()} logical CPUs; kernel: {_core.kernel()} "
+        f"(this CPU runs {', '.join(_core.kernels_supported())}; STAR_KERNEL forces one)"
+    )
     print(
         f"torch {torch.__version__} (1 thread), numpy {np.__version__}; "
         f"load average before: {loadavg()}"
@@ -326,7 +398,11 @@ def main(argv=None) -> int:
     )
 
     rng = np.random.default_rng(0)
-    res = {label: measure_size(rng, budget, repeats) for label, budget in SIZES}
+    has_ort = onnx_runner(make_actor(np.random.default_rng(1), 2), 1) is not None
+    res = {
+        label: measure_size(rng, budget, repeats, kernels if has_ort else [])
+        for label, budget in SIZES
+    }
     print_table(res, peak)
     single_call_breakdown(rng, repeats)
 
@@ -354,8 +430,9 @@ def main(argv=None) -> int:
             f"{peak / 1e9:.0f} GMAC/s peak (goal: within 4x): "
             f"{'met' if peak / rate <= 4 else 'NOT met'}"
         )
-    if any(r["backend"] == "onnxruntime fp32" for r in res["16 KB"]):
+    if has_ort:
         print_onnx_ratios(res, get)
+        print_kernel_table(res, get, kernels, repeats)
     else:
         print("\n(onnxruntime not installed: pip install -e '.[bench]' adds the comparison)")
     print(f"\nload average after: {loadavg()}")

@@ -2,6 +2,7 @@
 the scalar one included, is bit-exact with the NumPy int16 reference and agrees with the
 float64 reference to the fp32 tolerance; STAR_KERNEL, set_kernel and their errors."""
 
+import json
 import os
 import subprocess
 import sys
@@ -165,3 +166,20 @@ def test_every_kernel_gives_the_same_int16_results():
         _core.set_kernel(before)
     for k in KERNELS:
         assert np.array_equal(outs[k], outs["scalar"]), k
+
+
+def test_star_info_cpu(capsys):
+    from star.cli import main
+
+    assert main(["info", "--cpu"]) == 0
+    out = capsys.readouterr().out
+    assert f"kernel       {_core.kernel()}" in out
+    assert "supported    " + ", ".join(KERNELS) in out
+    assert main(["info", "--cpu", "--json"]) == 0
+    cpu = json.loads(capsys.readouterr().out)["cpu"]
+    assert cpu["kernel"] == _core.kernel() and cpu["supported"] == KERNELS
+    assert cpu["kernels"] == _core.kernels() and cpu["features"] == _core.cpu_features()
+    with pytest.raises(SystemExit) as e:  # neither --robot nor --cpu: argparse's error
+        main(["info"])
+    assert e.value.code == 2
+    assert "--robot (or --cpu)" in capsys.readouterr().err

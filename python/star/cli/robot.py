@@ -20,9 +20,37 @@ def _add_info(sub: argparse._SubParsersAction) -> None:
         help="robot DoF, joint limits and fitted task-space bounds",
         formatter_class=HelpFormatter,
     )
-    add_robot_args(p)
+    add_robot_args(p, required=False)
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.set_defaults(func=_cmd_info)
+    p.add_argument(
+        "--cpu",
+        action="store_true",
+        help="the inference kernels: the one that runs and those this CPU supports "
+        "(STAR_KERNEL=scalar|avx2|avxvnni|avx512|avx512vnni forces one); --robot optional",
+    )
+    p.set_defaults(func=_cmd_info, info_parser=p)
+
+
+def _cpu_info() -> dict[str, Any]:
+    import os
+
+    from star import _core
+
+    return {
+        "kernel": _core.kernel(),
+        "best": _core.best_kernel(),
+        "supported": _core.kernels_supported(),
+        "kernels": _core.kernels(),
+        "STAR_KERNEL": os.environ.get("STAR_KERNEL"),
+        "features": _core.cpu_features(),
+    }
+
+
+def _print_cpu(cpu: dict[str, Any]) -> None:
+    forced = f"STAR_KERNEL={cpu['STAR_KERNEL']}" if cpu["STAR_KERNEL"] else "the best this CPU runs"
+    print(f"kernel       {cpu['kernel']}  ({forced})")
+    print(f"supported    {', '.join(cpu['supported'])}  (of {', '.join(cpu['kernels'])})")
+    print("cpu features " + " ".join(k for k, v in cpu["features"].items() if v))
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -30,6 +58,15 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
     from star.kinematics.task_space import fit_task_space
 
+    if args.robot is None:
+        if not args.cpu:
+            args.info_parser.error("the following arguments are required: --robot (or --cpu)")
+        cpu = _cpu_info()
+        if args.json:
+            print(json.dumps({"cpu": cpu}, indent=2))
+        else:
+            _print_cpu(cpu)
+        return 0
     robot = robot_from_args(args)
     bounds = fit_task_space(robot)
     lo, hi = robot.joint_limits
@@ -48,6 +85,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
         ],
         "task_space": bounds.to_dict(),
     }
+    if args.cpu:
+        info["cpu"] = _cpu_info()
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
@@ -69,6 +108,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
     else:
         print(f"  phi    [{b.phi_min:.4f}, {b.phi_max:.4f}] rad")
     print("  floor  " + ("none" if b.z_min is None else f"z >= {b.z_min:.4f} m"))
+    if args.cpu:
+        _print_cpu(info["cpu"])
     return 0
 
 
