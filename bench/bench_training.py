@@ -44,10 +44,11 @@ import torch
 from star.hardware.sizing import max_hidden_width, parse_budget
 from star.kinematics.robots import load_robot
 from star.learning.fk_trainer import FKConfig, train_fk
+from star.learning.jobs import ppo_env
 from star.learning.ppo import loop as ppo_loop
 from star.learning.ppo import train_ppo
 from star.learning.ppo.rollout import collect_steps
-from star.learning.search import TrainSpec, default_ppo_config, default_reach_config, ppo_env
+from star.learning.spec import TrainSpec, default_ppo_config, default_reach_config
 
 DESIGN = {"panda": ("32KiB", 128), "drv90l": ("8KiB", 512)}
 

@@ -88,7 +88,8 @@ def _tiny_spec(**kw):
 
 
 def test_transfer_run_trains_family_sectors_in_their_window(tmp_path):
-    from star.learning.search import TransferSpec, train_pool
+    from star.learning.pool_run import train_pool
+    from star.learning.spec import TransferSpec
 
     robot = load_robot("panda")
     fam = wrap_sectors(robot, 128)
@@ -111,7 +112,8 @@ def test_transfer_run_trains_family_sectors_in_their_window(tmp_path):
 
 
 def test_retrain_keeps_the_stored_actor_unless_the_new_one_scores_higher(tmp_path):
-    from star.learning.search import TransferSpec, train_pool
+    from star.learning.pool_run import train_pool
+    from star.learning.spec import TransferSpec
 
     out = tmp_path / "pool"
     transfer = TransferSpec(seeds=[0], fine_tune_seconds=0.0)
@@ -167,7 +169,8 @@ def test_an_inner_env_draws_its_targets_inside_the_band():
 
 def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
     from star.kinematics.task_space import sample_targets
-    from star.learning.search import TransferSpec, train_pool
+    from star.learning.pool_run import train_pool
+    from star.learning.spec import TransferSpec
     from star.pool import WeightPool
 
     robot = load_robot("panda")
@@ -233,7 +236,7 @@ def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path, monkeypatch):
 
 
 def test_a_retrain_is_judged_on_the_larger_kinematic_check_where_both_have_one():
-    from star.learning.search import _scores_higher
+    from star.learning.store import scores_higher as _scores_higher
 
     old = {"success_rate": 0.992, "kinematic_success_after": 0.9910}
     # the same 250-task physics score, a higher check on the 4,096 held-out tasks: better
@@ -248,7 +251,7 @@ def test_a_retrain_is_judged_on_the_larger_kinematic_check_where_both_have_one()
 
 
 def test_a_kept_record_holds_one_level_of_history():
-    from star.learning.search import _summary
+    from star.learning.store import summary as _summary
 
     rec = {
         "file": "partition_0001.npz",

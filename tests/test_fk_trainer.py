@@ -7,7 +7,7 @@ from star.kinematics.robots import load_robot
 from star.learning.actor import held_out_tasks, one_shot_check
 from star.learning.envs import TorchReachEnv
 from star.learning.fk_trainer import FKConfig, train_fk
-from star.learning.search import default_reach_config
+from star.learning.spec import default_reach_config
 
 
 def _env():

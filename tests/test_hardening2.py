@@ -150,12 +150,12 @@ def test_a_fifo_as_calibration_file_is_refused(tmp_path, capsys):
 @pytest.fixture
 def no_training(monkeypatch):
     """train_pool replaced: a test that reaches it has not refused its --out."""
-    import star.learning.search as search
+    import star.learning.pool_run as pool_run
 
     def refuse(*a, **k):
         raise AssertionError("train_pool was called: --out was not checked first")
 
-    monkeypatch.setattr(search, "train_pool", refuse)
+    monkeypatch.setattr(pool_run, "train_pool", refuse)
 
 
 @pytest.mark.parametrize("out", ["", "file", "file/pool"])

@@ -24,7 +24,8 @@ def test_progress_line_has_label_elapsed_and_time_left():
 def test_star_train_says_up_front_when_a_run_can_take_hours(capsys):
     from types import SimpleNamespace
 
-    from star.learning.search import TransferSpec, _announce
+    from star.learning.pool_run import announce as _announce
+    from star.learning.spec import TransferSpec
 
     spec = SimpleNamespace(
         trainer="ppo", ppo=SimpleNamespace(max_seconds=600.0), fk=SimpleNamespace(max_seconds=0)

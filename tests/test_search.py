@@ -11,7 +11,9 @@ from dataclasses import replace
 import pytest
 
 from star.learning.fk_trainer import FKConfig
-from star.learning.search import TrainSpec, next_candidate, prior_bounds, train_pool
+from star.learning.pool_run import train_pool
+from star.learning.search import next_candidate, prior_bounds
+from star.learning.spec import TrainSpec
 from star.pool import PoolError, WeightPool
 
 

@@ -165,7 +165,7 @@ def _shipped(name):
 
 def _tiny_spec():
     from star.learning.fk_trainer import FKConfig
-    from star.learning.search import TrainSpec, default_ppo_config, default_reach_config
+    from star.learning.spec import TrainSpec, default_ppo_config, default_reach_config
 
     ppo = default_ppo_config()
     ppo.batch_size, ppo.num_steps, ppo.eval_targets = 240, 15, 64  # 16 envs, groups of 8
@@ -184,7 +184,8 @@ def _tiny_spec():
 def _transfer_pool(out, seeds):
     """A P = 4 pool of tiny FK seeds, every other partition turned (no fine-tune, so the
     stored actors are the turned ones; fine-tuning is tested below)."""
-    from star.learning.search import TransferSpec, train_pool
+    from star.learning.pool_run import train_pool
+    from star.learning.spec import TransferSpec
 
     transfer = TransferSpec(seeds=seeds, fine_tune_seconds=0.0)
     return train_pool(_tiny_spec(), 1024, "fp32", out, P=4, rho=0.5, transfer=transfer)
@@ -220,17 +221,17 @@ def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
 
 
 def test_fine_tune_never_returns_a_worse_actor(tmp_path):
-    from star.learning.search import transfer_partition
+    from star.learning.jobs import transfer_partition
 
     spec = _tiny_spec()
     robot = load_robot("panda")
     src = random_layers(np.random.default_rng(6), robot.dof, 6, zero_nuisance=True)
-    res = transfer_partition(spec, 4, 1, {0: src}, 0.99, 2.0, None)
+    res = transfer_partition(spec, 4, 1, {0: src}, 0.99, 2.0, None).record
     assert res["ppo_iterations"] > 0
     assert res["kinematic_success_after"] >= res["kinematic_success_before"]
     assert res["start_from"]["partition"] == 0
     # the gate is the physics success (what rho is about), measured before the fine-tune
     assert res["physics_success_before"] < res["fine_tune_below"]
-    res0 = transfer_partition(spec, 4, 1, {0: src}, 0.0, 2.0, None)
+    res0 = transfer_partition(spec, 4, 1, {0: src}, 0.0, 2.0, None).record
     assert res0["ppo_iterations"] == 0 and "physics_success_before" not in res0
     assert res0["success_rate"] >= res0["fine_tune_below"]

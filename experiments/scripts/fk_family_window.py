@@ -21,7 +21,7 @@ from star.kinematics.task_space import sample_targets
 from star.learning.arm_family import joint1_window
 from star.learning.envs import TorchReachEnv, observation
 from star.learning.fk_trainer import FKConfig, train_fk
-from star.learning.search import default_reach_config
+from star.learning.spec import default_reach_config
 from star.pool import layers_forward
 
 

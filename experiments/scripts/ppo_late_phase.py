@@ -29,7 +29,7 @@ from star.kinematics.task_space import sample_targets
 from star.learning.actor import one_shot_check
 from star.learning.envs import TorchReachEnv
 from star.learning.ppo import PPOResult, train_ppo
-from star.learning.search import default_ppo_config, default_reach_config
+from star.learning.spec import default_ppo_config, default_reach_config
 
 
 def run(

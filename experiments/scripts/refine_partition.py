@@ -5,7 +5,7 @@
 
 `star train --retrain I` trains a partition afresh (a seed from scratch, a turned sector
 from its neighbours); this goes on from the stored actor instead, with the fine-tune
-settings of a transfer run (star.learning.search.transfer_partition: exploration std e^-5.5,
+settings of a transfer run (star.learning.jobs.transfer_partition: exploration std e^-5.5,
 keep-best on the held-out check) and no stop below 1.0. The new actor is measured in
 MuJoCo physics on --eval-targets tasks, and so is the stored one, on the same tasks; the
 pool keeps the better (the stored record moves under `replaced`), and pool.json records
@@ -25,9 +25,10 @@ import torch
 from star.files import folder_lock
 from star.kinematics.robots import load_robot
 from star.learning.envs import ReachConfig
+from star.learning.jobs import WARM_LOG_STD, ppo_env
 from star.learning.physics import evaluate_actor
 from star.learning.ppo import PPOConfig, train_ppo
-from star.learning.search import WARM_LOG_STD, TrainSpec, ppo_env
+from star.learning.spec import TrainSpec
 from star.pool import WeightPool
 
 

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 def recorded_command(prog: str | None, argv: Sequence[str] | None = None) -> str:
     """`prog` and its arguments (`argv`, by default this process's, sys.argv[1:]) as one
     shell-quoted line; with prog None, this process's own command line (sys.argv: a
-    script that calls star.learning.search.train_pool, say)."""
+    script that calls star.learning.pool_run.train_pool, say)."""
     if prog is None:
         return shlex.join(sys.argv)
     args = list(sys.argv[1:] if argv is None else argv)

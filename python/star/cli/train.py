@@ -219,7 +219,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
 def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
     from star.hardware.sizing import max_hidden_width, parse_budget
     from star.learning.fk_trainer import FKConfig
-    from star.learning.search import TrainSpec
+    from star.learning.spec import TrainSpec
 
     budget = parse_budget(args.budget)
     K = args.hidden or max_hidden_width(budget, robot_dof, args.precision)
@@ -323,7 +323,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             raise ValueError(f"--seeds {i}: must be a partition in [0, {args.partitions})")
 
     from star.hardware.sizing import actor_bytes
-    from star.learning.search import TransferSpec, train_pool
+    from star.learning.pool_run import train_pool
+    from star.learning.spec import TransferSpec
 
     torch.set_num_threads(args.threads)
     robot = robot_from_args(args)

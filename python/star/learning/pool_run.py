@@ -1,0 +1,235 @@
+"""One `star train` run end to end (paper Algorithm 1): search P where it is not given
+(star.learning.search), plan the pool's jobs (star.learning.plan), run them
+(star.learning.runner) and store every finished actor (star.learning.store).
+
+A killed run restarted with the same command reuses the search records, the candidate
+partition-0 actors and every stored partition; a PPO partition that was cut off mid-way
+continues from its checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from star.files import FolderBusyError, folder_lock
+from star.kinematics.robots import Robot, load_robot
+from star.learning.keys import ActorKey
+from star.learning.plan import (
+    Sectors,
+    choose_seeds,
+    plan_jobs,
+    retrain_keys,
+    sectors,
+    train_job,
+    wanted_keys,
+)
+from star.learning.runner import Backend, backend_for, run_jobs
+from star.learning.search import SearchSpec, candidate_layers, run_search
+from star.learning.spec import TrainSpec, TransferSpec
+from star.learning.store import (
+    ResultStore,
+    open_pool,
+    record_wall_time,
+    store_search_actor,
+    stored_keys,
+    transfer_record,
+)
+from star.learning.transfer import turned_scores
+from star.pool import PoolError, WeightPool
+from star.provenance import recorded_command
+
+
+@dataclass(frozen=True)
+class PoolRun:
+    """What one run is asked for: everything between the command line and the pool."""
+
+    spec: TrainSpec
+    budget: int  # bytes the deployed actor may take
+    precision: str
+    out: Path  # the pool folder
+    command: str  # recorded in pool.json
+    P: int | None = None  # None: found by the search
+    rho: float = 0.98  # success (share of physics tasks) a partition is accepted at
+    workers: int = 1  # processes training at once (star.learning.runner)
+    search: SearchSpec = field(default_factory=SearchSpec)
+    only: tuple[int, ...] | None = None  # partitions to train (None: all)
+    transfer: TransferSpec | None = None  # None: every partition from scratch
+    retrain: tuple[int, ...] | str | None = None  # pool keys (i, P + i) or "families"
+
+
+def train_pool(
+    spec: TrainSpec,
+    budget: int,
+    precision: str,
+    out: str | os.PathLike,
+    P: int | None = None,
+    rho: float = 0.98,
+    workers: int = 1,
+    start_P: int = 1,
+    max_P: int = 4096,
+    bounds_files: Sequence[str] | None = None,
+    command: str | None = None,
+    only: Sequence[int] | None = None,
+    transfer: TransferSpec | None = None,
+    retrain: Sequence[int] | str | None = None,
+) -> WeightPool:
+    """Algorithm 1 end to end; P given skips the search. Resumes whatever `out` holds.
+
+    transfer: train the partitions by transfer between sectors (TransferSpec); None
+    trains every partition from scratch.
+    retrain: stored partitions to train again, or "families" (every sector joint 1
+    cannot point at, star.learning.arm_family). The new actor replaces the stored one only if
+    its physics success is higher; either way pool.json keeps both records.
+    command: recorded in pool.json (None: this process's command line).
+    """
+    return run_pool(
+        PoolRun(
+            spec,
+            budget,
+            precision,
+            Path(out),
+            command or recorded_command(None),
+            P=P,
+            rho=rho,
+            workers=workers,
+            search=SearchSpec(start_P, max_P, tuple(bounds_files or ())),
+            only=None if only is None else tuple(only),
+            transfer=transfer,
+            retrain=retrain if retrain is None or isinstance(retrain, str) else tuple(retrain),
+        )
+    )
+
+
+def run_pool(run: PoolRun) -> WeightPool:
+    """The run under the pool folder's lock: a second writer is refused (PoolError)."""
+    run.out.mkdir(parents=True, exist_ok=True)
+    try:
+        with folder_lock(run.out, "weight pool"):
+            return _run_locked(run)
+    except FolderBusyError as exc:
+        raise PoolError(str(exc)) from None
+
+
+def _run_locked(run: PoolRun) -> WeightPool:
+    spec = run.spec
+    robot = load_robot(spec.robot)
+    P, search_rec = run.P, None
+    if P is None:
+        P, search_rec = run_search(spec, run.budget, run.precision, run.rho, run.out, run.search)
+    pool = open_pool(
+        spec,
+        run.budget,
+        run.precision,
+        run.out,
+        P,
+        run.rho,
+        robot,
+        run.command,
+        run.transfer,
+        search_rec,
+    )
+    if search_rec is not None and 0 not in pool.finished():
+        store_search_actor(pool, candidate_layers(run.out, P), search_rec)
+    where = sectors(spec, robot, P, run.transfer)
+    keys = wanted_keys(P, run.only, where.split)
+    have = stored_keys(pool)
+    redo = retrain_keys(run.retrain, spec, robot, P) & have
+    keys = sorted(set(keys) | redo)
+    t0 = time.monotonic()
+    todo = [k for k in keys if k not in have or k in redo]
+    announce(spec, len(todo), run.workers, run.transfer)
+    store = ResultStore(pool, t0, len(todo), redo)
+    backend = backend_for(run.workers)
+    try:
+        seeds: list[int] = []
+        if run.transfer is not None and P > 1:
+            seeds = _seeds(run, P, robot, keys, where, store, backend, redo)
+        jobs = plan_jobs(spec, P, keys, run.out, run.transfer, seeds, where, run.rho, redo)
+        run_jobs(jobs, backend, store)
+    finally:
+        backend.close()
+    record_wall_time(pool, time.monotonic() - t0)
+    return pool
+
+
+def _seeds(
+    run: PoolRun,
+    P: int,
+    robot: Robot,
+    keys: list[ActorKey],
+    where: Sectors,
+    store: ResultStore,
+    backend: Backend,
+    redo: set[ActorKey],
+) -> list[int]:
+    """The seed partitions of a transfer run, recorded in pool.json (a resumed run keeps
+    them). "auto": partition 0 is trained first; the second seed is the sector where its
+    turned actor scores worst, when that is below rho (plan.choose_seeds)."""
+    assert run.transfer is not None
+    pool = store.pool
+    rec = transfer_record(pool, run.transfer, run.rho)
+    if rec.get("seeds") is not None:
+        return list(rec["seeds"])
+    if run.transfer.seeds is not None:
+        seeds = sorted(set(run.transfer.seeds))
+        if any(not 0 <= s < P for s in seeds):
+            raise ValueError(f"--seeds must be in [0, {P}), got {run.transfer.seeds}")
+    else:
+        first = ActorKey(0)
+        if first not in store.finished():
+            if first not in keys:
+                raise ValueError(
+                    "transfer starts from partition 0: train it first (--only 0) or "
+                    "train without transfer (--no-transfer)"
+                )
+            job = train_job(run.spec, P, first, run.out, run.transfer, redo)
+            run_jobs({first: job}, backend, store)
+        scores = turned_scores(robot, store.layers(first), 0, P, tau=run.spec.reach.tau)
+        seeds = choose_seeds(scores, where.family, run.rho)
+        rec["turned_seed0_kinematic_success"] = [round(float(x), 4) for x in scores]
+        print(
+            f"star train: partition 0 turned into every sector scores {scores.min():.3f}-"
+            f"{scores.max():.3f} (kinematic); seeds {seeds}",
+            file=sys.stderr,
+        )
+    rec["seeds"] = seeds
+    pool.save_meta()
+    return seeds
+
+
+def announce(spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | None) -> None:
+    """Before a long run: how long it can take at most (every partition to its limit)."""
+    if n == 0:
+        return
+    each = spec.ppo.max_seconds if spec.trainer == "ppo" else spec.fk.max_seconds
+    if spec.trainer == "fk+ppo":
+        each = spec.fk.max_seconds + spec.ppo.max_seconds
+    if not math.isfinite(each):
+        return
+    if transfer is not None:  # up to two seeds in full, the rest fine-tuned at most
+        seeds = min(n, 2)
+        total = seeds * each + (n - seeds) * transfer.fine_tune_seconds
+        how = (
+            "by transfer: up to two seeds train in full, the rest are turned and fine-tuned "
+            f"for at most {transfer.fine_tune_seconds:.0f} s only where needed"
+        )
+    else:
+        total = n * each
+        how = "each partition trains until it reaches rho or its limit"
+    worst = total / max(1, min(workers, n))
+    if worst >= 3600:
+        print(
+            f"star train: {n} partitions to train; at most about {worst / 3600:.1f} hours with "
+            f"{workers} worker(s) if each runs to its limit ({how}). Stop any time: the same "
+            "command continues.",
+            file=sys.stderr,
+        )
+
+
+__all__ = ["PoolRun", "announce", "run_pool", "train_pool"]

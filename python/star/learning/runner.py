@@ -1,0 +1,149 @@
+"""The job runner: runs a plan's jobs on a backend, each once the actors it waits for are
+stored, and hands every result to the store as it arrives.
+
+The driver (`run_jobs`, in the `star train` process) is the pool's one writer; a backend
+only runs jobs (star.learning.jobs.run_job) and returns their results. Jobs are pure,
+seeded functions of their Job record, so where one runs does not change its actor, and
+a rerun after a fault gives the same one.
+
+A backend implements the `Backend` protocol:
+- `slots`: how many jobs it runs at once (the driver submits no more than that);
+- `submit(job)`: start one job (or queue it);
+- `wait()`: block until at least one submitted job has finished and return the results
+  of those that have; a job that failed raises here (a dead worker: the backend's own
+  error, BrokenProcessPool for the process backend);
+- `close()`: end its workers (also after an error).
+`backend_for(workers)` picks this process (`SerialBackend`) or `ProcessBackend`.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+from collections.abc import Mapping
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import replace
+from typing import Protocol
+
+from star.learning.jobs import Job, JobResult, run_job
+from star.learning.keys import ActorKey
+from star.learning.store import ResultStore
+
+
+class Backend(Protocol):
+    """Where jobs run (module docstring)."""
+
+    slots: int
+
+    def submit(self, job: Job) -> None: ...
+
+    def wait(self) -> list[JobResult]: ...
+
+    def close(self) -> None: ...
+
+
+class SerialBackend:
+    """Every job in this process, one at a time, when the driver waits for it."""
+
+    slots = 1
+
+    def __init__(self) -> None:
+        self._queue: list[Job] = []
+
+    def submit(self, job: Job) -> None:
+        self._queue.append(job)
+
+    def wait(self) -> list[JobResult]:
+        return [run_job(self._queue.pop(0))]
+
+    def close(self) -> None:
+        self._queue.clear()
+
+
+class ProcessBackend:
+    """`workers` spawned processes on this machine, one torch thread each, which end
+    when the driver's process does (Linux)."""
+
+    def __init__(self, workers: int) -> None:
+        self.slots = workers
+        self._ex: ProcessPoolExecutor | None = None
+        self._running: set[Future[JobResult]] = set()
+
+    def submit(self, job: Job) -> None:
+        if self._ex is None:
+            self._ex = ProcessPoolExecutor(
+                max_workers=self.slots,
+                mp_context=mp.get_context("spawn"),
+                initializer=_die_with_parent,
+                initargs=(os.getpid(),),
+            )
+        one_thread = replace(job, spec=replace(job.spec, threads=1))
+        self._running.add(self._ex.submit(run_job, one_thread))
+
+    def wait(self) -> list[JobResult]:
+        finished, self._running = wait(self._running, return_when=FIRST_COMPLETED)
+        return [f.result() for f in finished]
+
+    def close(self) -> None:
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+        self._running = set()
+
+
+def backend_for(workers: int) -> Backend:
+    """This process for one worker, else `workers` processes."""
+    return SerialBackend() if workers <= 1 else ProcessBackend(workers)
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """In a worker: end when the parent process does (Linux), so that killing `star train`
+    does not leave its workers training partitions nobody will store. A restart continues
+    PPO partitions from their checkpoints (FK partitions, minutes long, start over)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if os.getppid() != parent_pid:  # the parent was gone before the call
+            os._exit(1)
+
+
+def run_jobs(jobs: Mapping[ActorKey, Job], backend: Backend, store: ResultStore) -> None:
+    """Run every job whose actor is not stored yet (or is being retrained: store.redo),
+    each once the actors it waits for are stored, lowest key first; store each result
+    as it lands."""
+    have = store.finished()
+    pending = {k: job for k, job in jobs.items() if k not in have or k in store.redo}
+    for k, job in pending.items():
+        missing = [d.partition for d in job.after if d not in pending and d not in have]
+        if missing:
+            raise ValueError(
+                f"{k} starts from partition(s) {missing}, which are neither trained "
+                "nor asked for: add them to --only"
+            )
+    running: set[ActorKey] = set()
+    while pending or running:
+        done = store.done()
+        ready = sorted(k for k, job in pending.items() if all(d in done for d in job.after))
+        for k in ready[: max(0, backend.slots - len(running))]:
+            backend.submit(_with_sources(pending.pop(k), store))
+            running.add(k)
+        if not running:  # cannot happen: every dependency is a seed or nearer one
+            raise RuntimeError(f"{', '.join(map(str, sorted(pending)))} wait on each other")
+        for res in backend.wait():
+            running.discard(res.key)
+            store.put(res)
+
+
+def _with_sources(job: Job, store: ResultStore) -> Job:
+    """A transfer job with the stored actors it starts from (the driver reads them, so
+    a worker needs no access to the pool)."""
+    if job.kind != "transfer":
+        return job
+    return replace(job, sources={d.partition: store.layers(d) for d in job.after})
+
+
+__all__ = ["Backend", "ProcessBackend", "SerialBackend", "backend_for", "run_jobs"]

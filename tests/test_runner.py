@@ -1,0 +1,105 @@
+"""The job runner (star.learning.runner) and the result store (star.learning.store) on a
+real pool, with a backend that makes random actors instead of training."""
+
+import pytest
+
+from conftest import new_pool, random_actor
+from star.kinematics.robots import load_robot
+from star.learning.jobs import JobResult
+from star.learning.keys import ActorKey
+from star.learning.plan import plan_jobs, wanted_keys
+from star.learning.runner import run_jobs
+from star.learning.spec import TrainSpec, TransferSpec
+from star.learning.store import ResultStore, stored_keys
+
+K = 5
+
+
+class FakeBackend:
+    """Runs nothing: each job's actor is random (seeded by its key), its record names
+    what the job was given. Records the order of submission and the most at once."""
+
+    def __init__(self, robot, slots=1):
+        self.robot, self.slots = robot, slots
+        self.queue, self.submitted, self.most = [], [], 0
+
+    def submit(self, job):
+        self.queue.append(job)
+        self.submitted.append(job)
+        self.most = max(self.most, len(self.queue))
+
+    def wait(self):
+        job = self.queue.pop(0)
+        seed = job.key.pool_key(job.P)
+        record = {"success_rate": 0.5, "train_seconds": 0.0, "sources": sorted(job.sources)}
+        if job.key.inner:
+            record["r_xy_max_m"] = 0.3
+        return [JobResult(job.key, random_actor(self.robot.dof, K, seed), record)]
+
+    def close(self):
+        pass
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("panda")
+
+
+def _spec():
+    return TrainSpec(robot="panda", K=K, trainer="fk")
+
+
+def _store(pool, redo=()):
+    return ResultStore(pool, 0.0, pool.P, set(redo))
+
+
+def test_a_serial_run_goes_lowest_ready_key_first(tmp_path, robot):
+    pool = new_pool(tmp_path / "p", robot, 8, K, partitions=[0])
+    jobs = plan_jobs(_spec(), 8, wanted_keys(8, None, ()), tmp_path, TransferSpec(), [0])
+    backend = FakeBackend(robot)
+    run_jobs(jobs, backend, _store(pool))
+    # the order the process-less runs always stored a P = 8 transfer pool in
+    assert [j.key.partition for j in backend.submitted] == [1, 2, 3, 7, 6, 5, 4]
+    assert pool.is_complete()
+    # a transfer job was handed its starts' stored actors; the pool got what came back
+    assert pool.info(4)["sources"] == [0, 3, 5]
+    assert pool.info(1)["sources"] == [0]
+
+
+def test_no_more_jobs_run_at_once_than_the_backend_has_slots(tmp_path, robot):
+    pool = new_pool(tmp_path / "p", robot, 8, K)
+    jobs = plan_jobs(_spec(), 8, wanted_keys(8, None, ()), tmp_path)
+    backend = FakeBackend(robot, slots=3)
+    run_jobs(jobs, backend, _store(pool))
+    assert backend.most == 3 and pool.is_complete()
+
+
+def test_an_inner_actor_is_stored_after_its_sector(tmp_path, robot):
+    pool = new_pool(tmp_path / "p", robot, 4, K)
+    keys = wanted_keys(4, None, {2})
+    jobs = plan_jobs(_spec(), 4, keys, tmp_path, TransferSpec(seeds=[0, 1, 2, 3]), [0, 1, 2, 3])
+    run_jobs(jobs, FakeBackend(robot), _store(pool))
+    assert stored_keys(pool) == set(keys)
+    assert pool.finished_keys() == [0, 1, 2, 3, 4 + 2]  # the pool's own numbering
+    assert pool.info(6)["r_xy_max_m"] == 0.3
+
+
+def test_a_start_neither_stored_nor_asked_for_is_an_error(tmp_path, robot):
+    pool = new_pool(tmp_path / "p", robot, 8, K)
+    jobs = plan_jobs(_spec(), 8, wanted_keys(8, [1], ()), tmp_path, TransferSpec(), [0])
+    with pytest.raises(ValueError, match=r"partition 1 starts from partition\(s\) \[0\]"):
+        run_jobs(jobs, FakeBackend(robot), _store(pool))
+
+
+def test_stored_actors_are_skipped_unless_retrained(tmp_path, robot):
+    pool = new_pool(tmp_path / "p", robot, 4, K, partitions=[0, 1, 2, 3])
+    for i in range(4):
+        pool.info(i)["success_rate"] = 0.4  # the random stand-ins below score 0.5
+    redo = {ActorKey(0)}
+    jobs = plan_jobs(_spec(), 4, wanted_keys(4, None, ()), tmp_path, TransferSpec(), [0], rho=1)
+    backend = FakeBackend(robot)
+    store = _store(pool, redo)
+    run_jobs(jobs, backend, store)
+    assert [j.key for j in backend.submitted] == [ActorKey(0)]
+    assert pool.info(0)["success_rate"] == 0.5 and pool.info(0)["replaced"]["success_rate"] == 0.4
+    assert store.redo == set()
