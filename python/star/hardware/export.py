@@ -438,8 +438,8 @@ def _render(
     out.append(
         f"/* Worst-case stack (bytes) of an int16 / a float inference (the selector and the\n"
         f" * blob loader need less): 4 {P}_MAX_WIDTH + 160, and 2 (inputs + outputs) + 96 more;\n"
-        " * measured with -fstack-usage at -O1 to -O3 and -Os on x86-64, aarch64 and Cortex-M4\n"
-        " * (tests/test_embedded.py compiles with -Wstack-usage at these). */\n"
+        " * checked on x86-64 only: tests/test_embedded.py compiles with -Wstack-usage at this\n"
+        " * bound at -O1, -O2 and -Os; other targets' frames may differ, so measure there). */\n"
         f"#define {P}_STACK_Q {stack_q}\n#define {P}_STACK_F {stack_f}\n"
     )
     if streamed:
