@@ -63,11 +63,14 @@ struct PackedWeights {
   int in = 0, out = 0, np = 0, ng = 0;
   std::vector<std::int16_t> w;
   std::vector<int> chunk_end;
-  // The same for each group of 8 rows alone (longer chunks: only that group's
-  // rows bound them), for the batched kernels, which hold a row group's sums
-  // in their own registers: group g's chunks end at group_end[c] for c in
-  // [group_begin[g], group_begin[g + 1]).
-  std::vector<int> group_begin, group_end;
+  // The same for each quad of 4 rows alone and for each group of 8 (longer
+  // chunks: only those rows bound them; for a 1 MB actor's hidden layers 45.6
+  // and 50 chunks a row against 76), for the batched kernels, which hold 4
+  // rows' sums (int16_256.inc) or 8 rows' (int16_512.inc) in their own
+  // registers: quad q's (rows 4 q .. 4 q + 3) chunks end at quad_end[c] for c
+  // in [quad_begin[q], quad_begin[q + 1]), group g's (rows 8 g .. 8 g + 7) at
+  // group_end[c] for c in [group_begin[g], group_begin[g + 1]).
+  std::vector<int> quad_begin, quad_end, group_begin, group_end;
   std::size_t max_chunks = 0;  // the most chunks any row's sum is cut into
 
   PackedWeights() = default;
@@ -95,23 +98,30 @@ struct PackedWeights {
     }
     chunk_end.push_back(np);
     max_chunks = chunk_end.size();
-    group_begin.push_back(0);
-    for (int g = 0; g < ng; ++g) {
-      std::vector<std::int64_t> gl1(8, 0);
-      const std::size_t first = group_end.size();
+    row_chunks(4, quad_begin, quad_end);
+    row_chunks(8, group_begin, group_end);
+  }
+  // Greedy chunks of each run of `rows` rows (see quad_end, group_end).
+  void row_chunks(int rows, std::vector<int>& begin, std::vector<int>& end) {
+    begin.push_back(0);
+    std::vector<std::int64_t> l1(std::size_t(rows), 0);
+    for (int q = 0; rows * q < out; ++q) {
+      const int n = std::min(rows, out - rows * q);
+      std::fill(l1.begin(), l1.end(), 0);
+      const std::size_t first = end.size();
       for (int j = 0; j < np; ++j) {
         bool fits = true;
-        for (int l = 0; l < 8 && 8 * g + l < out; ++l)
-          fits = fits && gl1[std::size_t(l)] + pair_l1(8 * g + l, j) <= kMaxChunkL1;
+        for (int l = 0; l < n; ++l)
+          fits = fits && l1[std::size_t(l)] + pair_l1(rows * q + l, j) <= kMaxChunkL1;
         if (!fits) {
-          group_end.push_back(j);
-          std::fill(gl1.begin(), gl1.end(), 0);
+          end.push_back(j);
+          std::fill(l1.begin(), l1.end(), 0);
         }
-        for (int l = 0; l < 8 && 8 * g + l < out; ++l) gl1[std::size_t(l)] += pair_l1(8 * g + l, j);
+        for (int l = 0; l < n; ++l) l1[std::size_t(l)] += pair_l1(rows * q + l, j);
       }
-      group_end.push_back(np);
-      max_chunks = std::max(max_chunks, group_end.size() - first);
-      group_begin.push_back(static_cast<int>(group_end.size()));
+      end.push_back(np);
+      max_chunks = std::max(max_chunks, end.size() - first);
+      begin.push_back(static_cast<int>(end.size()));
     }
   }
   std::size_t index(int o, int i) const noexcept {

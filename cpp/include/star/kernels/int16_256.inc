@@ -292,23 +292,28 @@ struct AccF64 {
 //   floor(S / 2^s) = (hi + (d >> b)) >> (s - b),
 // and packs_epi32 saturates to int16. Per chunk this costs 3 integer
 // operations per 8 lanes, against 5 (two of them conversions) for AccF64.
+//
+// The shifts take their count from a vector (vpsravd and kin), not from an
+// xmm register's low quadword (vpsrad ymm, ymm, xmm): the latter is 2 uops on
+// Intel cores (1 on Zen), the former 1 everywhere, and the shift is on the
+// hot path once per chunk and row.
 struct AccHL {
   __m256i lo, hi;
-  __m128i b;
+  __m256i b;
   void reset(std::int64_t bias, int bits) noexcept {
     lo = _mm256_set1_epi32(static_cast<std::int32_t>(static_cast<std::uint32_t>(bias)));
     hi = _mm256_set1_epi32(static_cast<std::int32_t>(bias >> bits));
-    b = _mm_cvtsi32_si128(bits);
+    b = _mm256_set1_epi32(bits);
   }
   void add(__m256i a) noexcept {  // += 8 int32 lanes
     lo = _mm256_add_epi32(lo, a);
-    hi = _mm256_add_epi32(hi, _mm256_sra_epi32(a, b));
+    hi = _mm256_add_epi32(hi, _mm256_srav_epi32(a, b));
   }
   // floor(S / 2^s) in 8 int32 lanes, not yet saturated; rest = s - b. The
   // caller starts S at bias + 2^(s-1), so this is the requantised sum.
   __m256i requantize(__m128i rest) const noexcept {
-    const __m256i d = _mm256_sub_epi32(lo, _mm256_sll_epi32(hi, b));
-    return _mm256_sra_epi32(_mm256_add_epi32(hi, _mm256_srl_epi32(d, b)), rest);
+    const __m256i d = _mm256_sub_epi32(lo, _mm256_sllv_epi32(hi, b));
+    return _mm256_sra_epi32(_mm256_add_epi32(hi, _mm256_srlv_epi32(d, b)), rest);
   }
 };
 
@@ -390,16 +395,16 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
     __asm__(
         STAR_CHUNK_MADD4_ASM
         "vpaddd %[a0], %[l0], %[l0]\n\t"
-        "vpsrad %[b], %[a0], %[a0]\n\t"
+        "vpsravd %[b], %[a0], %[a0]\n\t"
         "vpaddd %[a0], %[h0], %[h0]\n\t"
         "vpaddd %[a1], %[l1], %[l1]\n\t"
-        "vpsrad %[b], %[a1], %[a1]\n\t"
+        "vpsravd %[b], %[a1], %[a1]\n\t"
         "vpaddd %[a1], %[h1], %[h1]\n\t"
         "vpaddd %[a2], %[l2], %[l2]\n\t"
-        "vpsrad %[b], %[a2], %[a2]\n\t"
+        "vpsravd %[b], %[a2], %[a2]\n\t"
         "vpaddd %[a2], %[h2], %[h2]\n\t"
         "vpaddd %[a3], %[l3], %[l3]\n\t"
-        "vpsrad %[b], %[a3], %[a3]\n\t"
+        "vpsravd %[b], %[a3], %[a3]\n\t"
         "vpaddd %[a3], %[h3], %[h3]"
         : [l0] "+x"(l0), [l1] "+x"(l1), [l2] "+x"(l2), [l3] "+x"(l3), [h0] "+x"(h0), [h1] "+x"(h1),
           [h2] "+x"(h2), [h3] "+x"(h3), [a0] "=&x"(a0), [a1] "=&x"(a1), [a2] "=&x"(a2),
@@ -453,10 +458,10 @@ template <class Acc>
   // Each chunk leaves xp and wp at the next one's first pair.
   const std::int16_t* xp = blk;
   const std::int16_t* wp = P.data() + P.index(o, 0);
-  // The chunks of this row group (PackedWeights::group_chunks): rows o..o+3 lie in group o / 8.
-  const int g = o / 8;
-  for (int c = P.group_begin[std::size_t(g)]; c < P.group_begin[std::size_t(g) + 1]; ++c)
-    add_chunk4(xp, blk + 16 * std::size_t(P.group_end[std::size_t(c)]), wp, T);
+  // The chunks of these 4 rows (PackedWeights::quad_end).
+  const auto quad = std::size_t(o / 4);
+  for (int c = P.quad_begin[quad]; c < P.quad_begin[quad + 1]; ++c)
+    add_chunk4(xp, blk + 16 * std::size_t(P.quad_end[std::size_t(c)]), wp, T);
   // Requantise: Z[r] = 8 int32 lanes, one per sample.
   __m256i Z[4];
   if constexpr (std::is_same_v<Acc, AccHL>) {

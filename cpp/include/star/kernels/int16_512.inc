@@ -92,21 +92,23 @@ inline void tanh_q15_vec(const std::int16_t* z, std::size_t n, std::int16_t* y) 
 }
 
 // The running sums (see int16_256.inc), 16 lanes.
+// (The shift counts from a vector, as there: vpsravd is 1 uop, vpsrad zmm,
+// zmm, xmm 2 on Intel cores.)
 struct AccHL {
   __m512i lo, hi;
-  __m128i b;
+  __m512i b;
   void reset(std::int64_t bias, int bits) noexcept {
     lo = _mm512_set1_epi32(static_cast<std::int32_t>(static_cast<std::uint32_t>(bias)));
     hi = _mm512_set1_epi32(static_cast<std::int32_t>(bias >> bits));
-    b = _mm_cvtsi32_si128(bits);
+    b = _mm512_set1_epi32(bits);
   }
   void add(__m512i a) noexcept {
     lo = _mm512_add_epi32(lo, a);
-    hi = _mm512_add_epi32(hi, _mm512_sra_epi32(a, b));
+    hi = _mm512_add_epi32(hi, _mm512_srav_epi32(a, b));
   }
   __m512i requantize(__m128i rest) const noexcept {
-    const __m512i d = _mm512_sub_epi32(lo, _mm512_sll_epi32(hi, b));
-    return _mm512_sra_epi32(_mm512_add_epi32(hi, _mm512_srl_epi32(d, b)), rest);
+    const __m512i d = _mm512_sub_epi32(lo, _mm512_sllv_epi32(hi, b));
+    return _mm512_sra_epi32(_mm512_add_epi32(hi, _mm512_srlv_epi32(d, b)), rest);
   }
 };
 
