@@ -322,23 +322,6 @@ struct AccHL {
 // [xp, xe) (at least one). wp: row o's weight pair at the chunk's first
 // pair; rows o..o+3 lie in one group of 8, so row r's pair is wp + 2 r and
 // the next pair 16 elements on. Returns with xp = xe and wp past the chunk.
-#if STAR_K_DP != 0
-template <class Acc>
-inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const std::int16_t*& wp,
-                       Acc T[4]) noexcept {
-  // vpdpwssd accumulates in place: nothing for the compiler to copy.
-  __m256i A[4];
-  STAR_UNROLL
-  for (int r = 0; r < 4; ++r) A[r] = _mm256_setzero_si256();
-  for (; xp != xe; xp += 16, wp += 16) {
-    const __m256i xv = load256(xp);
-    STAR_UNROLL
-    for (int r = 0; r < 4; ++r) A[r] = dp_i16(A[r], _mm256_set1_epi32(load_pair(wp + 2 * r)), xv);
-  }
-  STAR_UNROLL
-  for (int r = 0; r < 4; ++r) T[r].add(A[r]);
-}
-#else
 // Inline assembly, not intrinsics: from intrinsics GCC 12 made this loop
 // copy every accumulator once per step (vpaddd into the product's register,
 // then a move back) and spill some accumulators and running sums around it,
@@ -348,6 +331,38 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
 // The loop reads a run of memory whose length is known only at run time, so
 // the statements declare a "memory" clobber (clang refuses the unsized-array
 // memory operand GCC accepts; the two measured the same).
+//
+// With VNNI (STAR_K_DP 1 or 2) the same loop with vpdpwssd, which
+// accumulates in place (from intrinsics GCC 12 copied and spilled the
+// accumulators here too); the sums are zeroed first. AVX-VNNI's form is the
+// VEX one, which the assembler writes only when told ({vex}): the EVEX one
+// would need AVX-512 VL.
+#if STAR_K_DP != 0
+#if STAR_K_DP == 1
+#define STAR_VPDPWSSD "%{vex%} vpdpwssd "
+#else
+#define STAR_VPDPWSSD "vpdpwssd "
+#endif
+#define STAR_CHUNK_MADD4_ASM                       \
+  "vpxor %[a0], %[a0], %[a0]\n\t"                  \
+  "vpxor %[a1], %[a1], %[a1]\n\t"                  \
+  "vpxor %[a2], %[a2], %[a2]\n\t"                  \
+  "vpxor %[a3], %[a3], %[a3]\n"                    \
+  "1:\n\t"                                         \
+  "vmovdqu (%[xp]), %[x]\n\t"                      \
+  "vpbroadcastd (%[wp]), %[t]\n\t" STAR_VPDPWSSD   \
+  "%[t], %[x], %[a0]\n\t"                          \
+  "vpbroadcastd 4(%[wp]), %[t]\n\t" STAR_VPDPWSSD  \
+  "%[t], %[x], %[a1]\n\t"                          \
+  "vpbroadcastd 8(%[wp]), %[t]\n\t" STAR_VPDPWSSD  \
+  "%[t], %[x], %[a2]\n\t"                          \
+  "vpbroadcastd 12(%[wp]), %[t]\n\t" STAR_VPDPWSSD \
+  "%[t], %[x], %[a3]\n\t"                          \
+  "add $32, %[xp]\n\t"                             \
+  "add $32, %[wp]\n\t"                             \
+  "cmp %[xe], %[xp]\n\t"                           \
+  "jne 1b\n\t"
+#else
 #define STAR_CHUNK_MADD4_ASM          \
   "vmovdqu (%[xp]), %[x]\n\t"         \
   "vpbroadcastd (%[wp]), %[a0]\n\t"   \
@@ -381,6 +396,8 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
   "cmp %[xe], %[xp]\n\t"              \
   "jne 1b\n"                          \
   "2:\n\t"
+
+#endif
 
 template <class Acc>
 inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const std::int16_t*& wp,
@@ -432,6 +449,8 @@ inline void add_chunk4(const std::int16_t*& xp, const std::int16_t* xe, const st
   }
 }
 #undef STAR_CHUNK_MADD4_ASM
+#if defined(STAR_VPDPWSSD)
+#undef STAR_VPDPWSSD
 #endif
 
 // Rows o..o+3 (o % 4 == 0) of a layer for the 8 samples of a block, of
