@@ -103,3 +103,55 @@ def test_stored_actors_are_skipped_unless_retrained(tmp_path, robot):
     assert [j.key for j in backend.submitted] == [ActorKey(0)]
     assert pool.info(0)["success_rate"] == 0.5 and pool.info(0)["replaced"]["success_rate"] == 0.4
     assert store.redo == set()
+
+
+def _tiny_ppo_spec():
+    """A PPO spec of a few seconds a partition: the "star" preset (alpha adaptation on),
+    16 environments, 3 iterations."""
+    from star.learning.spec import default_ppo_config, default_reach_config
+
+    ppo = default_ppo_config()
+    ppo.batch_size, ppo.num_steps, ppo.eval_targets = 240, 15, 64  # 16 envs, groups of 8
+    ppo.max_iterations = 3
+    return TrainSpec(
+        robot="panda",
+        K=6,
+        trainer="ppo",
+        reach=default_reach_config(),
+        ppo=ppo,
+        eval_targets=5,
+        bank_size=2000,
+    )
+
+
+def _weights(layers):
+    import hashlib
+
+    h = hashlib.sha256()
+    for W, b in layers:
+        h.update(W.tobytes() + b.tobytes())
+    return h.hexdigest()
+
+
+def test_a_ppo_job_is_a_pure_function_of_its_job():
+    # PPO's alpha adaptation used to write into spec.reach, which every job of a process
+    # shares: the second run of the same Job started from the alpha the first ended with
+    from star.learning.jobs import Job, run_job
+
+    spec = _tiny_ppo_spec()
+    alpha = spec.reach.alpha
+    job = Job(ActorKey(1), 4, spec)
+    first, second = run_job(job), run_job(job)
+    assert spec.reach.alpha == alpha
+    assert _weights(first.layers) == _weights(second.layers)
+
+
+def test_one_worker_and_two_store_the_same_ppo_pool(tmp_path):
+    from star.learning.pool_run import train_pool
+
+    pools = [
+        train_pool(_tiny_ppo_spec(), 1024, "fp32", tmp_path / f"w{w}", P=2, rho=0.5, workers=w)
+        for w in (1, 2)
+    ]
+    sha = [[p.info(i)["sha256"] for i in range(2)] for p in pools]
+    assert sha[0] == sha[1]

@@ -116,7 +116,9 @@ def _env(
         P,
         key.partition,
         num_envs,
-        spec.reach,
+        # a copy: PPO's alpha adaptation (AlphaAdapt) changes the env's config as it
+        # trains, and spec.reach is shared by every job of a process
+        replace(spec.reach),
         seed=spec.seed,
         bank_size=spec.bank_size,
         group=group,

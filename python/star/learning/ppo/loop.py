@@ -15,7 +15,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -65,6 +65,9 @@ def train_ppo(
     progress: a progress line on stderr; a string labels it (say, "partition 12").
     """
     cfg.check(env)
+    # the run's own reach config: SteerAlpha (AlphaAdapt) sets its alpha as it trains,
+    # which must not leak into the config the caller (or the next run) holds
+    env.cfg = replace(env.cfg)
     run = new_run(env, K, cfg, seed, init_actor)
     ckpt_path, log_path = _run_files(run_dir)
     next_obs = start(run, ckpt_path, log_path)
