@@ -201,3 +201,23 @@ def test_train_refuses_nonsense_settings_before_writing(tmp_path, capsys, extra,
 def test_eval_refuses_zero_targets(capsys):
     assert main(["eval", "--pool", "nowhere", "--targets", "0"]) == 2
     assert "--targets 0: must be >= 1" in capsys.readouterr().err
+
+
+def test_train_ends_with_the_pool_against_rho_and_what_to_try_next(tmp_path, capsys):
+    from conftest import new_pool, random_actor
+    from star.cli.train import standing
+    from star.kinematics.robots import load_robot
+
+    pool = new_pool(tmp_path / "p", load_robot("drv90l"), P=4, K=4)
+    for i, rate in ((0, 0.99), (1, 0.5), (2, 0.97)):
+        pool.write_partition(i, random_actor(6, 4, i, 0.1), success_rate=rate)
+    cmd = "star train --robot drv90l --budget 1KiB --partitions 4 --max-seconds 60 --out p"
+    lines = standing(pool, 0.98, cmd)
+    assert "3 of 4 partitions trained" in lines[0] and "mean 0.8200" in lines[0]
+    assert "WARNING: 2 of 3 actors are below rho 0.98: 1: 0.500, 2: 0.970." in lines[0]
+    retry = lines[2].strip()
+    assert retry.startswith("star train --robot drv90l") and "--retrain 1 2" in retry
+    assert retry.count("--max-seconds") == 1  # the pool's own limit replaced, not repeated
+    for i in (1, 2):
+        pool.write_partition(i, random_actor(6, 4, i, 0.1), success_rate=0.99)
+    assert "every actor reaches rho 0.98" in standing(pool, 0.98, cmd)[0]

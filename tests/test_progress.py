@@ -21,7 +21,7 @@ def test_progress_line_has_label_elapsed_and_time_left():
     assert buf.getvalue().splitlines()[-1].endswith("(0:30)")  # nothing left to estimate
 
 
-def test_star_train_says_up_front_when_a_run_can_take_hours(capsys):
+def test_star_train_estimates_its_wall_time_up_front(capsys):
     from types import SimpleNamespace
 
     from star.learning.pool_run import announce as _announce
@@ -30,9 +30,12 @@ def test_star_train_says_up_front_when_a_run_can_take_hours(capsys):
     spec = SimpleNamespace(
         trainer="ppo", ppo=SimpleNamespace(max_seconds=600.0), fk=SimpleNamespace(max_seconds=0)
     )
-    _announce(spec, 128, 1, None)  # 128 x 600 s from scratch: 21.3 hours at most
-    assert "at most about 21.3 hours" in capsys.readouterr().err
-    _announce(spec, 128, 2, TransferSpec(fine_tune_seconds=60.0))  # (2 x 600 + 126 x 60) / 2
-    assert "at most about 1.2 hours" in capsys.readouterr().err
-    _announce(spec, 3, 1, None)  # half an hour: nothing to say
+    _announce(spec, 128, 1, None)  # 128 x 600 s from scratch: 21 h 20 min at most
+    assert "at most about 21 h 20 min with 1 worker(s)" in capsys.readouterr().err
+    # 2 seeds x 600 s + 126 turned at 5-10 s (+ 60 s fine-tunes at most), over 2 workers
+    _announce(spec, 128, 2, TransferSpec(fine_tune_seconds=60.0))
+    err = capsys.readouterr().err
+    assert "2 seed(s) in full" in err and "126 turned" in err
+    assert "about 15 min-20 min if few need a fine-tune, at most 1 h 24 min if all do" in err
+    _announce(spec, 1, 1, None)  # one partition: its own progress bar says enough
     assert capsys.readouterr().err == ""

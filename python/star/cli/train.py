@@ -16,7 +16,7 @@ import argparse
 import dataclasses
 import json
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from star.cli.common import HelpFormatter, add_robot_args, check_ranges, robot_from_args
 
@@ -309,6 +309,77 @@ _TRAIN_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
 }
 
 
+def standing(pool: Any, rho: float, command: str) -> list[str]:
+    """The pool against rho, for the end of `star train`: how many actors are below it
+    (each named, worst first), and what to try next."""
+    P, keys = pool.P, pool.finished_keys()
+    rates = {k: pool.info(k).get("success_rate") for k in keys}
+    known = {k: float(r) for k, r in rates.items() if r is not None}
+    if not known:
+        return []
+
+    def name(k: int) -> str:
+        return str(k) if k < P else f"{k} (inner, sector {k - P})"
+
+    below = sorted((r, k) for k, r in known.items() if r < rho)
+    mean = sum(known.values()) / len(known)
+    done = len(pool.finished())
+    head = (
+        f"star train: {pool.path}: {done} of {P} partitions trained; partition success "
+        f"(physics, each on its own sector) mean {mean:.4f}, min {min(known.values()):.4f}"
+    )
+    if not below:
+        return [
+            f"{head}; every actor reaches rho {rho:g}.",
+            f"  next: the whole task space, as deployed: star eval --pool {pool.path} "
+            "--targets 5000 [--precision int16] --record",
+        ]
+    shown = ", ".join(f"{name(k)}: {r:.3f}" for r, k in below[:12])
+    more = f", and {len(below) - 12} more" if len(below) > 12 else ""
+    redo = " ".join(str(k) for k in sorted(k for _, k in below))
+    longer_args = _longer(pool.meta)
+    longer = tuple(a for a in longer_args if a.startswith("--"))
+    return [
+        f"{head}. WARNING: {len(below)} of {len(known)} actors are below rho {rho:g}: "
+        f"{shown}{more}.",
+        "  next: train those again for longer (a retrained actor replaces the stored one only "
+        "if it scores higher):",
+        f"    {_without(command, ('--retrain', *longer))} --retrain {redo} {' '.join(longer_args)}",
+        "  or give each actor more room (a larger --budget) or less space (more --partitions); "
+        f"then measure: star eval --pool {pool.path} --targets 5000",
+    ]
+
+
+def _longer(meta: dict[str, Any]) -> list[str]:
+    """Options that give a retrain more time than the pool's own run had: twice the FK
+    steps for the FK trainer, twice the PPO seconds and fine-tunes of at least 300 s."""
+    cfg = meta.get("train_config", {})
+    out = []
+    if str(meta.get("trainer", "")).startswith("fk"):
+        out += ["--fk-steps", str(2 * int(cfg.get("fk", {}).get("max_steps", 20_000)))]
+    if "ppo" in str(meta.get("trainer", "")) or meta.get("transfer"):
+        ppo_s = float(cfg.get("ppo", {}).get("max_seconds", 600.0))
+        out += ["--max-seconds", f"{2 * ppo_s:g}"]
+    if meta.get("transfer"):
+        ft = float(meta["transfer"].get("fine_tune_seconds", 120.0))
+        out += ["--fine-tune-seconds", f"{max(300.0, 2 * ft):g}"]
+    return out
+
+
+def _without(command: str, flags: tuple[str, ...]) -> str:
+    """The command with `flags` and the values after them taken out."""
+    words, out, skip = command.split(), [], False
+    for w in words:
+        if w in flags:
+            skip = True
+            continue
+        if skip and not w.startswith("--"):
+            continue
+        skip = False
+        out.append(w)
+    return " ".join(out)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
@@ -380,6 +451,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         )
         return 1
     rates = [pool.info(i)["success_rate"] for i in pool.finished()]
+    for line in standing(pool, args.rho, args.recorded_command):
+        print(line, file=sys.stderr)
     print(
         json.dumps(
             {

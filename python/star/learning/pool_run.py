@@ -203,33 +203,51 @@ def _seeds(
     return seeds
 
 
+#: Seconds a turned partition takes on one core of the build machine (turn, kinematic
+#: check, physics check on eval_targets tasks): 5-9 s per partition at 250-500 physics
+#: tasks on the shipped Panda P = 128 and DRV90L P = 512 pools (README, "Typical times").
+TURN_SECONDS = (5.0, 10.0)
+
+
 def announce(spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | None) -> None:
-    """Before a long run: how long it can take at most (every partition to its limit)."""
-    if n == 0:
+    """Before a run of more than one partition: an estimate of its wall time from the
+    settings (the seeds' limits, the turns' measured cost, the fine-tune cap, workers)."""
+    if n <= 1:
         return
     each = spec.ppo.max_seconds if spec.trainer == "ppo" else spec.fk.max_seconds
     if spec.trainer == "fk+ppo":
         each = spec.fk.max_seconds + spec.ppo.max_seconds
     if not math.isfinite(each):
         return
-    if transfer is not None:  # up to two seeds in full, the rest fine-tuned at most
-        seeds = min(n, 2)
-        total = seeds * each + (n - seeds) * transfer.fine_tune_seconds
-        how = (
-            "by transfer: up to two seeds train in full, the rest are turned and fine-tuned "
-            f"for at most {transfer.fine_tune_seconds:.0f} s only where needed"
-        )
-    else:
-        total = n * each
-        how = "each partition trains until it reaches rho or its limit"
-    worst = total / max(1, min(workers, n))
-    if worst >= 3600:
+    w = max(1, min(workers, n))
+    if transfer is None:
         print(
-            f"star train: {n} partitions to train; at most about {worst / 3600:.1f} hours with "
-            f"{workers} worker(s) if each runs to its limit ({how}). Stop any time: the same "
-            "command continues.",
+            f"star train: {n} partitions, each trained in full for up to {each:.0f} s: at most "
+            f"about {_hours(n * each / w)} with {w} worker(s). Stop any time: the same command "
+            "continues.",
             file=sys.stderr,
         )
+        return
+    seeds = min(n, len(transfer.seeds) if transfer.seeds else 2)
+    turned = n - seeds
+    lo = (seeds * each + turned * TURN_SECONDS[0]) / w
+    hi = (seeds * each + turned * (TURN_SECONDS[1] + transfer.fine_tune_seconds)) / w
+    typical = (seeds * each + turned * TURN_SECONDS[1]) / w
+    print(
+        f"star train: {n} partitions with {w} worker(s): {seeds} seed(s) in full (up to "
+        f"{each:.0f} s each), {turned} turned from their neighbours ({TURN_SECONDS[0]:.0f}-"
+        f"{TURN_SECONDS[1]:.0f} s each here) and fine-tuned for up to "
+        f"{transfer.fine_tune_seconds:.0f} s only where one falls below rho. Estimate: about "
+        f"{_hours(lo)}-{_hours(typical)} if few need a fine-tune, at most {_hours(hi)} if all "
+        "do. Stop any time: the same command continues.",
+        file=sys.stderr,
+    )
+
+
+def _hours(seconds: float) -> str:
+    """'1 h 05 min' or '12 min'."""
+    m = max(1, round(seconds / 60))
+    return f"{m // 60} h {m % 60:02d} min" if m >= 60 else f"{m} min"
 
 
 __all__ = ["PoolRun", "announce", "run_pool", "train_pool"]
