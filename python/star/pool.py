@@ -23,8 +23,10 @@ training time. A sector straight behind the base may carry a second actor for it
 near targets (star.learning.arm_family.inner_band): its entry then holds ``inner`` with that
 actor's file, sha256, records and ``r_xy_max_m``; the selector (WeightPool.select)
 sends a target of the sector nearer than r_xy_max_m to the z axis to it. Actors are
-addressed by key: sector i's own actor is key i, its inner actor key P + i. Loading
-checks all of it: a pool made for another robot or a different model file, or a
+addressed by key: sector i's own actor is key i, its inner actor key P + i. pool.json
+is a typed record, PoolMeta (PartitionRecord, InnerRecord, EvaluationRecord: one field
+spec each, star.records' one validator; load_meta / dump_meta, WeightPool.record), and
+loading checks all of it: a pool made for another robot or a different model file, or a
 partition file that is missing, truncated or altered, is an error (PoolError) that
 says what is wrong.
 
@@ -46,6 +48,7 @@ import os
 import re
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -53,9 +56,27 @@ import numpy as np
 
 from star.files import atomic_write_bytes, atomic_write_json, read_input
 from star.layers import Layers, layers_npz, npz_layers
+from star.records import (
+    COUNT,
+    INT,
+    LIST,
+    NUMBER,
+    OBJECT,
+    RATE,
+    SHA256,
+    STR,
+    Kind,
+    Record,
+    int_in,
+    is_number,
+    one_of,
+    spec,
+)
 
 if TYPE_CHECKING:
     import torch
+
+    from star.kinematics.robots import Robot
 
 POOL_FORMAT = "star-weight-pool"
 POOL_VERSION = 1
@@ -128,7 +149,6 @@ MAX_PARTITION_BYTES = 64 << 20
 MAX_META_BYTES = 64 << 20
 # times WeightPool.actor reads pool.json again while a writer switches files under it
 _READ_TRIES = 5
-_SHA256 = re.compile(r"[0-9a-f]{64}")
 _PARTITION_NAME = re.compile(r"partition_[0-9]{4,}(\.inner)?(\.b)?\.npz")
 
 
@@ -141,7 +161,7 @@ def missing_meta(folder: Path) -> str:
 
 
 def _read_meta(meta_path: Path) -> dict[str, Any]:
-    """pool.json, checked field by field: one PoolError naming what is wrong."""
+    """pool.json, checked against PoolMeta: one PoolError naming what is wrong."""
     if meta_path.is_symlink() or not meta_path.is_file():
         raise PoolError(missing_meta(meta_path.parent))
     try:
@@ -155,122 +175,181 @@ def _read_meta(meta_path: Path) -> dict[str, Any]:
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         what = "nested too deeply" if isinstance(exc, RecursionError) else f"not valid JSON: {exc}"
         raise PoolError(f"{meta_path} is corrupted ({what})") from None
-    if not isinstance(meta, dict) or meta.get("format") != POOL_FORMAT:
-        raise PoolError(f"{meta_path} is not a STAR weight pool (format {POOL_FORMAT!r})")
-    if meta.get("version") != POOL_VERSION:
-        raise PoolError(
-            f"{meta_path}: pool format version {meta.get('version')} is not supported "
-            f"(this STAR reads version {POOL_VERSION})"
-        )
-    for key in ("robot", "dof", "model_sha256", "P", "K", "precision", "partitions"):
-        if key not in meta:
-            raise PoolError(f"{meta_path} lacks the field {key!r}")
-    for key, top in (("P", 2**31 - 1), ("K", 1 << 20), ("dof", 64)):
-        v = meta[key]
-        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= top:
-            raise PoolError(f"{meta_path}: {key} must be an integer in [1, {top}], got {v!r}")
-    if not isinstance(meta["robot"], str) or meta["precision"] not in ("fp32", "int16"):
-        raise PoolError(f"{meta_path}: robot must be a name and precision fp32 or int16")
-    parts = meta["partitions"]
-    if not isinstance(parts, dict):
-        raise PoolError(f"{meta_path}: partitions must be an object, got {type(parts).__name__}")
-    if len(parts) > meta["P"]:
-        raise PoolError(f"{meta_path} lists {len(parts)} partitions but P is {meta['P']}")
-    for k, e in parts.items():
-        if not (k.isdigit() and str(int(k)) == k and int(k) < meta["P"]):
-            raise PoolError(f"{meta_path}: partition key {k!r} is not an index in [0, P)")
-        _check_entry(meta_path, f"partition {k}", e, int(k), inner=False)
-        if isinstance(e, dict) and "inner" in e:
-            _check_entry(meta_path, f"partition {k}'s inner actor", e["inner"], int(k), True)
-            r = e["inner"].get("r_xy_max_m")
-            if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0 < r < 1e3:
-                raise PoolError(
-                    f"{meta_path}: partition {k}'s inner actor needs r_xy_max_m, a radius in "
-                    f"metres > 0, got {r!r}"
-                )
-    _check_optional(meta_path, "", meta, _OPTIONAL_TOP)
-    evaluations = meta.get("evaluations", [])
-    for n, ev in enumerate(evaluations):
-        if not isinstance(ev, dict):
-            raise PoolError(f"{meta_path}: evaluation {n} must be an object, got {ev!r}")
-        _check_optional(meta_path, f"evaluation {n}'s ", ev, _OPTIONAL_EVALUATION)
+    PoolMeta.from_dict(meta, str(meta_path), error=PoolError)
     return meta
 
 
-# The optional fields readers use (star pools, star-bench, plot-pool, --record), each
-# with the kind it must have when present: a malformed one is a PoolError like a
-# malformed required field, so a reader skips that pool and names it, never crashes.
-_KINDS: dict[str, tuple[str, Any]] = {
-    "count": ("an integer >= 0", lambda v: _is_int(v) and v >= 0),
-    "int": ("an integer or null", lambda v: v is None or _is_int(v)),
-    "rate": ("a number in [0, 1] or null", lambda v: v is None or (_is_num(v) and 0 <= v <= 1)),
-    "number": ("a finite number or null", lambda v: v is None or _is_num(v)),
-    "str": ("a string", lambda v: isinstance(v, str)),
-    "object": ("an object", lambda v: isinstance(v, dict)),
-    "list": ("a list", lambda v: isinstance(v, list)),
-}
-_OPTIONAL_TOP = {
-    "budget_bytes": "count",
-    "trainer": "str",
-    "command": "str",
-    "model_file": "str",
-    "created_unix": "number",
-    "task_space": "object",
-    "train_config": "object",
-    "transfer": "object",
-    "rho": "rate",
-    "evaluations": "list",
-    "train_wall_seconds_this_run": "number",
-    "train_wall_seconds_total": "number",
-}
-_OPTIONAL_ENTRY = {
-    "success_rate": "rate",
-    "success_one_shot": "rate",
-    "kinematic_success_before": "rate",
-    "kinematic_success_after": "rate",
-    "ppo_iterations": "count",
-    "eval_targets": "count",
-    "train_seconds": "number",
-    "start_from": "object",
-    "trainer": "str",
-}
-_OPTIONAL_EVALUATION = {
-    "partition": "int",
-    "precision": "str",
-    "targets": "int",
-    "success": "rate",
-    "success_one_shot": "rate",
-    "median_distance_m": "number",
-    "tanh": "str",
-    "command": "str",
-}
+def load_meta(meta_path: str | os.PathLike) -> PoolMeta:
+    """The PoolMeta of a pool.json file, checked (PoolError names what is wrong)."""
+    return PoolMeta.from_dict(_read_meta(Path(meta_path)), str(meta_path), error=PoolError)
 
 
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
+def dump_meta(meta: PoolMeta, meta_path: str | os.PathLike) -> None:
+    """Write meta to meta_path atomically (as WeightPool.save_meta does)."""
+    atomic_write_json(meta_path, meta.to_dict())
 
 
-def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+# The optional fields readers use (star pools, star-bench, plot-pool, --record) have a
+# kind each: a malformed one is a PoolError like a malformed required field, so a reader
+# skips that pool and names it, never crashes. Other keys are kept as they are (extra).
+@dataclass(kw_only=True)
+class PartitionRecord(Record):
+    """pool.json's record of one actor: its file, the file's sha256, how well it does and
+    how it was made (the trainer's other keys, say ``replaced``, are in ``extra``)."""
+
+    file: str = spec(STR, required=True)
+    sha256: str = spec(SHA256, required=True)
+    success_rate: float | None = spec(RATE)
+    success_one_shot: float | None = spec(RATE)
+    kinematic_success_before: float | None = spec(RATE)
+    kinematic_success_after: float | None = spec(RATE)
+    ppo_iterations: int | None = spec(COUNT)
+    eval_targets: int | None = spec(COUNT)
+    train_seconds: float | None = spec(NUMBER)
+    start_from: dict[str, Any] | None = spec(OBJECT)
+    trainer: str | None = spec(STR)
+    inner: InnerRecord | None = spec(OBJECT)
+
+    @classmethod
+    def _convert(
+        cls, values: dict[str, Any], where: str, what: str, error: type[Exception]
+    ) -> dict[str, Any]:
+        if values.get("inner") is not None:
+            values["inner"] = InnerRecord.from_dict(
+                values["inner"], where, f"{what}inner actor's ", error
+            )
+        return values
 
 
-def _check_optional(meta_path: Path, what: str, obj: dict, schema: dict[str, str]) -> None:
-    for key, kind in schema.items():
-        desc, ok = _KINDS[kind]
-        if key in obj and not ok(obj[key]):
-            raise PoolError(f"{meta_path}: {what}{key} must be {desc}, got {obj[key]!r}")
+_RADIUS = Kind("a radius in metres > 0", lambda v: is_number(v) and 0 < v < 1e3)
 
 
-def _check_entry(meta_path: Path, what: str, e: Any, i: int, inner: bool) -> None:
+@dataclass(kw_only=True)
+class InnerRecord(PartitionRecord):
+    """The record of a sector's inner actor: a PartitionRecord with the radius (m) inside
+    which the selector sends the sector's targets to it."""
+
+    r_xy_max_m: float = spec(_RADIUS, required=True)
+
+
+@dataclass(kw_only=True)
+class EvaluationRecord(Record):
+    """A whole-space or one-partition evaluation recorded by star eval --record."""
+
+    partition: int | None = spec(INT)
+    precision: str | None = spec(STR)
+    targets: int | None = spec(INT)
+    success: float | None = spec(RATE)
+    success_one_shot: float | None = spec(RATE)
+    median_distance_m: float | None = spec(NUMBER)
+    tanh: str | None = spec(STR)
+    command: str | None = spec(STR)
+
+
+@dataclass(kw_only=True)
+class PoolMeta(Record):
+    """pool.json (the module docstring): the pool's identity, how it was made, and a
+    PartitionRecord per finished partition (key: the partition's index)."""
+
+    format: str = spec(one_of(POOL_FORMAT), required=True)
+    version: int = spec(one_of(POOL_VERSION), required=True)
+    robot: str = spec(STR, required=True)
+    dof: int = spec(int_in(1, 64), required=True)
+    model_file: str | None = spec(STR)
+    model_sha256: str = spec(STR, required=True)
+    task_space: dict[str, Any] | None = spec(OBJECT)
+    P: int = spec(int_in(1, 2**31 - 1), required=True)
+    K: int = spec(int_in(1, 1 << 20), required=True)
+    precision: str = spec(one_of("fp32", "int16"), required=True)
+    budget_bytes: int | None = spec(COUNT)
+    layer_sizes: list[list[int]] | None = spec(LIST)
+    trainer: str | None = spec(STR)
+    train_config: dict[str, Any] | None = spec(OBJECT)
+    seed: int | None = spec(INT)
+    command: str | None = spec(STR)
+    created_unix: float | None = spec(NUMBER)
+    partitions: dict[int, PartitionRecord] = spec(
+        Kind("an object", lambda v: isinstance(v, dict)), required=True
+    )
+    transfer: dict[str, Any] | None = spec(OBJECT)
+    rho: float | None = spec(RATE)
+    evaluations: list[EvaluationRecord] | None = spec(LIST)
+    train_wall_seconds_this_run: float | None = spec(NUMBER)
+    train_wall_seconds_total: float | None = spec(NUMBER)
+
+    @classmethod
+    def check(
+        cls, obj: Any, where: str, what: str = "", error: type[Exception] = ValueError
+    ) -> None:
+        if not isinstance(obj, dict) or obj.get("format") != POOL_FORMAT:
+            raise error(f"{where} is not a STAR weight pool (format {POOL_FORMAT!r})")
+        if obj.get("version") != POOL_VERSION:
+            raise error(
+                f"{where}: pool format version {obj.get('version')} is not supported "
+                f"(this STAR reads version {POOL_VERSION})"
+            )
+        parts = obj.get("partitions")
+        if "partitions" in obj and not isinstance(parts, dict):
+            raise error(f"{where}: partitions must be an object, got {type(parts).__name__}")
+        super().check(obj, where, what, error)
+
+    @classmethod
+    def _convert(
+        cls, values: dict[str, Any], where: str, what: str, error: type[Exception]
+    ) -> dict[str, Any]:
+        P, parts = values["P"], values["partitions"]
+        if len(parts) > P:
+            raise error(f"{where} lists {len(parts)} partitions but P is {P}")
+        records: dict[int, PartitionRecord] = {}
+        for k, e in parts.items():
+            if not (k.isdigit() and str(int(k)) == k and int(k) < P):
+                raise error(f"{where}: partition key {k!r} is not an index in [0, P)")
+            _check_entry(where, f"partition {k}", e, int(k), inner=False, error=error)
+            if "inner" in e:
+                inner = e["inner"]
+                _check_entry(where, f"partition {k}'s inner actor", inner, int(k), True, error)
+                r = inner.get("r_xy_max_m")
+                if not _RADIUS.ok(r):
+                    raise error(
+                        f"{where}: partition {k}'s inner actor needs r_xy_max_m, a radius in "
+                        f"metres > 0, got {r!r}"
+                    )
+            records[int(k)] = PartitionRecord.from_dict(e, where, f"partition {k}'s ", error)
+        values["partitions"] = records
+        if values.get("evaluations") is not None:
+            evaluations = []
+            for n, ev in enumerate(values["evaluations"]):
+                if not isinstance(ev, dict):
+                    raise error(f"{where}: evaluation {n} must be an object, got {ev!r}")
+                evaluations.append(
+                    EvaluationRecord.from_dict(ev, where, f"evaluation {n}'s ", error)
+                )
+            values["evaluations"] = evaluations
+        return values
+
+    def to_dict(self) -> dict[str, Any]:
+        out = super().to_dict()
+        out["partitions"] = {str(i): e for i, e in out["partitions"].items()}
+        return out
+
+    def actor(self, key: int) -> PartitionRecord | None:
+        """The record of key's actor (partition i, or P + i for its inner actor), or None."""
+        e = self.partitions.get(key % self.P)
+        return e if key < self.P or e is None else e.inner
+
+
+def _check_entry(
+    where: str, what: str, e: Any, i: int, inner: bool, error: type[Exception] = PoolError
+) -> None:
+    """An actor's record names one of its two file names and has a sha256."""
     names = (partition_file(i, inner=inner), partition_file(i, alt=True, inner=inner))
     if not isinstance(e, dict) or e.get("file") not in names:
-        raise PoolError(
-            f"{meta_path}: {what} must name its file {names[0]!r} or {names[1]!r}, "
+        raise error(
+            f"{where}: {what} must name its file {names[0]!r} or {names[1]!r}, "
             f"got {e.get('file') if isinstance(e, dict) else e!r}"
         )
-    if not isinstance(e.get("sha256"), str) or not _SHA256.fullmatch(e["sha256"]):
-        raise PoolError(f"{meta_path}: {what} has no valid sha256")
-    _check_optional(meta_path, f"{what}'s ", e, _OPTIONAL_ENTRY)
+    if not SHA256.ok(e.get("sha256")):
+        raise error(f"{where}: {what} has no valid sha256")
 
 
 def _read_partition_file(fpath: Path) -> bytes:
@@ -292,13 +371,19 @@ class WeightPool:
         self.meta = meta
         self._radii: dict[int, float] | None = None  # inner_radii, kept until a write
 
+    @property
+    def record(self) -> PoolMeta:
+        """pool.json as a typed record, checked (a snapshot of `meta`, the document that
+        save_meta writes)."""
+        return PoolMeta.from_dict(self.meta, str(self.path / META_FILE), error=PoolError)
+
     # ---- creation / writing (single writer) --------------------------------------------
     @classmethod
     def create(
         cls,
         path: str | os.PathLike,
         *,
-        robot: Any,
+        robot: Robot,
         P: int,
         K: int,
         precision: str,
@@ -342,7 +427,9 @@ class WeightPool:
         return pool
 
     def save_meta(self) -> None:
-        atomic_write_json(self.path / META_FILE, self.meta)
+        """Write `meta`, checked first: a writer never leaves a pool.json its reader
+        refuses."""
+        dump_meta(self.record, self.path / META_FILE)
 
     def write_partition(
         self, key: int, layers: Sequence[tuple[np.ndarray, np.ndarray]], **info: Any
@@ -391,7 +478,7 @@ class WeightPool:
     # ---- reading -----------------------------------------------------------------------
     @classmethod
     def load(
-        cls, path: str | os.PathLike, robot: Any | str | None = None, check_model: bool = True
+        cls, path: str | os.PathLike, robot: Robot | str | None = None, check_model: bool = True
     ) -> WeightPool:
         """Open a pool; `robot` (a name, path, ref or Robot) must be the arm it was made for.
 
@@ -407,7 +494,7 @@ class WeightPool:
             pool.robot(robot, check_model=check_model)
         return pool
 
-    def robot(self, robot: Any | str | None = None, check_model: bool = True) -> Any:
+    def robot(self, robot: Robot | str | None = None, check_model: bool = True) -> Robot:
         """The Robot this pool was made for, with the pool's floor: rebuilt from its
         recorded ref, or `robot` (a name, path or ref of the same arm, say its file moved
         elsewhere; or a Robot). PoolError when it is another arm or another model file."""

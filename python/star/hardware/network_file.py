@@ -32,6 +32,7 @@ import os
 import re
 import zipfile
 import zlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ from star.hardware.quantize import (
     as_float_layers,
 )
 from star.layers import layers_npz, npz_arrays
+from star.records import ANY, OBJECT, Record, one_of, spec
 
 FORMAT = "star-network"
 VERSION = 1
@@ -81,33 +83,27 @@ def network_bytes(net: Any, meta: dict[str, Any] | None = None) -> bytes:
         (np.ascontiguousarray(W, dtype=dtype), np.ascontiguousarray(b, dtype=dtype))
         for W, b in n.layers
     ]
-    info: dict[str, Any] = {
-        "format": FORMAT,
-        "version": VERSION,
-        "precision": n.precision,
-        "layers": len(n.layers),
-        "layer_sizes": n.layer_sizes,
-        "activation": "tanh",
-        "output_activation": "linear",
-    }
-    if isinstance(n, QuantizedNetwork):
-        info.update(
-            {
-                "input_frac": int(n.input_frac),
-                "output_frac": int(n.output_frac),
-                "weight_frac": [int(v) for v in n.weight_frac],
-                "bias_frac": [int(v) for v in n.bias_frac],
-                "hidden_in_frac": TANH_IN_FRAC,
-                "hidden_frac": HIDDEN_FRAC,
-                "rounding": "half_up",
-                "tanh": TANH_ID,
-            }
-        )
     user = dict(n.meta)
     if meta:
         user.update(meta)
-    info["user"] = user
-    meta_arr = np.array(json.dumps(info, sort_keys=True, default=_json_default))
+    info = NetworkMeta(
+        format=FORMAT,
+        version=VERSION,
+        precision=n.precision,
+        layers=len(n.layers),
+        layer_sizes=n.layer_sizes,
+        activation="tanh",
+        output_activation="linear",
+        user=user,
+    )
+    if isinstance(n, QuantizedNetwork):
+        info.input_frac = int(n.input_frac)
+        info.output_frac = int(n.output_frac)
+        info.weight_frac = [int(v) for v in n.weight_frac]
+        info.bias_frac = [int(v) for v in n.bias_frac]
+        info.hidden_in_frac, info.hidden_frac = TANH_IN_FRAC, HIDDEN_FRAC
+        info.rounding, info.tanh = "half_up", TANH_ID
+    meta_arr = dump_meta(info)
     return layers_npz(layers, {"meta": meta_arr})
 
 
@@ -146,36 +142,110 @@ def load_network(path: str | os.PathLike) -> FloatNetwork | QuantizedNetwork:
         raise NetworkFileError(f"network file {path}: {exc}") from None
 
 
-def _parse(arrays: dict[str, np.ndarray]) -> FloatNetwork | QuantizedNetwork:
-    meta: dict[str, Any] | None = None
-    if "meta" in arrays:
-        m = arrays.pop("meta")
-        if m.dtype.kind != "U" or m.ndim != 0:
-            raise NetworkFileError("'meta' must be a 0-d string array holding JSON")
-        try:
-            meta = json.loads(str(m))
-        except json.JSONDecodeError as exc:
-            raise NetworkFileError(f"'meta' is not valid JSON ({exc})") from None
-        if not isinstance(meta, dict):
-            raise NetworkFileError("'meta' must be a JSON object")
-        if meta.get("format") != FORMAT:
-            raise NetworkFileError(f"'meta' format is {meta.get('format')!r}, expected {FORMAT!r}")
-        if meta.get("version") != VERSION:
-            raise NetworkFileError(
-                f"format version {meta.get('version')!r} is not supported "
+_PRECISIONS = ("fp32", "int16")
+# the fixed-point arithmetic an int16 file must have been made for (docs/fixed_point.md)
+_INT16_ARITHMETIC = (
+    ("hidden_in_frac", TANH_IN_FRAC),
+    ("hidden_frac", HIDDEN_FRAC),
+    ("rounding", "half_up"),
+    ("tanh", TANH_ID),
+)
+
+
+@dataclass(kw_only=True)
+class NetworkMeta(Record):
+    """A network file's ``meta`` (the module docstring): the format, the layers' shape and
+    arithmetic, and the free-form ``user`` object. The fields that must agree with the
+    arrays (layers, layer_sizes) and the int16 ones are checked by ``check_arrays`` and
+    ``int16_formats``, which know the arrays."""
+
+    format: str = spec(one_of(FORMAT), required=True)
+    version: int = spec(one_of(VERSION), required=True)
+    precision: str = spec(one_of(*_PRECISIONS), required=True)
+    layers: int | None = spec(ANY)
+    layer_sizes: list[int] | None = spec(ANY)
+    activation: str | None = spec(ANY)
+    output_activation: str | None = spec(ANY)
+    input_frac: int | None = spec(ANY)
+    output_frac: int | None = spec(ANY)
+    weight_frac: list[int] | None = spec(ANY)
+    bias_frac: list[int] | None = spec(ANY)
+    hidden_in_frac: int | None = spec(ANY)
+    hidden_frac: int | None = spec(ANY)
+    rounding: str | None = spec(ANY)
+    tanh: str | None = spec(ANY)
+    user: dict[str, Any] | None = spec(OBJECT)
+
+    @classmethod
+    def check(
+        cls, obj: Any, where: str, what: str = "", error: type[Exception] = NetworkFileError
+    ) -> None:
+        if not isinstance(obj, dict):
+            raise error("'meta' must be a JSON object")
+        if obj.get("format") != FORMAT:
+            raise error(f"'meta' format is {obj.get('format')!r}, expected {FORMAT!r}")
+        if obj.get("version") != VERSION:
+            raise error(
+                f"format version {obj.get('version')!r} is not supported "
                 f"(this STAR reads {VERSION})"
             )
+        if obj.get("precision") not in _PRECISIONS:
+            raise error(f"precision must be 'fp32' or 'int16', got {obj.get('precision')!r}")
+        super().check(obj, where, what, error)
+
+    def int16_formats(self, n_layers: int) -> tuple[list[int], list[int], int, int]:
+        """(weight_frac, bias_frac, input_frac, output_frac) of an int16 network, checked:
+        the file must have been made for this STAR's fixed-point arithmetic."""
+        for key, expect in _INT16_ARITHMETIC:
+            if getattr(self, key) != expect:
+                raise NetworkFileError(
+                    f"meta {key!r} is {getattr(self, key)!r}; this STAR implements {expect!r} "
+                    "(the file was made for different fixed-point arithmetic: quantise its "
+                    "float network again, star.hardware.quantize.quantize, to run it here)"
+                )
+        try:
+            wf = [int(v) for v in self.weight_frac]  # type: ignore[union-attr]
+            bf = [int(v) for v in self.bias_frac]  # type: ignore[union-attr]
+            fi = int(self.input_frac)  # type: ignore[arg-type]
+            fo = int(self.output_frac)  # type: ignore[arg-type]
+        except (TypeError, ValueError) as exc:
+            raise NetworkFileError(f"int16 metadata incomplete or malformed ({exc!r})") from None
+        if len(wf) != n_layers or len(bf) != n_layers:
+            raise NetworkFileError("weight_frac and bias_frac need one entry per layer")
+        return wf, bf, fi, fo
+
+
+def load_meta(arrays: dict[str, np.ndarray]) -> NetworkMeta | None:
+    """The NetworkMeta of a file's arrays (popping ``meta``), checked; None without one
+    (a weight-pool partition file)."""
+    if "meta" not in arrays:
+        return None
+    m = arrays.pop("meta")
+    if m.dtype.kind != "U" or m.ndim != 0:
+        raise NetworkFileError("'meta' must be a 0-d string array holding JSON")
+    try:
+        obj = json.loads(str(m))
+    except json.JSONDecodeError as exc:
+        raise NetworkFileError(f"'meta' is not valid JSON ({exc})") from None
+    return NetworkMeta.from_dict(obj, "meta", error=NetworkFileError)
+
+
+def dump_meta(meta: NetworkMeta) -> np.ndarray:
+    """The ``meta`` array of a file: meta as JSON with sorted keys."""
+    return np.array(json.dumps(meta.to_dict(), sort_keys=True, default=_json_default))
+
+
+def _layer_arrays(
+    arrays: dict[str, np.ndarray], precision: str
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The (W, b) pairs of the arrays W0, b0, ..., checked: names, pairs, dtypes, shapes
+    that chain, finite fp32 weights."""
     for k in arrays:
         if not _ARRAY_NAME.match(k):
             raise NetworkFileError(
                 f"unexpected array {k!r} (expected W0, b0, W1, b1, ... and meta)"
             )
     n_layers = len([k for k in arrays if k.startswith("W")])
-    if meta is not None:
-        if meta.get("layers") != n_layers:
-            raise NetworkFileError(
-                f"meta says {meta.get('layers')} layers but the file holds {n_layers} weight arrays"
-            )
     if n_layers == 0:
         raise NetworkFileError("no layers (no W0 array)")
     for li in range(n_layers):
@@ -184,10 +254,6 @@ def _parse(arrays: dict[str, np.ndarray]) -> FloatNetwork | QuantizedNetwork:
                 raise NetworkFileError(f"array {name!r} is missing")
     if len(arrays) != 2 * n_layers:
         raise NetworkFileError("the W and b arrays do not pair up (W0, b0, ..., W{L-1}, b{L-1})")
-
-    precision = "fp32" if meta is None else meta.get("precision")
-    if precision not in ("fp32", "int16"):
-        raise NetworkFileError(f"precision must be 'fp32' or 'int16', got {precision!r}")
     want = np.dtype(np.float32) if precision == "fp32" else np.dtype(np.int16)
     layers: list[tuple[np.ndarray, np.ndarray]] = []
     prev = None
@@ -212,35 +278,25 @@ def _parse(arrays: dict[str, np.ndarray]) -> FloatNetwork | QuantizedNetwork:
         if precision == "fp32" and not (np.isfinite(W).all() and np.isfinite(b).all()):
             raise NetworkFileError(f"layer {li} has NaN or infinite weights")
         layers.append((W, b))
-    sizes = [int(layers[0][0].shape[1])] + [int(W.shape[0]) for W, _ in layers]
-    if meta is not None and meta.get("layer_sizes") != sizes:
-        raise NetworkFileError(f"meta layer_sizes {meta.get('layer_sizes')} != arrays' {sizes}")
-    user = dict(meta.get("user", {})) if meta is not None else {}
-    if precision == "fp32":
-        return FloatNetwork(layers=tuple(layers), meta=user)
+    return layers
 
-    assert meta is not None
-    for key, expect in (
-        ("hidden_in_frac", TANH_IN_FRAC),
-        ("hidden_frac", HIDDEN_FRAC),
-        ("rounding", "half_up"),
-        ("tanh", TANH_ID),
-    ):
-        if meta.get(key) != expect:
-            raise NetworkFileError(
-                f"meta {key!r} is {meta.get(key)!r}; this STAR implements {expect!r} "
-                "(the file was made for different fixed-point arithmetic: quantise its float "
-                "network again, star.hardware.quantize.quantize, to run it here)"
-            )
-    try:
-        wf = [int(v) for v in meta["weight_frac"]]
-        bf = [int(v) for v in meta["bias_frac"]]
-        fi = int(meta["input_frac"])
-        fo = int(meta["output_frac"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise NetworkFileError(f"int16 metadata incomplete or malformed ({exc!r})") from None
-    if len(wf) != n_layers or len(bf) != n_layers:
-        raise NetworkFileError("weight_frac and bias_frac need one entry per layer")
+
+def _parse(arrays: dict[str, np.ndarray]) -> FloatNetwork | QuantizedNetwork:
+    meta = load_meta(arrays)
+    n_layers = len([k for k in arrays if k.startswith("W")])
+    if meta is not None and meta.layers != n_layers:
+        raise NetworkFileError(
+            f"meta says {meta.layers} layers but the file holds {n_layers} weight arrays"
+        )
+    precision = "fp32" if meta is None else meta.precision
+    layers = _layer_arrays(arrays, precision)
+    sizes = [int(layers[0][0].shape[1])] + [int(W.shape[0]) for W, _ in layers]
+    if meta is not None and meta.layer_sizes != sizes:
+        raise NetworkFileError(f"meta layer_sizes {meta.layer_sizes} != arrays' {sizes}")
+    user = dict(meta.user or {}) if meta is not None else {}
+    if meta is None or precision == "fp32":
+        return FloatNetwork(layers=tuple(layers), meta=user)
+    wf, bf, fi, fo = meta.int16_formats(n_layers)
     net = QuantizedNetwork(
         layers=tuple(layers),
         weight_frac=tuple(wf),
