@@ -23,10 +23,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
 
 
 @dataclass
@@ -43,7 +46,7 @@ class DLSSolver:
 
     def __init__(
         self,
-        robot: Any,
+        robot: Robot,
         damping: float = 0.05,
         max_step: float = 0.3,
         tol: float = 1e-4,
@@ -129,7 +132,7 @@ class PinocchioSolver(DLSSolver):
 
     name = "DLS, Pinocchio"
 
-    def __init__(self, robot: Any, **kw: Any) -> None:
+    def __init__(self, robot: Robot, **kw: Any) -> None:
         super().__init__(robot, **kw)
         try:
             import pinocchio as pin
@@ -168,7 +171,7 @@ def solver_memory_bytes(solver: DLSSolver) -> int:
 
 
 def benchmark(
-    robot: Any,
+    robot: Robot,
     targets: np.ndarray,
     starts: np.ndarray,
     solver_cls: type[DLSSolver] = DLSSolver,

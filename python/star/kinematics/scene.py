@@ -15,9 +15,12 @@ MUJOCO_GL=osmesa).
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
 
 
 class GLUnavailableError(RuntimeError):
@@ -27,7 +30,7 @@ class GLUnavailableError(RuntimeError):
 class Scene:
     """An offscreen renderer for one robot, its camera aimed at the task space."""
 
-    def __init__(self, robot: Any, width: int = 480, height: int = 360) -> None:
+    def __init__(self, robot: Robot, width: int = 480, height: int = 360) -> None:
         import mujoco
 
         # MuJoCo renders into the model's offscreen framebuffer (<visual><global offwidth

@@ -73,7 +73,7 @@ def observation(q_cur: Any, p_cur: Any, p_tar: Any) -> Any:
     return torch.cat([q_cur, p_cur, p_tar, d], dim=-1)
 
 
-def calibration_observations(robot: Any, n: int = 512, seed: int = 12345) -> np.ndarray:
+def calibration_observations(robot: Robot, n: int = 512, seed: int = 12345) -> np.ndarray:
     """Eq. (2) observations from the whole task space, float32 (n, dof + 7).
 
     Start and target configurations uniform in the joint limits: the inputs
@@ -163,7 +163,7 @@ def check_targets(xyz: Any) -> np.ndarray:
     return a
 
 
-def check_start_q(robot: Any, q: Any, what: str = "q") -> np.ndarray:
+def check_start_q(robot: Robot, q: Any, what: str = "q") -> np.ndarray:
     """Joint angles (rad) as float64 (..., dof) within the robot's joint limits (give or
     take Q_SLACK), else ValueError: a start state elsewhere is not one the arm can be
     in, and MuJoCo cannot simulate from 1e300 rad."""

@@ -26,16 +26,19 @@ function-preserving widening, Chen, Goodfellow and Shlens, ICLR 2016).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from star.layers import Layers
 
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
+
 TWO_PI = 2.0 * math.pi
 
 
-def joint1_yaw_sign(robot: Any) -> float:
+def joint1_yaw_sign(robot: Robot) -> float:
     """+1 / -1: joint 1 turns the arm about +z / -z through the base; ValueError otherwise."""
     from star.kinematics.task_space import _joint1_is_base_yaw
 
@@ -55,7 +58,7 @@ def sector_angle(src: int, dst: int, P: int) -> float:
     return (dst - src) * TWO_PI / P
 
 
-def joint_shifts(robot: Any, src: int, dst: int, P: int) -> list[float]:
+def joint_shifts(robot: Robot, src: int, dst: int, P: int) -> list[float]:
     """Joint-1 shifts beta (rad) that turn sector src's reach onto sector dst, nearest
     first: the one in (-pi, pi] and the one a turn away (the same azimuth, the other
     way round past the joint-1 limits). Only shifts smaller than joint 1's range are
@@ -104,7 +107,7 @@ def turn_layers(
 
 
 def turn_actor(
-    robot: Any,
+    robot: Robot,
     layers: Layers,
     src: int,
     dst: int,
@@ -175,7 +178,7 @@ def wave_parents(P: int, seeds: list[int]) -> dict[int, list[int]]:
 
 
 def turned_scores(
-    robot: Any, layers: Layers, src: int, P: int, n: int = 256, tau: float = 0.005, seed: int = 0
+    robot: Robot, layers: Layers, src: int, P: int, n: int = 256, tau: float = 0.005, seed: int = 0
 ) -> np.ndarray:
     """Kinematic one-shot success (share within tau) of sector src's actor turned into
     every sector (the better of its joint-1 shifts), on n targets per sector: where the

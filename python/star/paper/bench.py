@@ -42,7 +42,7 @@ import time
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,6 +50,9 @@ from star.deploy.runtime import BACKEND, Controller, replay, summarize
 from star.hardware.accelerator import make_accelerator, with_fields
 from star.hardware.sizing import DESIGN_BYTES, PRECISIONS
 from star.provenance import recorded_command
+
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
 
 HEURISTIC_P = (8, 16, 32, 64, 128, 256, 512)
 
@@ -256,7 +259,7 @@ def pool_label(pool: Any) -> str:
 
 @dataclass
 class Inputs:
-    robot: Any
+    robot: Robot
     pools: list[Any]
     baselines: dict[str, tuple[Any, dict]] = field(default_factory=dict)
     #: the heuristic's stored partition-0 networks, by the P they were trained at
@@ -319,7 +322,7 @@ def load_inputs(
 # --------------------------------------------------------------------------- tasks
 
 
-def fig7_tasks(robot: Any, pool: Any | None, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def fig7_tasks(robot: Robot, pool: Any | None, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """n targets (uniform over the trained partitions) and the start of each task.
 
     Start of task j = a configuration reaching target j - 1 (task 0: uniform in

@@ -4,10 +4,13 @@ and finding them by robot and kind (see star.paper.baselines)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from star.layers import Layers
 from star.paper.baselines.controllers import heuristic_width
+
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
 
 
 def baselines_dir() -> Path:
@@ -60,7 +63,7 @@ def find_heuristic_networks(robot: str, folder: str | Path | None = None) -> dic
 
 
 def pick_heuristic_network(
-    robot: Any, nets: dict[int, tuple[Layers, dict[str, Any]]], P: int
+    robot: Robot, nets: dict[int, tuple[Layers, dict[str, Any]]], P: int
 ) -> int | None:
     """Which stored network (by its trained P) serves the heuristic at P: one of the
     heuristic's width at P whose P divides P, the largest such (the narrowest start

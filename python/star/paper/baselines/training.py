@@ -10,7 +10,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from star.paper.baselines.controllers import (
 )
 from star.paper.baselines.storage import load_network, save_network
 from star.provenance import recorded_command
+
+if TYPE_CHECKING:
+    from star.kinematics.robots import Robot
 
 KINDS = (
     "memrich",
@@ -61,7 +64,7 @@ class RelativeConfig:
 
 
 def _draw(
-    robot: Any, cfg: RelativeConfig, n: int, which: int | None, rng: np.random.Generator
+    robot: Robot, cfg: RelativeConfig, n: int, which: int | None, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
     from star.kinematics.task_space import sample_targets
 
@@ -71,7 +74,7 @@ def _draw(
     return sample_targets(robot, cfg.P, which, n, rng)
 
 
-def _relative_actor(robot: Any, K: int, max_step: float, obs: Any) -> Any:
+def _relative_actor(robot: Robot, K: int, max_step: float, obs: Any) -> Any:
     import torch
 
     from star.learning.actor import Actor, Normaliser
@@ -82,7 +85,7 @@ def _relative_actor(robot: Any, K: int, max_step: float, obs: Any) -> Any:
     return Actor(norm, K, -s, s, init_log_std=0.0), torch
 
 
-def train_relative(robot: Any, cfg: RelativeConfig, log: Any = None) -> tuple[Layers, dict]:
+def train_relative(robot: Robot, cfg: RelativeConfig, log: Any = None) -> tuple[Layers, dict]:
     """Train a relative network; returns (layers on raw Eq. (2) obs, info).
 
     Each step: a batch of tasks (start q, target) from the configured regions;
@@ -210,7 +213,7 @@ def relative_ppo_config(max_iterations: int, max_seconds: float) -> Any:
 
 
 def whole_space_check(
-    robot: Any, layers: Layers, max_step: float, n: int = 2048, seed: int = 777
+    robot: Robot, layers: Layers, max_step: float, n: int = 2048, seed: int = 777
 ) -> dict[str, float]:
     """Kinematic success (d <= 5 mm within RELATIVE_STEPS inferences) and median final
     distance (m) of a relative network on n tasks with starts uniform in the joint
@@ -227,7 +230,7 @@ def whole_space_check(
 
 
 def heuristic_check(
-    robot: Any, layers: Layers, max_step: float, P: int, n: int = 2048, seed: int = 777
+    robot: Robot, layers: Layers, max_step: float, P: int, n: int = 2048, seed: int = 777
 ) -> dict[str, float]:
     """whole_space_check's tasks run by the heuristic at P partitions (each step the
     current partition's turned network)."""
@@ -262,7 +265,7 @@ def _claim_run_dir(run_dir: str | None, ident: dict[str, Any]) -> None:
 
 
 def _train_kind(
-    robot: Any, kind: str, args: argparse.Namespace, log: Any
+    robot: Robot, kind: str, args: argparse.Namespace, log: Any
 ) -> tuple[Layers, dict[str, Any]]:
     if kind in ("memrich", "rel-p0of32"):
         common = {"steps": args.steps, "max_seconds": args.max_seconds, "seed": args.seed}
@@ -373,7 +376,7 @@ def _train_kind(
     raise ValueError(f"unknown kind {kind!r}; known: {KINDS}")
 
 
-def _warm_start(robot: Any, path: str | None) -> tuple[Any, dict[str, Any]]:
+def _warm_start(robot: Robot, path: str | None) -> tuple[Any, dict[str, Any]]:
     """(init_actor for train_ppo, what to record) from a stored relative network, widened
     (star.learning.transfer.widen_layers) when the new network is wider; (None, {}) without one."""
     if path is None:
