@@ -171,25 +171,25 @@ def describe(path: Path, shipped: bool) -> PoolEntry:
     from star.pool import WeightPool
 
     pool = WeightPool.load(path, check_model=False)
-    m = pool.meta
-    stored = [pool.info(i).get("success_rate") for i in pool.finished()]
+    m = pool.record
+    stored = [e.success_rate for _, e in sorted(m.partitions.items())]
     rates = [float(r) for r in stored if r is not None]
-    trainer = str(m.get("trainer"))
-    if m.get("transfer"):
+    trainer = str(m.trainer)
+    if m.transfer:
         trainer += " + transfer"
     return PoolEntry(
         name=path.name,
         path=path,
         shipped=shipped,
-        robot=pool.robot_name,
-        budget_bytes=int(m.get("budget_bytes", 0)),
-        P=pool.P,
-        K=pool.K,
-        precision=pool.precision,
+        robot=m.robot,
+        budget_bytes=int(m.budget_bytes or 0),
+        P=m.P,
+        K=m.K,
+        precision=m.precision,
         trainer=trainer,
-        trained=len(pool.finished()),
+        trained=len(m.partitions),
         partition_success=sum(rates) / len(rates) if rates else None,
-        whole_space=whole_space_record(m),
+        whole_space=whole_space_record(pool.meta),
     )
 
 

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -74,7 +74,9 @@ __all__ = [
     "BACKEND",
     "PRECISIONS",
     "RELATIVE",
+    "SUMMED_FIELDS",
     "Controller",
+    "Cost",
     "MissingPartitionError",
     "check_pool_robot",
     "Network",
@@ -189,31 +191,90 @@ class TaskTrace:
         return d
 
 
+# The summed fields of a TaskTrace (summarize), in the core's units: ns, pJ, bytes, s.
+SUMMED_FIELDS = (
+    "inferences",
+    "loads",
+    "bursts",
+    "bytes_loaded",
+    "macs",
+    "load_ns",
+    "compute_ns",
+    "activation_ns",
+    "load_pj",
+    "compute_pj",
+    "activation_pj",
+    "static_pj",
+    "motion_s",
+    "wall_s",
+    "host_infer_s",
+)
+
+
+@dataclass(frozen=True)
+class Cost:
+    """The accelerator cost of a run in the core's units (ns, pJ, bytes), from summarize's
+    totals or a core Report, and its report columns (ms, uJ, MB: star-bench's CSVs), so
+    each cost field and its unit conversion is written once."""
+
+    accel_ns: float
+    load_ns: float
+    compute_ns: float
+    activation_ns: float
+    energy_pj: float
+    load_pj: float
+    compute_pj: float
+    activation_pj: float
+    loads: int
+    bytes_loaded: float
+
+    @classmethod
+    def from_summary(cls, s: dict[str, float]) -> Cost:
+        """The cost in summarize(traces)'s totals."""
+        return cls(
+            **{f.name: s[f.name] for f in fields(cls) if f.name != "loads"},
+            loads=int(s["loads"]),
+        )
+
+    @classmethod
+    def from_report(cls, rep: Any) -> Cost:
+        """The cost in a star._core Report (total_ns / total_pj: the accel and energy)."""
+        return cls(
+            accel_ns=rep.total_ns,
+            load_ns=rep.load_ns,
+            compute_ns=rep.compute_ns,
+            activation_ns=rep.activation_ns,
+            energy_pj=rep.total_pj,
+            load_pj=rep.load_pj,
+            compute_pj=rep.compute_pj,
+            activation_pj=rep.activation_pj,
+            loads=int(rep.loads),
+            bytes_loaded=rep.bytes_loaded,
+        )
+
+    def columns(self) -> dict[str, float | int]:
+        """The report's columns, in their order: ms, uJ, loads and MB loaded."""
+        return {
+            "accel_ms": self.accel_ns / 1e6,
+            "load_ms": self.load_ns / 1e6,
+            "compute_ms": self.compute_ns / 1e6,
+            "act_ms": self.activation_ns / 1e6,
+            "energy_uj": self.energy_pj / 1e6,
+            "load_uj": self.load_pj / 1e6,
+            "compute_uj": self.compute_pj / 1e6,
+            "act_uj": self.activation_pj / 1e6,
+            "loads": self.loads,
+            "MB_loaded": self.bytes_loaded / 1e6,
+        }
+
+
 def summarize(traces: Sequence[TaskTrace]) -> dict[str, float]:
-    """Totals and rates over a run of tasks."""
+    """Totals and rates over a run of tasks (the SUMMED_FIELDS, accel_ns and energy_pj,
+    tasks, success_rate, median_distance_m; Cost.from_summary reads the cost in it)."""
     n = len(traces)
     if n == 0:
         return {"tasks": 0}
-    tot = {
-        k: float(sum(getattr(t, k) for t in traces))
-        for k in (
-            "inferences",
-            "loads",
-            "bursts",
-            "bytes_loaded",
-            "macs",
-            "load_ns",
-            "compute_ns",
-            "activation_ns",
-            "load_pj",
-            "compute_pj",
-            "activation_pj",
-            "static_pj",
-            "motion_s",
-            "wall_s",
-            "host_infer_s",
-        )
-    }
+    tot = {k: float(sum(getattr(t, k) for t in traces)) for k in SUMMED_FIELDS}
     tot["accel_ns"] = tot["load_ns"] + tot["compute_ns"] + tot["activation_ns"]
     tot["energy_pj"] = tot["load_pj"] + tot["compute_pj"] + tot["activation_pj"] + tot["static_pj"]
     tot["tasks"] = n

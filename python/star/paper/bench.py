@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from star.deploy.runtime import BACKEND, Controller, replay, summarize
+from star.deploy.runtime import BACKEND, Controller, Cost, replay, summarize
 from star.hardware.accelerator import make_accelerator, with_fields
 from star.hardware.sizing import DESIGN_BYTES, PRECISIONS
 from star.provenance import recorded_command
@@ -366,16 +366,7 @@ def _row(
         "_method": method,
         **extra,
         "net_bytes": mem_bytes,
-        "accel_ms": s["accel_ns"] / 1e6,
-        "load_ms": s["load_ns"] / 1e6,
-        "compute_ms": s["compute_ns"] / 1e6,
-        "act_ms": s["activation_ns"] / 1e6,
-        "energy_uj": s["energy_pj"] / 1e6,
-        "load_uj": s["load_pj"] / 1e6,
-        "compute_uj": s["compute_pj"] / 1e6,
-        "act_uj": s["activation_pj"] / 1e6,
-        "loads": int(s["loads"]),
-        "MB_loaded": s["bytes_loaded"] / 1e6,
+        **Cost.from_summary(s).columns(),
         "inferences": int(s["inferences"]),
         "success": s["success_rate"],
         "median_mm": s["median_distance_m"] * 1000,
@@ -387,18 +378,7 @@ def _row(
 
 
 def _report_cols(rep: Any) -> dict[str, Any]:
-    return {
-        "accel_ms": rep.total_ns / 1e6,
-        "load_ms": rep.load_ns / 1e6,
-        "compute_ms": rep.compute_ns / 1e6,
-        "act_ms": rep.activation_ns / 1e6,
-        "energy_uj": rep.total_pj / 1e6,
-        "load_uj": rep.load_pj / 1e6,
-        "compute_uj": rep.compute_pj / 1e6,
-        "act_uj": rep.activation_pj / 1e6,
-        "loads": int(rep.loads),
-        "MB_loaded": rep.bytes_loaded / 1e6,
-    }
+    return Cost.from_report(rep).columns()
 
 
 def run_heuristic(
