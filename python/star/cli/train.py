@@ -1,7 +1,8 @@
 """`star train`: size the actor to a memory budget, search P, train a weight pool.
 
 star train --robot panda --budget 32KiB --precision fp32 (--partitions P | --search)
-           [--rho 0.98] [--workers N] [--trainer ppo|fk|fk+ppo] [--seed S]
+           [--rho 0.98] [--workers N] [--backend process|ray [--address HOST:PORT]]
+           [--trainer ppo|fk|fk+ppo] [--seed S]
            [--preset star|paper] [--set ppo.KEY=VALUE ...] --out DIR
 
 The reach task and PPO come from a preset (star.learning.presets); `--set` changes
@@ -151,6 +152,17 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rho", type=float, default=0.98, help="success rate to accept P")
     p.add_argument("--tau", type=float, default=0.005, help="success distance, metres")
     p.add_argument("--workers", type=int, default=1, help="parallel partition trainers")
+    p.add_argument(
+        "--backend",
+        choices=("process", "ray"),
+        default="process",
+        help="where the jobs run: this machine's processes (--workers), or Ray tasks "
+        '(pip install ".[ray]"; a local instance of --workers CPUs, else the machine\'s)',
+    )
+    p.add_argument(
+        "--address",
+        help="with --backend ray: a running Ray cluster's head, HOST:PORT (ray start --head)",
+    )
     p.add_argument(
         "--trainer",
         default="ppo",
@@ -412,6 +424,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from concurrent.futures.process import BrokenProcessPool
 
     from star.kinematics.task_space import _joint1_is_base_yaw
+    from star.learning.runner import JobsFailed
 
     if args.transfer and _joint1_is_base_yaw(robot) == 0.0:
         print(
@@ -441,7 +454,16 @@ def cmd_train(args: argparse.Namespace) -> int:
             if args.transfer
             else None,
             command=args.recorded_command,  # star.cli.main's, computed once
+            backend=args.backend,
+            address=args.address,
         )
+    except JobsFailed as exc:
+        print(
+            f"star: error: {len(exc.failed)} job(s) failed; every other finished actor is "
+            f"stored in {args.out}:\n{exc}\nRun the same command again to train them.",
+            file=sys.stderr,
+        )
+        return 1
     except BrokenProcessPool:
         print(
             "star: error: a worker process died (killed, or out of memory) while training; "

@@ -14,7 +14,11 @@ actor's layers and its measurements, which the driver stores (star.learning.stor
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
+import os
+import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -24,7 +28,15 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from star.kinematics.robots import Robot, load_robot
+import star
+from star.kinematics.robots import (
+    ROBOT_NAMES,
+    ROBOT_VARIANTS,
+    Robot,
+    load_robot,
+    parse_ref,
+    robot_ref,
+)
 from star.layers import Layers
 from star.learning.actor import Actor, held_out_tasks, one_shot_checks
 from star.learning.arm_family import InnerBand, Joint1Window, inner_band, joint1_window
@@ -45,6 +57,21 @@ WARM_LOG_STD = -5.5
 JobKind = Literal["train", "transfer"]
 
 
+class StarVersionError(RuntimeError):
+    """A worker runs another star than the driver that made the job (its results would
+    not be the driver's)."""
+
+
+@dataclass(frozen=True)
+class RobotFile:
+    """A user's arm file (MJCF or URDF) carried in a Job, for a worker that cannot read
+    the driver's files: its name, its bytes and their sha256 (checked on arrival)."""
+
+    name: str
+    data: bytes
+    sha256: str
+
+
 @dataclass(frozen=True)
 class Job:
     """One actor to make; `run_job` is a pure function of these fields (picklable).
@@ -63,6 +90,63 @@ class Job:
     rho: float = 0.0  # transfer: the success (share of tasks) a fine-tune stops at
     fine_tune_seconds: float = 0.0  # transfer: at most this long a fine-tune (s)
     sources: Mapping[int, Layers] = field(default_factory=dict)
+    # set by `portable` for a worker on another machine: the robot's file, when it is
+    # one, and the driver's star_version() (a worker with another one refuses the job)
+    robot_file: RobotFile | None = None
+    star_version: str | None = None
+
+
+def star_version() -> str:
+    """This process's star: its version and a hash of its Python sources (two checkouts
+    of one version with other code differ), or $STAR_VERSION where set (on every machine
+    alike: to vouch for checkouts that differ in files that do not change results, say
+    a tree being edited while it trains)."""
+    return os.environ.get("STAR_VERSION") or f"{star.__version__}+{_source_hash()[:12]}"
+
+
+@functools.cache
+def _source_hash() -> str:
+    root = Path(star.__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def portable(job: Job) -> Job:
+    """job as it travels to a machine that shares no files with the driver: with the
+    robot's file (a user's arm; the shipped arms come with the package) and the driver's
+    star_version(). The spec (configurations, seed) and the sources already travel."""
+    source = parse_ref(job.spec.robot)[0]
+    robot_file = None
+    if source not in ROBOT_NAMES and source not in ROBOT_VARIANTS:
+        data = Path(source).read_bytes()
+        robot_file = RobotFile(Path(source).name, data, hashlib.sha256(data).hexdigest())
+    return replace(job, robot_file=robot_file, star_version=star_version())
+
+
+def _arrived(job: Job) -> Job:
+    """A portable job on the machine that runs it: refused if this star is another than
+    the driver's; its robot file written to a temporary folder and the spec pointed at it."""
+    if job.star_version is not None and job.star_version != star_version():
+        raise StarVersionError(
+            f"this worker runs star {star_version()}, the driver star {job.star_version}: "
+            "install the same star on every machine of the cluster"
+        )
+    rf = job.robot_file
+    if rf is None:
+        return job
+    if hashlib.sha256(rf.data).hexdigest() != rf.sha256:
+        raise ValueError(f"robot file {rf.name}: its bytes do not match their sha256")
+    folder = Path(tempfile.gettempdir()) / "star-robots" / rf.sha256[:16]
+    path = folder / rf.name
+    if not path.is_file():
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = folder / f".{rf.name}.{os.getpid()}"
+        tmp.write_bytes(rf.data)
+        os.replace(tmp, path)
+    ref = robot_ref(str(path), *parse_ref(job.spec.robot)[1:])
+    return replace(job, spec=replace(job.spec, robot=ref), robot_file=None)
 
 
 @dataclass
@@ -77,6 +161,7 @@ class JobResult:
 
 def run_job(job: Job) -> JobResult:
     """Make job's actor (the one function a backend runs)."""
+    job = _arrived(job)
     if job.kind == "transfer":
         return transfer_partition(
             job.spec,
@@ -370,9 +455,13 @@ __all__ = [
     "WARM_LOG_STD",
     "Job",
     "JobResult",
+    "RobotFile",
+    "StarVersionError",
     "family_window",
+    "portable",
     "ppo_env",
     "run_job",
+    "star_version",
     "train_partition",
     "transfer_partition",
 ]

@@ -16,6 +16,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from star.files import FolderBusyError, folder_lock
 from star.kinematics.robots import Robot, load_robot
@@ -57,6 +58,8 @@ class PoolRun:
     P: int | None = None  # None: found by the search
     rho: float = 0.98  # success (share of physics tasks) a partition is accepted at
     workers: int = 1  # processes training at once (star.learning.runner)
+    backend: str = "process"  # or "ray" (star.learning.ray_backend)
+    address: str | None = None  # the Ray cluster's (None: a local instance)
     search: SearchSpec = field(default_factory=SearchSpec)
     only: tuple[int, ...] | None = None  # partitions to train (None: all)
     transfer: TransferSpec | None = None  # None: every partition from scratch
@@ -78,6 +81,8 @@ def train_pool(
     only: Sequence[int] | None = None,
     transfer: TransferSpec | None = None,
     retrain: Sequence[int] | str | None = None,
+    backend: str = "process",
+    address: str | None = None,
 ) -> WeightPool:
     """Algorithm 1 end to end; P given skips the search. Resumes whatever `out` holds.
 
@@ -87,6 +92,9 @@ def train_pool(
     cannot point at, star.learning.arm_family). The new actor replaces the stored one only if
     its physics success is higher; either way pool.json keeps both records.
     command: recorded in pool.json (None: this process's command line).
+    backend, address: where the jobs run (star.learning.runner.backend_for): "process"
+    (this process, or `workers` processes) or "ray" (the cluster at address, or a local
+    instance); the same command stores the same actors on either.
     """
     return run_pool(
         PoolRun(
@@ -98,6 +106,8 @@ def train_pool(
             P=P,
             rho=rho,
             workers=workers,
+            backend=backend,
+            address=address,
             search=SearchSpec(start_P, max_P, tuple(bounds_files or ())),
             only=None if only is None else tuple(only),
             transfer=transfer,
@@ -121,7 +131,7 @@ def _run_locked(run: PoolRun) -> WeightPool:
     robot = load_robot(spec.robot)
     P, search_rec = run.P, None
     if P is None:
-        P, search_rec = run_search(spec, run.budget, run.precision, run.rho, run.out, run.search)
+        P, search_rec = _search(run)
     pool = open_pool(
         spec,
         run.budget,
@@ -145,7 +155,7 @@ def _run_locked(run: PoolRun) -> WeightPool:
     todo = [k for k in keys if k not in have or k in redo]
     announce(spec, len(todo), run.workers, run.transfer)
     store = ResultStore(pool, t0, len(todo), redo)
-    backend = backend_for(run.workers)
+    backend = backend_for(run.workers, run.backend, run.address)
     try:
         seeds: list[int] = []
         if run.transfer is not None and P > 1:
@@ -156,6 +166,19 @@ def _run_locked(run: PoolRun) -> WeightPool:
         backend.close()
     record_wall_time(pool, time.monotonic() - t0)
     return pool
+
+
+def _search(run: PoolRun) -> tuple[int, dict[str, Any]]:
+    """Algorithm 1's search for P; on Ray its candidates run as the run's other jobs do
+    (one at a time: each decides the next), else in this process as before."""
+    args = (run.spec, run.budget, run.precision, run.rho, run.out, run.search)
+    if run.backend != "ray":
+        return run_search(*args)
+    backend = backend_for(run.workers, run.backend, run.address)
+    try:
+        return run_search(*args, backend=backend)
+    finally:
+        backend.close()
 
 
 def _seeds(

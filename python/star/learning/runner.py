@@ -13,7 +13,11 @@ A backend implements the `Backend` protocol:
   of those that have; a job that failed raises here (a dead worker: the backend's own
   error, BrokenProcessPool for the process backend);
 - `close()`: end its workers (also after an error).
-`backend_for(workers)` picks this process (`SerialBackend`) or `ProcessBackend`.
+A backend that can tell one job's failure from its own may raise `JobFailed` from
+`wait()`: the driver then carries on with every job that does not wait for that one
+and raises `JobsFailed`, naming each, at the end (star.learning.ray_backend does).
+`backend_for(workers, backend, address)` picks this process (`SerialBackend`),
+`ProcessBackend` or Ray (star.learning.ray_backend.RayBackend).
 """
 
 from __future__ import annotations
@@ -41,6 +45,26 @@ class Backend(Protocol):
     def wait(self) -> list[JobResult]: ...
 
     def close(self) -> None: ...
+
+
+class JobFailed(RuntimeError):
+    """One job failed for good (a backend's retries spent, or its own code raised)."""
+
+    def __init__(self, key: ActorKey, why: str) -> None:
+        super().__init__(f"{key}: {why}")
+        self.key, self.why = key, why
+
+
+class JobsFailed(RuntimeError):
+    """Jobs that failed (JobFailed) and those left waiting for them; every other job of
+    the run was stored, so the same command continues with these."""
+
+    def __init__(self, failed: list[JobFailed], blocked: list[ActorKey]) -> None:
+        lines = [f"{f.key} failed: {f.why}" for f in failed]
+        if blocked:
+            lines.append(f"not started, as they start from those: {', '.join(map(str, blocked))}")
+        super().__init__("\n".join(lines))
+        self.failed, self.blocked = failed, blocked
 
 
 class SerialBackend:
@@ -92,8 +116,21 @@ class ProcessBackend:
         self._running = set()
 
 
-def backend_for(workers: int) -> Backend:
-    """This process for one worker, else `workers` processes."""
+BACKENDS = ("process", "ray")
+
+
+def backend_for(workers: int, backend: str = "process", address: str | None = None) -> Backend:
+    """Backend "process": this process for one worker, else `workers` processes; "ray":
+    Ray tasks on the cluster at `address`, or on a local instance (of `workers` CPUs
+    where more than one is asked for, else the machine's)."""
+    if backend == "ray":
+        from star.learning.ray_backend import RayBackend
+
+        return RayBackend(address, num_cpus=workers if workers > 1 else None)
+    if backend != "process":
+        raise ValueError(f"backend {backend!r}: one of {', '.join(BACKENDS)}")
+    if address is not None:
+        raise ValueError("--address is for --backend ray")
     return SerialBackend() if workers <= 1 else ProcessBackend(workers)
 
 
@@ -125,17 +162,34 @@ def run_jobs(jobs: Mapping[ActorKey, Job], backend: Backend, store: ResultStore)
                 "nor asked for: add them to --only"
             )
     running: set[ActorKey] = set()
+    failed: list[JobFailed] = []
+    blocked: list[ActorKey] = []
     while pending or running:
+        lost = {f.key for f in failed} | set(blocked)
+        for k in sorted(k for k, job in pending.items() if any(d in lost for d in job.after)):
+            del pending[k]
+            blocked.append(k)
         done = store.done()
         ready = sorted(k for k, job in pending.items() if all(d in done for d in job.after))
         for k in ready[: max(0, backend.slots - len(running))]:
             backend.submit(_with_sources(pending.pop(k), store))
             running.add(k)
-        if not running:  # cannot happen: every dependency is a seed or nearer one
+        if not running:
+            if not pending:
+                break  # the rest wait for failed jobs
+            # cannot happen: every dependency is a seed or nearer one
             raise RuntimeError(f"{', '.join(map(str, sorted(pending)))} wait on each other")
-        for res in backend.wait():
+        try:
+            results = backend.wait()
+        except JobFailed as exc:
+            running.discard(exc.key)
+            failed.append(exc)
+            continue
+        for res in results:
             running.discard(res.key)
             store.put(res)
+    if failed:
+        raise JobsFailed(failed, blocked)
 
 
 def _with_sources(job: Job, store: ResultStore) -> Job:
@@ -146,4 +200,13 @@ def _with_sources(job: Job, store: ResultStore) -> Job:
     return replace(job, sources={d.partition: store.layers(d) for d in job.after})
 
 
-__all__ = ["Backend", "ProcessBackend", "SerialBackend", "backend_for", "run_jobs"]
+__all__ = [
+    "BACKENDS",
+    "Backend",
+    "JobFailed",
+    "JobsFailed",
+    "ProcessBackend",
+    "SerialBackend",
+    "backend_for",
+    "run_jobs",
+]

@@ -34,6 +34,7 @@ from star.files import atomic_write_bytes, atomic_write_json, read_input
 from star.layers import Layers, layers_npz, npz_layers
 from star.learning.jobs import Job, run_job
 from star.learning.keys import ActorKey
+from star.learning.runner import Backend, JobFailed
 from star.learning.spec import TrainSpec
 from star.pool import N_LAYERS
 
@@ -104,9 +105,11 @@ def run_search(
     rho: float,
     out: Path,
     search: SearchSpec = SearchSpec(),
+    backend: Backend | None = None,
 ) -> tuple[int, dict[str, Any]]:
     """Algorithm 1, lines 2-11: the smallest power-of-two P whose partition 0 reaches rho
-    at `budget` (bytes), and its record. Records go to out/search.json as they come."""
+    at `budget` (bytes), and its record. Records go to out/search.json as they come.
+    backend: where each candidate trains (star.learning.runner; None: this process)."""
     rec_path = out / "search.json"
     own = json.loads(rec_path.read_text())["records"] if rec_path.is_file() else []
     # Acceptance is re-judged against this run's rho (records keep the measured success).
@@ -126,18 +129,32 @@ def run_search(
         if P is None or P in results:
             break
         print(f"star train: search: trying P = {P} (known fail {fail}, ok {ok})", file=sys.stderr)
-        results[P] = _try(spec, budget, precision, rho, out, P)
+        results[P] = _try(spec, budget, precision, rho, out, P, backend)
         own.append(results[P])
         atomic_write_json(rec_path, {"records": own})
     return _decided(results, prior, spec, budget, precision, rho, search.max_P)
 
 
 def _try(
-    spec: TrainSpec, budget: int, precision: str, rho: float, out: Path, P: int
+    spec: TrainSpec,
+    budget: int,
+    precision: str,
+    rho: float,
+    out: Path,
+    P: int,
+    backend: Backend | None = None,
 ) -> dict[str, Any]:
     """Train and measure partition 0 at P (kept as a candidate); its search record."""
     cand = candidate_dir(out, P)
-    res = run_job(Job(ActorKey(0), P, spec, run_dir=str(cand / "train")))
+    job = Job(ActorKey(0), P, spec, run_dir=str(cand / "train"))
+    if backend is None:
+        res = run_job(job)
+    else:
+        backend.submit(job)
+        try:
+            (res,) = backend.wait()
+        except JobFailed as exc:
+            raise RuntimeError(f"search candidate P = {P}, {exc}") from None
     _save_layers(cand / "partition_0000.npz", res.layers)
     m = res.record
     return {
