@@ -23,13 +23,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from star.files import folder_lock, os_error_line, probe_writable
+from star.hardware.network_file import TANH_ID
+from star.paths import models_dir
+from star.pool import PoolError, WeightPool, missing_meta
+
 POOL_PATH_ENV = "STAR_POOL_PATH"
 META_FILE = "pool.json"
 
 
 def shipped_pools_dir() -> Path:
-    from star.paths import models_dir
-
     return models_dir() / "pools"
 
 
@@ -47,8 +50,6 @@ def resolve_pool(name_or_dir: str | os.PathLike, extra: Iterable[str | os.PathLi
     if _is_pool(p):
         return p
     if _exists(p):
-        from star.pool import missing_meta
-
         raise FileNotFoundError(missing_meta(p))
     name = str(name_or_dir)
     if "/" in name or os.sep in name or name in ("", ".", ".."):
@@ -168,8 +169,6 @@ def _pool_folders(root: Path) -> list[Path]:
 
 def describe(path: Path, shipped: bool) -> PoolEntry:
     """A PoolEntry from a pool folder's pool.json (the robot model is not checked)."""
-    from star.pool import WeightPool
-
     pool = WeightPool.load(path, check_model=False)
     m = pool.record
     stored = [e.success_rate for _, e in sorted(m.partitions.items())]
@@ -200,8 +199,6 @@ def whole_space_record(meta: dict[str, Any]) -> dict[str, Any] | None:
 
     An int16 record counts only if it was measured with this version's tanh unit (its
     ``tanh`` field; records without one predate the field and used another unit)."""
-    from star.hardware.network_file import TANH_ID
-
     best: dict[str, dict[str, Any]] = {}
     for e in meta.get("evaluations", []):
         if e.get("partition") is not None:
@@ -226,8 +223,6 @@ def list_pools(
     """Every pool in pool_roots(extra), shipped first; a pool whose name an earlier one
     has is marked shadowed. A folder whose pool.json cannot be read is skipped (it is
     not a pool this version can use), with a line saying why added to `skipped`."""
-    from star.pool import PoolError
-
     out, seen, names = [], set(), set()
     for k, root in enumerate(pool_roots(extra)):
         for d in _pool_folders(root):
@@ -253,8 +248,6 @@ def check_recordable(path: Path) -> None:
     path (its folder writable: a read-only install's shipped pools are not), and
     FolderBusyError if another process holds the pool: checked before the evaluation
     runs, so no work is thrown away."""
-    from star.files import folder_lock, os_error_line, probe_writable
-
     try:
         probe_writable(path)
         with folder_lock(path, "weight pool"):
@@ -273,9 +266,6 @@ def record_evaluation(path: Path, result: dict[str, Any], command: str) -> None:
     so the pool carries the success it was measured at and how."""
     import time
 
-    from star.files import folder_lock
-    from star.pool import WeightPool
-
     keep = (
         "partition",
         "precision",
@@ -293,8 +283,6 @@ def record_evaluation(path: Path, result: dict[str, Any], command: str) -> None:
         pool = WeightPool.load(path, check_model=False)
         entry = {k: result.get(k) for k in keep}
         if entry["precision"] == "int16":
-            from star.hardware.network_file import TANH_ID
-
             entry["tanh"] = TANH_ID  # the integer arithmetic it was measured with
         entry["command"] = command
         entry["created_unix"] = time.time()

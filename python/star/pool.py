@@ -55,6 +55,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from star.files import atomic_write_bytes, atomic_write_json, read_input
+from star.hardware.sizing import layer_sizes
+from star.kinematics.task_space import inside_radius, partition_of
 from star.layers import Layers, layers_npz, npz_layers
 from star.records import (
     COUNT,
@@ -97,8 +99,6 @@ def partition_file(i: int, alt: bool = False, inner: bool = False) -> str:
 
 def check_layers(layers: Sequence[tuple[np.ndarray, np.ndarray]], dof: int, K: int) -> Layers:
     """Validate and convert an actor to float32 (W (out, in), b (out,)) pairs."""
-    from star.hardware.sizing import layer_sizes
-
     expect = layer_sizes(dof, K)
     if len(layers) != len(expect):
         raise PoolError(f"actor must have {len(expect)} layers, got {len(layers)}")
@@ -396,8 +396,6 @@ class WeightPool:
         extra: dict[str, Any] | None = None,
     ) -> WeightPool:
         """Start a new pool folder (or reuse an empty one); writes pool.json."""
-        from star.hardware.sizing import layer_sizes
-
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         meta: dict[str, Any] = {
@@ -498,7 +496,7 @@ class WeightPool:
         """The Robot this pool was made for, with the pool's floor: rebuilt from its
         recorded ref, or `robot` (a name, path or ref of the same arm, say its file moved
         elsewhere; or a Robot). PoolError when it is another arm or another model file."""
-        from star.kinematics.robots import load_robot, parse_ref
+        from star.kinematics.robots import load_robot, parse_ref  # torch: only here
 
         meta = self.meta
         src, ee, lock, floor = parse_ref(meta["robot"])
@@ -587,8 +585,6 @@ class WeightPool:
         task_space.inside_radius). Both rules are exact integer arithmetic, the same in
         the C++ core and the exported C header, whose star_select_network returns these
         keys too (docs/embedded.md). An int for one point, else an int64 array."""
-        from star.kinematics.task_space import inside_radius, partition_of
-
         part = partition_of(xyz, self.P)
         radii = self.inner_radii()
         if not radii:
