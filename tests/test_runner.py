@@ -1,6 +1,8 @@
 """The job runner (star.learning.runner) and the result store (star.learning.store) on a
 real pool, with a backend that makes random actors instead of training."""
 
+from dataclasses import replace
+
 import pytest
 
 from conftest import new_pool, random_actor
@@ -155,3 +157,31 @@ def test_one_worker_and_two_store_the_same_ppo_pool(tmp_path):
     ]
     sha = [[p.info(i)["sha256"] for i in range(2)] for p in pools]
     assert sha[0] == sha[1]
+
+
+def test_a_user_arm_file_travels_in_the_job(tmp_path):
+    # a worker on another machine cannot read the driver's files: portable() carries the
+    # arm file's bytes, the worker writes them to a temporary folder and loads them there
+    import shutil
+
+    import numpy as np
+
+    from star.learning.jobs import Job, _arrived, portable, star_version
+    from star.paths import models_dir
+
+    arm = tmp_path / "my_arm.xml"
+    shutil.copy(models_dir() / "panda.xml", arm)
+    ref = load_robot(str(arm)).ref
+    job = portable(Job(ActorKey(0), 2, TrainSpec(robot=ref, K=K)))
+    assert job.robot_file is not None and job.robot_file.name == "my_arm.xml"
+    assert job.star_version == star_version()
+    want = load_robot(ref).fk(np.zeros((1, 7)))
+    arm.unlink()  # not on the worker's machine
+    there = _arrived(job)
+    assert there.spec.robot != ref and there.robot_file is None
+    assert np.array_equal(load_robot(there.spec.robot).fk(np.zeros((1, 7))), want)
+    bad = replace(job.robot_file, data=job.robot_file.data + b" ")
+    with pytest.raises(ValueError, match="do not match their sha256"):
+        _arrived(replace(job, robot_file=bad))
+    with pytest.raises(RuntimeError, match=r"this worker runs star .*, the driver star 0\.0\.0"):
+        _arrived(replace(job, star_version="0.0.0"))
