@@ -11,8 +11,17 @@ import pytest
 
 from star.hardware.network_file import load_meta as load_network_meta
 from star.hardware.network_file import load_network, network_bytes
+from star.kinematics.robots import load_robot
 from star.layers import npz_arrays
-from star.pool import InnerRecord, PartitionRecord, PoolError, PoolMeta, load_meta
+from star.pool import (
+    InnerRecord,
+    PartitionRecord,
+    PoolError,
+    PoolMeta,
+    TransferRecord,
+    WeightPool,
+    load_meta,
+)
 from star.records import COUNT, RATE, Record, int_in, spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,11 +77,11 @@ def test_typed_fields_and_extra_keys():
 
 
 def test_a_new_field_is_written_after_the_ones_read():
-    doc = {"file": "partition_0001.npz", "sha256": "0" * 64, "replaced": {"x": 1}}
+    doc = {"file": "partition_0001.npz", "sha256": "0" * 64, "notes": {"x": 1}}
     e = PartitionRecord.from_dict(doc, "pool.json")
     e.success_rate = 0.5
-    assert list(e.to_dict()) == ["file", "sha256", "replaced", "success_rate"]
-    assert e.extra == {"replaced": {"x": 1}}
+    assert list(e.to_dict()) == ["file", "sha256", "notes", "success_rate"]
+    assert e.extra == {"notes": {"x": 1}}
 
 
 def test_the_validator_names_the_file_the_field_and_the_value():
@@ -110,3 +119,47 @@ def test_pool_meta_refuses_what_the_loader_refused():
     bad["dof"] = 700
     with pytest.raises(PoolError, match=r"dof must be an integer in \[1, 64\], got 700"):
         PoolMeta.from_dict(bad, "pool.json", error=PoolError)
+
+
+def test_the_transfer_record():
+    meta = load_meta(ROOT / "models/pools/drv90l-8KiB-fp32-ppo-P512/pool.json")
+    t = meta.transfer
+    assert isinstance(t, TransferRecord) and t.seeds == [0, 373]
+    assert t.requested["seeds"] == "auto" and len(t.turned_seed0_kinematic_success or []) > 0
+    doc = json.loads((ROOT / "models/pools/drv90l-8KiB-fp32-ppo-P512/pool.json").read_text())
+    doc["transfer"]["seeds"] = [0, "x"]
+    with pytest.raises(PoolError, match="transfer's seeds must be a list of integers or null"):
+        PoolMeta.from_dict(doc, "pool.json", error=PoolError)
+    del doc["transfer"]["requested"]
+    with pytest.raises(PoolError, match="pool.json lacks the field transfer's 'requested'"):
+        PoolMeta.from_dict(doc, "pool.json", error=PoolError)
+
+
+def test_save_meta_checks_the_document_as_written(tmp_path):
+    """A NaN is written as null (star.files.atomic_write_json), so it passes as null; a
+    value the reader would refuse is refused before anything is written."""
+    robot = load_robot("panda")
+    pool = WeightPool.create(
+        tmp_path / "pool",
+        robot=robot,
+        P=4,
+        K=5,
+        precision="fp32",
+        budget_bytes=1 << 15,
+        trainer="t",
+        train_config={},
+        seed=0,
+        command="star train",
+        task_space={},
+    )
+    pool.meta["train_wall_seconds_this_run"] = float("nan")
+    pool.meta["later_commands"] = ("star train --only 1",)
+    pool.save_meta()
+    again = load_meta(tmp_path / "pool" / "pool.json")
+    assert again.train_wall_seconds_this_run is None
+    assert again.later_commands == ["star train --only 1"]
+    before = (tmp_path / "pool" / "pool.json").read_bytes()
+    pool.meta["rho"] = 3.0
+    with pytest.raises(PoolError, match=r"rho must be a number in \[0, 1\] or null, got 3.0"):
+        pool.save_meta()
+    assert (tmp_path / "pool" / "pool.json").read_bytes() == before

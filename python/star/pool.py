@@ -59,19 +59,26 @@ from star.hardware.sizing import layer_sizes
 from star.kinematics.task_space import inside_radius, partition_of
 from star.layers import Layers, layers_npz, npz_layers
 from star.records import (
+    BOOL,
     COUNT,
     INT,
+    INTS_OR_NULL,
     LIST,
     NUMBER,
+    NUMBERS,
     OBJECT,
+    OBJECT_OR_NULL,
     RATE,
     SHA256,
     STR,
+    STR_OR_NULL,
+    STRINGS,
     Kind,
     Record,
     int_in,
     is_number,
     one_of,
+    plain,
     spec,
 )
 
@@ -208,6 +215,20 @@ class PartitionRecord(Record):
     train_seconds: float | None = spec(NUMBER)
     start_from: dict[str, Any] | None = spec(OBJECT)
     trainer: str | None = spec(STR)
+    median_distance_m: float | None = spec(NUMBER)
+    p95_distance_m: float | None = spec(NUMBER)
+    fk_seconds: float | None = spec(NUMBER)
+    fk_kinematic_success: float | None = spec(RATE)
+    ppo_seconds: float | None = spec(NUMBER)
+    ppo_kinematic_success: float | None = spec(RATE)
+    joint1_window: dict[str, Any] | None = spec(OBJECT)
+    fine_tune_below: float | None = spec(NUMBER)
+    candidates: list[dict[str, Any]] | None = spec(LIST)
+    stored_success_same_tasks: float | None = spec(RATE)
+    from_search: bool | None = spec(BOOL)
+    # the record it replaced, and those of retrained actors it beat (store.summary)
+    replaced: dict[str, Any] | None = spec(OBJECT)
+    retrained: list[dict[str, Any]] | None = spec(LIST)
     inner: InnerRecord | None = spec(OBJECT)
 
     @classmethod
@@ -244,6 +265,24 @@ class EvaluationRecord(Record):
     median_distance_m: float | None = spec(NUMBER)
     tanh: str | None = spec(STR)
     command: str | None = spec(STR)
+    seed: int | None = spec(INT)
+    tau_m: float | None = spec(NUMBER)
+    max_inferences: int | None = spec(INT)
+    p95_distance_m: float | None = spec(NUMBER)
+    physics: str | None = spec(STR_OR_NULL)
+    created_unix: float | None = spec(NUMBER)
+
+
+@dataclass(kw_only=True)
+class TransferRecord(Record):
+    """How a pool trained by transfer was made (star.learning.store.transfer_record): the
+    settings asked for, the seed sectors once chosen, the bar rho it fine-tunes to, and
+    the turned seed's kinematic success in each sector."""
+
+    requested: dict[str, Any] = spec(OBJECT, required=True)
+    seeds: list[int] | None = spec(INTS_OR_NULL)
+    rho: float | None = spec(RATE)
+    turned_seed0_kinematic_success: list[float] | None = spec(NUMBERS)
 
 
 @dataclass(kw_only=True)
@@ -268,14 +307,17 @@ class PoolMeta(Record):
     seed: int | None = spec(INT)
     command: str | None = spec(STR)
     created_unix: float | None = spec(NUMBER)
-    partitions: dict[int, PartitionRecord] = spec(
-        Kind("an object", lambda v: isinstance(v, dict)), required=True
-    )
-    transfer: dict[str, Any] | None = spec(OBJECT)
+    partitions: dict[int, PartitionRecord] = spec(OBJECT, required=True)
     rho: float | None = spec(RATE)
-    evaluations: list[EvaluationRecord] | None = spec(LIST)
+    search: dict[str, Any] | None = spec(OBJECT_OR_NULL)  # Algorithm 1's, if it ran
+    training_fidelity: str | None = spec(STR)
+    transfer: TransferRecord | None = spec(OBJECT)
+    later_commands: list[str] | None = spec(STRINGS)  # the commands that continued it
+    train_wall_seconds_runs: list[float] | None = spec(NUMBERS)
     train_wall_seconds_this_run: float | None = spec(NUMBER)
     train_wall_seconds_total: float | None = spec(NUMBER)
+    training_seconds_total: float | None = spec(NUMBER)
+    evaluations: list[EvaluationRecord] | None = spec(LIST)
 
     @classmethod
     def check(
@@ -316,6 +358,10 @@ class PoolMeta(Record):
                     )
             records[int(k)] = PartitionRecord.from_dict(e, where, f"partition {k}'s ", error)
         values["partitions"] = records
+        if values.get("transfer") is not None:
+            values["transfer"] = TransferRecord.from_dict(
+                values["transfer"], where, "transfer's ", error
+            )
         if values.get("evaluations") is not None:
             evaluations = []
             for n, ev in enumerate(values["evaluations"]):
@@ -375,7 +421,7 @@ class WeightPool:
     def record(self) -> PoolMeta:
         """pool.json as a typed record, checked (a snapshot of `meta`, the document that
         save_meta writes)."""
-        return PoolMeta.from_dict(self.meta, str(self.path / META_FILE), error=PoolError)
+        return PoolMeta.from_dict(plain(self.meta), str(self.path / META_FILE), error=PoolError)
 
     # ---- creation / writing (single writer) --------------------------------------------
     @classmethod

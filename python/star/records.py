@@ -53,6 +53,17 @@ NUMBER = Kind("a finite number or null", lambda v: v is None or is_number(v))
 STR = Kind("a string", lambda v: isinstance(v, str))
 OBJECT = Kind("an object", lambda v: isinstance(v, dict))
 LIST = Kind("a list", lambda v: isinstance(v, list))
+BOOL = Kind("true or false", lambda v: isinstance(v, bool))
+OBJECT_OR_NULL = Kind("an object or null", lambda v: v is None or isinstance(v, dict))
+STR_OR_NULL = Kind("a string or null", lambda v: v is None or isinstance(v, str))
+STRINGS = Kind(
+    "a list of strings", lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v)
+)
+INTS_OR_NULL = Kind(
+    "a list of integers or null",
+    lambda v: v is None or (isinstance(v, list) and all(map(is_int, v))),
+)
+NUMBERS = Kind("a list of finite numbers", lambda v: isinstance(v, list) and all(map(is_number, v)))
 ANY = Kind("anything", lambda v: True)
 
 
@@ -150,6 +161,18 @@ class Record:
         return out
 
 
+def plain(v: Any) -> Any:
+    """v as a JSON writer stores it (star.files.atomic_write_json): tuples as lists, NaN
+    and infinite floats as null; check a document about to be written in this form."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [plain(x) for x in v]
+    return v
+
+
 def dump(v: Any) -> Any:
     """v as plain JSON values: records through to_dict, containers element by element."""
     if isinstance(v, Record):
@@ -163,14 +186,20 @@ def dump(v: Any) -> Any:
 
 __all__ = [
     "ANY",
+    "BOOL",
     "COUNT",
     "INT",
+    "INTS_OR_NULL",
     "LIST",
     "NUMBER",
+    "NUMBERS",
     "OBJECT",
+    "OBJECT_OR_NULL",
     "RATE",
     "SHA256",
     "STR",
+    "STRINGS",
+    "STR_OR_NULL",
     "Kind",
     "Record",
     "dump",
@@ -179,5 +208,6 @@ __all__ = [
     "is_number",
     "matching",
     "one_of",
+    "plain",
     "spec",
 ]
