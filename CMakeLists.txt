@@ -40,11 +40,13 @@ if(Python_Interpreter_FOUND)
 endif()
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 
-# The int16 kernels use AVX2 / AVX-512 VNNI when the compiler targets them. The
-# default build is portable (the compiler's baseline, SSE2 on x86-64), so a wheel
-# built on one machine runs on any other; STAR_NATIVE=ON (pip install . -C
-# cmake.define.STAR_NATIVE=ON) compiles for this machine's CPU instead. Results are
-# bit-identical either way, only speed differs (README, "The accelerator core").
+# The default build is portable (the compiler's baseline, SSE2 on x86-64), so a wheel
+# built on one machine runs on any other: the kernels of each instruction set (AVX2,
+# AVX-VNNI, AVX-512, AVX-512 VNNI) are compiled in their own target regions of the
+# headers (cpp/include/star/simd.hpp) and chosen at run time by CPUID. STAR_NATIVE=ON
+# (pip install . -C cmake.define.STAR_NATIVE=ON) compiles the rest for this machine's
+# CPU too. Results are bit-identical either way, only speed differs (README, "The
+# accelerator core"; docs/results.md, "Kernels").
 option(STAR_NATIVE "Compile for this machine's CPU (-march=native)" OFF)
 if(STAR_NATIVE)
   include(CheckCXXCompilerFlag)
@@ -140,8 +142,8 @@ if(STAR_BUILD_TESTS)
   target_link_libraries(star_selector_tests PRIVATE star_core)
   add_test(NAME star_selector_tests COMMAND star_selector_tests)
 
-  # The accelerator core, with this build's SIMD kernels and with the scalar
-  # fallback (STAR_NO_SIMD); both must give the same, reference results.
+  # The accelerator core, with every kernel this CPU runs (star_core_tests sets each
+  # in turn) and built without any (STAR_NO_SIMD); all must give the reference results.
   add_executable(star_core_tests cpp/tests/test_core.cpp)
   target_compile_options(star_core_tests PRIVATE ${STAR_WARNINGS})
   target_link_libraries(star_core_tests PRIVATE star_core)
@@ -151,8 +153,8 @@ if(STAR_BUILD_TESTS)
   target_link_libraries(star_core_tests_scalar PRIVATE star_core)
   target_compile_definitions(star_core_tests_scalar PRIVATE STAR_NO_SIMD)
   add_test(NAME star_core_tests_scalar COMMAND star_core_tests_scalar)
-  # The kernels of this machine's instruction set (AVX2 / AVX-512 VNNI where it has
-  # them), whatever STAR_NATIVE says, so a portable build still tests them.
+  # The same compiled for this machine's CPU (-march=native), whatever STAR_NATIVE
+  # says, so a native build's code is tested too.
   include(CheckCXXCompilerFlag)
   check_cxx_compiler_flag("-march=native" STAR_TESTS_MARCH_NATIVE)
   if(STAR_TESTS_MARCH_NATIVE AND NOT STAR_NATIVE)

@@ -383,7 +383,9 @@ inline std::int32_t madd_burst(long steps) noexcept {
   const __m512i s =
       _mm512_add_epi32(_mm512_add_epi32(_mm512_add_epi32(a0, a1), _mm512_add_epi32(a2, a3)),
                        _mm512_add_epi32(_mm512_add_epi32(a4, a5), _mm512_add_epi32(a6, a7)));
-  return _mm512_reduce_add_epi32(_mm512_add_epi32(s, _mm512_add_epi32(a8, a9)));
+  // lane 0 (GCC's _mm512_reduce_add_epi32 adds in int, which UBSan reports as
+  // overflow for these wrapping sums)
+  return _mm_cvtsi128_si32(_mm512_castsi512_si128(_mm512_add_epi32(s, _mm512_add_epi32(a8, a9))));
 }
 
 }  // namespace star::detail::STAR_K_NS
