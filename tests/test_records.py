@@ -7,10 +7,12 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from star.hardware.network_file import load_meta as load_network_meta
 from star.hardware.network_file import load_network, network_bytes
+from star.hardware.sizing import layer_sizes
 from star.kinematics.robots import load_robot
 from star.layers import npz_arrays
 from star.pool import (
@@ -163,3 +165,28 @@ def test_save_meta_checks_the_document_as_written(tmp_path):
     with pytest.raises(PoolError, match=r"rho must be a number in \[0, 1\] or null, got 3.0"):
         pool.save_meta()
     assert (tmp_path / "pool" / "pool.json").read_bytes() == before
+
+
+def test_write_partition_checks_the_record_before_it_writes(tmp_path):
+    robot = load_robot("panda")
+    pool = WeightPool.create(
+        tmp_path / "pool",
+        robot=robot,
+        P=4,
+        K=5,
+        precision="fp32",
+        budget_bytes=1 << 15,
+        trainer="t",
+        train_config={},
+        seed=0,
+        command="star train",
+        task_space={},
+    )
+    layers = [(np.zeros((o, i), np.float32), np.zeros(o, np.float32)) for i, o in layer_sizes(7, 5)]
+    before = sorted(p.name for p in (tmp_path / "pool").iterdir())
+    with pytest.raises(PoolError, match="partition 1's success_rate must be a number in"):
+        pool.write_partition(1, layers, success_rate=2.0)
+    assert sorted(p.name for p in (tmp_path / "pool").iterdir()) == before
+    assert pool.meta["partitions"] == {}
+    pool.write_partition(1, layers, success_rate=1.0, candidates=({"partition": 0},))
+    assert load_meta(tmp_path / "pool" / "pool.json").partitions[1].candidates == [{"partition": 0}]

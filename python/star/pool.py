@@ -493,9 +493,13 @@ class WeightPool:
         stored = parts.get(str(i), {})
         old = (stored.get("inner", {}) if inner else stored).get("file")
         name = partition_file(i, alt=old == partition_file(i, inner=inner), inner=inner)
-        atomic_write_bytes(self.path / name, data)
         entry = {"file": name, "sha256": hashlib.sha256(data).hexdigest()}
         entry.update(info)
+        # the record is checked before anything is written (save_meta checks it all again)
+        what = f"partition {i}'s " + ("inner actor's " if inner else "")
+        record = InnerRecord if inner else PartitionRecord
+        record.from_dict(plain(entry), str(self.path / META_FILE), what, PoolError)
+        atomic_write_bytes(self.path / name, data)
         if inner:
             parts[str(i)] = {**stored, "inner": entry}
         else:

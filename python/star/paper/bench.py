@@ -53,6 +53,7 @@ from star.provenance import recorded_command
 
 if TYPE_CHECKING:
     from star.kinematics.robots import Robot
+    from star.pool import WeightPool
 
 HEURISTIC_P = (8, 16, 32, 64, 128, 256, 512)
 
@@ -247,7 +248,7 @@ def pick_pool(pools: list[Any], precision: str) -> tuple[Any, str] | None:
     return None
 
 
-def pool_label(pool: Any) -> str:
+def pool_label(pool: WeightPool) -> str:
     done = len(pool.finished())
     part = "complete" if done == pool.P else f"PARTIAL: {done} of {pool.P} partitions trained"
     made = "; then: ".join([pool.meta.get("command", "?"), *pool.meta.get("later_commands", [])])
@@ -322,7 +323,9 @@ def load_inputs(
 # --------------------------------------------------------------------------- tasks
 
 
-def fig7_tasks(robot: Robot, pool: Any | None, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def fig7_tasks(
+    robot: Robot, pool: WeightPool | None, n: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """n targets (uniform over the trained partitions) and the start of each task.
 
     Start of task j = a configuration reaching target j - 1 (task 0: uniform in
