@@ -24,11 +24,11 @@ near targets (star.learning.arm_family.inner_band): its entry then holds ``inner
 actor's file, sha256, records and ``r_xy_max_m``; the selector (WeightPool.select)
 sends a target of the sector nearer than r_xy_max_m to the z axis to it. Actors are
 addressed by key: sector i's own actor is key i, its inner actor key P + i. pool.json
-is a typed record, PoolMeta (PartitionRecord, InnerRecord, EvaluationRecord: one field
-spec each, star.records' one validator; load_meta / dump_meta, WeightPool.record), and
-loading checks all of it: a pool made for another robot or a different model file, or a
-partition file that is missing, truncated or altered, is an error (PoolError) that
-says what is wrong.
+is a typed record, PoolMeta (PartitionRecord, InnerRecord, TransferRecord,
+EvaluationRecord: a field spec each, star.records' one validator; load_meta /
+dump_meta, WeightPool.record), and loading checks all of it: a pool made for another
+robot or a different model file, or a partition file that is missing, truncated or
+altered, is an error (PoolError) that says what is wrong.
 
 Only the process that owns the pool writes it (the partition search's parent
 process, holding star.files.folder_lock on the folder); every write is a temp
