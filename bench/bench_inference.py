@@ -37,9 +37,10 @@ the goal is >= 1/4. NumPy's int32 matmul rate is printed for comparison.
 Kernels: the C++ core carries one set of kernels per instruction set (scalar, avx2,
 avxvnni, avx512, avx512vnni; cpp/include/star/simd.hpp) and runs the best this CPU supports
 (`star info --cpu`; STAR_KERNEL=name forces one). The rows above use that one; the last
-table times the batched int16 and fp32 forward of every kernel this CPU runs, each paired
-with onnxruntime within the same repeats, and prints STAR / onnxruntime per kernel side by
-side (`--kernels avx2,avx512vnni` picks some).
+table times the batched int16 and fp32 forward of every kernel this CPU runs, each right
+after an onnxruntime call of its own within the same repeats (adjacent pairs, the most
+robust to other work on a shared machine), and prints STAR / onnxruntime per kernel side
+by side (`--kernels avx2,avx512vnni` picks some).
 
 The machine may be shared: the load average before and after is printed.
 """
@@ -143,9 +144,9 @@ def torch_model(layers):
 
 
 def onnx_runner(layers, threads: int = 1):
-    """onnxruntime (CPU provider, `threads` threads (0: its default, all cores), all graph
-    optimisations) on the same actor built as Gemm + Tanh nodes, or None without the
-    optional `bench` extra."""
+    """onnxruntime (CPU provider, `threads` threads (0: its default, all cores, not spinning
+    between calls), all graph optimisations) on the same actor built as Gemm + Tanh nodes,
+    or None without the optional `bench` extra."""
     try:
         import onnxruntime as ort
         from onnx import TensorProto, helper, numpy_helper
@@ -171,6 +172,10 @@ def onnx_runner(layers, threads: int = 1):
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if threads != 1:
+        # Its pool's threads otherwise spin on after a call and slow down whatever is timed
+        # next on a 2-core machine (the next repeat's first backend).
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     sess = ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
     out = a
 
@@ -245,7 +250,9 @@ def measure_size(rng, budget: int, repeats: int, kernels: list[str]) -> list[dic
         run = onnx_runner(layers, threads)
         if run is not None:
             backends[name] = (run if threads == 1 else None, X[:1], run, X)
-    for k in kernels:  # every kernel, batched, in the same paired repeats
+    run1 = onnx_runner(layers, 1)
+    for k in kernels:  # every kernel, batched, each next to an onnxruntime call of its own
+        backends[f"onnxruntime fp32 [{k}]"] = (None, None, run1, X)
         backends[f"C++ int16 [{k}]"] = (None, None, kernel_call(q.forward, k), X)
         backends[f"C++ fp32 [{k}]"] = (None, None, kernel_call(f.forward, k), X)
     rates = paired_rates({k: (v[2], v[3]) for k, v in backends.items()}, repeats)
@@ -344,9 +351,9 @@ def print_kernel_table(res: dict, get, kernels: list[str], repeats: int) -> None
     print(f"| actor | K | {head} |")
     print("|---|---|" + "---|" * (2 * len(kernels)))
     for label, _ in SIZES:
-        o = get(label, "onnxruntime fp32")
         cells = []
         for k in kernels:
+            o = get(label, f"onnxruntime fp32 [{k}]")  # timed just before the kernel's calls
             for p in ("int16", "fp32"):
                 cells.append(f"{paired_ratio(get(label, f'C++ {p} [{k}]'), o):.2f}x")
         print(f"| {label} | {o['K']} | " + " | ".join(cells) + " |")
@@ -354,7 +361,7 @@ def print_kernel_table(res: dict, get, kernels: list[str], repeats: int) -> None
     if k in kernels:
         print(f"\nGoals, kernel {k} (batched, 1 thread: int16 >= 1.5x, fp32 >= 1.0x onnxruntime):")
         for label, _ in SIZES:
-            o = get(label, "onnxruntime fp32")
+            o = get(label, f"onnxruntime fp32 [{k}]")
             ri = paired_ratio(get(label, f"C++ int16 [{k}]"), o)
             rf = paired_ratio(get(label, f"C++ fp32 [{k}]"), o)
             print(
