@@ -185,3 +185,15 @@ def test_a_user_arm_file_travels_in_the_job(tmp_path):
         _arrived(replace(job, robot_file=bad))
     with pytest.raises(RuntimeError, match=r"this worker runs star .*, the driver star 0\.0\.0"):
         _arrived(replace(job, star_version="0.0.0"))
+
+
+def test_the_ray_backend_without_ray_says_how_to_install_it(monkeypatch):
+    import sys
+
+    from star.learning.runner import backend_for
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray fails
+    with pytest.raises(ValueError, match=r'pip install "\.\[ray\]"'):
+        backend_for(2, "ray")
+    with pytest.raises(ValueError, match="--address is for --backend ray"):
+        backend_for(1, "process", "HEAD:6379")
