@@ -4,8 +4,10 @@ float64 reference to the fp32 tolerance; STAR_KERNEL, set_kernel and their error
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -49,7 +51,7 @@ SHAPES = [
 
 
 def test_the_kernel_lists():
-    assert _core.kernels() == ["scalar", "avx2", "avxvnni", "avx512", "avx512vnni"]
+    assert _core.kernels() == ["scalar", "avx2", "avxvnni", "avx512", "avx512vnni", "neon"]
     assert KERNELS[0] == "scalar" and set(KERNELS) <= set(_core.kernels())
     assert _core.best_kernel() == KERNELS[-1]
     assert _core.simd_kernel() == _core.kernel()
@@ -183,3 +185,21 @@ def test_star_info_cpu(capsys):
         main(["info"])
     assert e.value.code == 2
     assert "--robot (or --cpu)" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(
+    shutil.which("aarch64-linux-gnu-g++") is None or shutil.which("qemu-aarch64") is None,
+    reason="needs g++-aarch64-linux-gnu and qemu-user (apt-get install)",
+)
+def test_aarch64_neon_kernels_under_qemu():
+    """cpp/run_aarch64_tests.sh: the NEON kernels cross-compiled, run under qemu-aarch64,
+    bit-exact with the reference loops and with the x86-64 kernels' outputs."""
+    script = Path(__file__).resolve().parents[1] / "cpp" / "run_aarch64_tests.sh"
+    res = subprocess.run(
+        ["bash", str(script)],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, PYTHON=sys.executable),
+    )
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "kernel = neon" in res.stdout and "results agree" in res.stdout

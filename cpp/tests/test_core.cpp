@@ -762,6 +762,19 @@ static void test_vector_tanh_all() {
 #endif
 }
 
+// The NEON kernel's vector tanh against tanh_q15, every input (AArch64).
+static void test_neon_tanh() {
+#if defined(STAR_HAVE_NEON_KERNELS)
+  std::vector<std::int16_t> z(65536 + 5), y(z.size());
+  for (std::size_t i = 0; i < z.size(); ++i)
+    z[i] = static_cast<std::int16_t>(int(i % 65536) - 32768);
+  star::detail::neon::tanh_q15_vec(z.data(), z.size(), y.data());
+  std::size_t bad = 0;
+  for (std::size_t i = 0; i < z.size(); ++i) bad += (y[i] != star::tanh_q15(z[i]));
+  CHECK(bad == 0);
+#endif
+}
+
 // The kernel dispatch: names, the supported set, set_kernel.
 static void test_dispatch() {
   star::Kernel k = star::Kernel::avx2;
@@ -790,6 +803,7 @@ int main() {
   test_tanh_q15_vec();
   test_tanh_ps();
   test_vector_tanh_all();
+  test_neon_tanh();
   test_dispatch();
   // Every kernel this CPU runs (scalar: the portable code other CPUs run).
   const star::Kernel was = star::active_kernel();

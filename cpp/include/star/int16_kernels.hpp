@@ -290,6 +290,149 @@ namespace star {
 namespace detail {
 #endif
 
+#if defined(STAR_HAVE_NEON_KERNELS)
+// ---------------------------------------------------------------- NEON (AArch64)
+//
+// The batched kernel on 8 samples, two int32x4 lanes vectors per row. A block
+// holds feature f of the 8 samples at elements 8 f + s (feature-major; an odd
+// layer's padding feature meets a zero weight). Per feature pair, smlal by
+// lane multiplies each sample's two features by the row's weight pair
+// (loaded as 8 int16: 4 rows x 2) and adds them to exact int32 lane sums over
+// the same chunks as the x86 kernels (PackedWeights::quad_end), carried into
+// AccHL's two int32 parts (int16_256.inc) with the same arithmetic. The tanh
+// is tanh_unit.hpp's: the coefficients by tbl, the rounding multiply by
+// sqrdmulh ((2 x y + 2^15) >> 16 = (x y + 2^14) >> 15). Layers whose sums
+// need float64 or int64 (Int16Mlp::block_sums) take the one-sample path.
+namespace neon {
+
+inline void fill_block(const std::int16_t* x, int m, int nin, std::int16_t* blk) noexcept {
+  for (int f = 0; f < nin + (nin % 2); ++f) {
+    for (int s = 0; s < kBlock; ++s) {
+      blk[8 * f + s] = (s < m && f < nin) ? x[std::size_t(s) * std::size_t(nin) + std::size_t(f)]
+                                          : std::int16_t(0);
+    }
+  }
+}
+
+// C_k's low bytes at [k][0..15], high bytes at [k][16..31] (vqtbl2q).
+struct TanhTbl {
+  alignas(16) std::uint8_t b[kTanhDegree + 1][32];
+};
+inline constexpr TanhTbl make_tanh_tbl() noexcept {
+  TanhTbl t{};
+  for (int k = 0; k <= kTanhDegree; ++k) {
+    for (int i = 0; i < 16; ++i) {
+      const auto c = static_cast<std::uint16_t>(kTanhCoef[k][i]);
+      t.b[k][i] = static_cast<std::uint8_t>(c & 0xFF);
+      t.b[k][16 + i] = static_cast<std::uint8_t>(c >> 8);
+    }
+  }
+  return t;
+}
+inline constexpr TanhTbl kTanhTbl = make_tanh_tbl();
+
+inline int16x8_t tanh_coef(int k, uint8x16_t idx) noexcept {
+  uint8x16x2_t t;
+  t.val[0] = vld1q_u8(kTanhTbl.b[k]);
+  t.val[1] = vld1q_u8(kTanhTbl.b[k] + 16);
+  return vreinterpretq_s16_u8(vqtbl2q_u8(t, idx));
+}
+
+// tanh_q15 of 8 int16 lanes, lane for lane the same as tanh_q15.
+inline int16x8_t tanh_q15_s16(int16x8_t z) noexcept {
+  const int16x8_t a = vqabsq_s16(z);  // |z|, -32768 -> 32767
+  const uint16x8_t s = vshrq_n_u16(vreinterpretq_u16_s16(a), kTanhSegmentShift);
+  // byte indices [s, s + 16] per lane: the coefficient's low and high byte
+  const uint8x16_t idx =
+      vreinterpretq_u8_u16(vorrq_u16(s, vshlq_n_u16(vaddq_u16(s, vdupq_n_u16(16)), 8)));
+  const int16x8_t t = veorq_s16(vshlq_n_s16(a, 15 - kTanhSegmentShift + 1),
+                                vdupq_n_s16(static_cast<std::int16_t>(-32768)));
+  static_assert(kTanhDegree == 4, "the Horner steps below are written out for degree 4");
+  int16x8_t p = tanh_coef(4, idx);
+  p = vaddq_s16(tanh_coef(3, idx), vqrdmulhq_s16(t, p));
+  p = vaddq_s16(tanh_coef(2, idx), vqrdmulhq_s16(t, p));
+  p = vaddq_s16(tanh_coef(1, idx), vqrdmulhq_s16(t, p));
+  p = vaddq_s16(tanh_coef(0, idx), vshrq_n_s16(vqrdmulhq_s16(t, p), kTanhExtraBits));
+  return vbslq_s16(vcltzq_s16(z), vnegq_s16(p), p);
+}
+
+inline void tanh_q15_vec(const std::int16_t* z, std::size_t n, std::int16_t* y) noexcept {
+  std::size_t i = 0;
+  for (; i + 8 <= n; i += 8) vst1q_s16(y + i, tanh_q15_s16(vld1q_s16(z + i)));
+  for (; i < n; ++i) y[i] = tanh_q15(z[i]);
+}
+
+// Rows o..o+3 (o % 4 == 0) for the 8 samples of a block (int32_parts layers).
+inline void block_rows(const BlockLayer& L, int o, int rows, const std::int16_t* blk,
+                       std::int16_t* nblk, std::int16_t* y, int ystride) noexcept {
+  const PackedWeights& P = *L.w;
+  const int32x4_t nb = vdupq_n_s32(-L.hi_lo), pb = vdupq_n_s32(L.hi_lo);
+  int32x4_t lo[4][2], hi[4][2];
+  for (int r = 0; r < 4; ++r) {
+    const std::int64_t S0 = (r < rows ? L.bias_acc[o + r] : 0) + (std::int64_t(1) << (L.shift - 1));
+    lo[r][0] = lo[r][1] = vdupq_n_s32(static_cast<std::int32_t>(static_cast<std::uint32_t>(S0)));
+    hi[r][0] = hi[r][1] = vdupq_n_s32(static_cast<std::int32_t>(S0 >> L.hi_lo));
+  }
+  const std::int16_t* wp = P.data() + P.index(o, 0);
+  const std::int16_t* xp = blk;
+  const auto quad = std::size_t(o / 4);
+  for (int c = P.quad_begin[quad]; c < P.quad_begin[quad + 1]; ++c) {
+    const std::int16_t* xe = blk + 16 * std::size_t(P.quad_end[std::size_t(c)]);
+    int32x4_t A[4][2];
+    for (auto& a : A) a[0] = a[1] = vdupq_n_s32(0);
+    for (; xp != xe; xp += 16, wp += 16) {
+      const int16x8_t x0 = vld1q_s16(xp), x1 = vld1q_s16(xp + 8);
+      const int16x8_t w = vld1q_s16(wp);  // rows o..o+3 x (feature 2j, 2j+1)
+#define STAR_NEON_ROW(r)                                                \
+  A[r][0] = vmlal_laneq_s16(A[r][0], vget_low_s16(x0), w, 2 * (r));     \
+  A[r][1] = vmlal_high_laneq_s16(A[r][1], x0, w, 2 * (r));              \
+  A[r][0] = vmlal_laneq_s16(A[r][0], vget_low_s16(x1), w, 2 * (r) + 1); \
+  A[r][1] = vmlal_high_laneq_s16(A[r][1], x1, w, 2 * (r) + 1);
+      STAR_NEON_ROW(0)
+      STAR_NEON_ROW(1)
+      STAR_NEON_ROW(2)
+      STAR_NEON_ROW(3)
+#undef STAR_NEON_ROW
+    }
+    for (int r = 0; r < 4; ++r) {
+      for (int h = 0; h < 2; ++h) {
+        lo[r][h] = vaddq_s32(lo[r][h], A[r][h]);
+        hi[r][h] = vaddq_s32(hi[r][h], vshlq_s32(A[r][h], nb));
+      }
+    }
+  }
+  const int32x4_t nrest = vdupq_n_s32(-(L.shift - L.hi_lo));
+  for (int r = 0; r < rows; ++r) {
+    int16x4_t z[2];
+    for (int h = 0; h < 2; ++h) {
+      const int32x4_t d = vsubq_s32(lo[r][h], vshlq_s32(hi[r][h], pb));
+      const int32x4_t dl = vreinterpretq_s32_u32(vshlq_u32(vreinterpretq_u32_s32(d), nb));
+      z[h] = vqmovn_s32(vshlq_s32(vaddq_s32(hi[r][h], dl), nrest));
+    }
+    const int16x8_t v = vcombine_s16(z[0], z[1]);
+    if (nblk != nullptr) {
+      vst1q_s16(nblk + 8 * (o + r), v);
+    } else {
+      std::int16_t t[8];
+      vst1q_s16(t, L.tanh ? tanh_q15_s16(v) : v);
+      for (int s = 0; s < 8; ++s)
+        y[std::size_t(s) * std::size_t(ystride) + std::size_t(o + r)] = t[s];
+    }
+  }
+}
+
+inline void layer_block(const BlockLayer& L, const std::int16_t* blk, std::int16_t* nblk,
+                        std::int16_t* y, int ystride) noexcept {
+  const int out = L.w->out;
+  for (int o = 0; o < out; o += 4) block_rows(L, o, std::min(4, out - o), blk, nblk, y, ystride);
+  if (L.tanh && nblk != nullptr) {
+    for (int f = 0; f < out; ++f) vst1q_s16(nblk + 8 * f, tanh_q15_s16(vld1q_s16(nblk + 8 * f)));
+  }
+}
+
+}  // namespace neon
+#endif
+
 // q[i] = quantize_input(x[i], frac) for i < n; false if any x[i] is NaN or
 // inf (q is then unspecified).
 inline bool quantize_floats(const float* x, std::size_t n, int frac, std::int16_t* q) noexcept {

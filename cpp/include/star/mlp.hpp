@@ -449,6 +449,7 @@ class Int16Mlp {
       const bool f64 = bound + h < std::ldexp(1.0, 52);  // a margin of 2x under 2^53
       P.hi_lo = detail::hi_lo_split(P.shift, P.weight.max_chunks, bound);
       P.sums = P.hi_lo > 0 ? BlockSums::int32_parts : f64 ? BlockSums::float64 : BlockSums::int64;
+      all_int32_parts_ = all_int32_parts_ && P.sums == BlockSums::int32_parts;
       packed_.push_back(std::move(P));
     }
   }
@@ -612,9 +613,17 @@ class Int16Mlp {
   bool forward_q_blocks([[maybe_unused]] const std::int16_t* xq, [[maybe_unused]] std::size_t n,
                         [[maybe_unused]] std::int16_t* yq,
                         [[maybe_unused]] Workspace& ws) const noexcept {
+#if defined(STAR_HAVE_NEON_KERNELS)
+    if (active_kernel() == Kernel::neon && all_int32_parts_) {
+      run_blocks<detail::kBlock, 4>(xq, n, yq, ws, &detail::neon::fill_block,
+                                    &detail::neon::layer_block);
+      return true;
+    }
+#endif
 #if defined(STAR_HAVE_X86_KERNELS)
     switch (active_kernel()) {
       case Kernel::scalar:
+      case Kernel::neon:
         return false;
       case Kernel::avx2:
         run_blocks<detail::kBlock, 4>(xq, n, yq, ws, &detail::avx2::fill_block,
@@ -676,6 +685,7 @@ class Int16Mlp {
   int input_frac_;
   int output_frac_;
   std::vector<Packed> packed_;
+  bool all_int32_parts_ = true;  // every layer's block sums are int32 parts (the NEON kernel)
 };
 
 }  // namespace star

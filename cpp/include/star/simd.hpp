@@ -15,6 +15,8 @@
 //   avx512      AVX-512 F/BW/DQ/VL: 16-sample int16 blocks (vpmaddwd +
 //               vpaddd on zmm), 32-sample fp32 blocks
 //   avx512vnni  the avx512 kernels with AVX-512 VNNI's vpdpwssd (zmm)
+//   neon        AArch64: 8-sample int16 blocks (smlal by lane, the tanh with
+//               tbl and sqrdmulh); fp32 as scalar (Eigen's NEON code)
 //
 // active_kernel() is the one that runs: at first use the best one this CPU
 // supports (CPUID, and XGETBV for the operating system's support of the ymm
@@ -70,6 +72,12 @@
 #define STAR_AVX2_END STAR_TARGET_END
 #endif
 
+// AArch64: NEON is part of the architecture, so its kernels need no run-time check.
+#if !defined(STAR_NO_SIMD) && defined(__aarch64__) && defined(__ARM_NEON)
+#include <arm_neon.h>
+#define STAR_HAVE_NEON_KERNELS 1
+#endif
+
 // Full unrolling of the loops over a kernel's register-held accumulators
 // (a compile-time count): without it GCC 12 keeps such arrays in memory and
 // stores every accumulator on every step.
@@ -79,8 +87,15 @@ namespace star {
 
 // The kernel variants, in the order of preference (a later one is faster
 // where the CPU runs it).
-enum class Kernel : int { scalar = 0, avx2 = 1, avxvnni = 2, avx512 = 3, avx512vnni = 4 };
-inline constexpr int kNumKernels = 5;
+enum class Kernel : int {
+  scalar = 0,
+  avx2 = 1,
+  avxvnni = 2,
+  avx512 = 3,
+  avx512vnni = 4,
+  neon = 5,
+};
+inline constexpr int kNumKernels = 6;
 
 inline const char* kernel_name(Kernel k) noexcept {
   switch (k) {
@@ -94,6 +109,8 @@ inline const char* kernel_name(Kernel k) noexcept {
       return "avx512";
     case Kernel::avx512vnni:
       return "avx512vnni";
+    case Kernel::neon:
+      return "neon";
   }
   return "unknown";
 }
@@ -152,6 +169,9 @@ inline const CpuFeatures& cpu_features() noexcept {
 // Whether this build carries kernel k and this CPU runs it.
 inline bool kernel_supported(Kernel k) noexcept {
   if (k == Kernel::scalar) return true;
+#if defined(STAR_HAVE_NEON_KERNELS)
+  if (k == Kernel::neon) return true;
+#endif
 #if defined(STAR_HAVE_X86_KERNELS)
   const CpuFeatures& f = cpu_features();
   const bool avx2 = f.os_ymm && f.avx2 && f.fma;
@@ -271,8 +291,11 @@ inline void for_row_groups(int ng, Gemv&& gemv) noexcept {
 // True where this CPU runs AVX2 and FMA (checked once).
 inline bool cpu_has_avx2() noexcept { return kernel_supported(Kernel::avx2); }
 
-// Whether a vector kernel (any but scalar) runs now: they all include AVX2.
-inline bool use_avx2() noexcept { return active_kernel() != Kernel::scalar; }
+// Whether an x86 vector kernel runs now: they all include AVX2.
+inline bool use_avx2() noexcept {
+  const Kernel k = active_kernel();
+  return k != Kernel::scalar && k != Kernel::neon;
+}
 
 // Whether the 512-bit kernels run now.
 inline bool use_avx512() noexcept {

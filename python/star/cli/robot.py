@@ -26,7 +26,7 @@ def _add_info(sub: argparse._SubParsersAction) -> None:
         "--cpu",
         action="store_true",
         help="the inference kernels: the one that runs and those this CPU supports "
-        "(STAR_KERNEL=scalar|avx2|avxvnni|avx512|avx512vnni forces one); --robot optional",
+        "(STAR_KERNEL=scalar|avx2|avxvnni|avx512|avx512vnni|neon forces one); --robot optional",
     )
     p.set_defaults(func=_cmd_info, info_parser=p)
 
