@@ -62,6 +62,15 @@ class StarVersionError(RuntimeError):
     not be the driver's)."""
 
 
+class JobFailed(RuntimeError):
+    """One job failed for good (a backend's retries spent, or its own code raised); a
+    backend raises it from wait() (star.learning.runner)."""
+
+    def __init__(self, key: ActorKey, why: str) -> None:
+        super().__init__(f"{key}: {why}")
+        self.key, self.why = key, why
+
+
 @dataclass(frozen=True)
 class RobotFile:
     """A user's arm file (MJCF or URDF) carried in a Job, for a worker that cannot read
@@ -454,6 +463,7 @@ def _sub(run_dir: str | None, name: str) -> str | None:
 __all__ = [
     "WARM_LOG_STD",
     "Job",
+    "JobFailed",
     "JobResult",
     "RobotFile",
     "StarVersionError",

@@ -22,8 +22,7 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
-from star.learning.jobs import Job, JobResult, StarVersionError, portable, run_job
-from star.learning.runner import JobFailed
+from star.learning.jobs import Job, JobFailed, JobResult, StarVersionError, portable, run_job
 
 MAX_RETRIES = 3  # Ray's default: reruns of a task whose worker died
 

@@ -30,7 +30,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import replace
 from typing import Protocol
 
-from star.learning.jobs import Job, JobResult, run_job
+from star.learning.jobs import Job, JobFailed, JobResult, run_job
 from star.learning.keys import ActorKey
 from star.learning.store import ResultStore
 
@@ -45,14 +45,6 @@ class Backend(Protocol):
     def wait(self) -> list[JobResult]: ...
 
     def close(self) -> None: ...
-
-
-class JobFailed(RuntimeError):
-    """One job failed for good (a backend's retries spent, or its own code raised)."""
-
-    def __init__(self, key: ActorKey, why: str) -> None:
-        super().__init__(f"{key}: {why}")
-        self.key, self.why = key, why
 
 
 class JobsFailed(RuntimeError):
