@@ -33,6 +33,7 @@ DOCS = [
 ]
 # Tools .ci/run itself runs (or the README's development set-up); not star's to check.
 TOOLS = {"pip", "pytest", "ruff", "mypy", "cmake", "ctest", "bash", "lint-imports", "pre-commit"}
+TOOLS |= {"ray"}  # Ray's own command line (`ray start`), of the optional extra: not star's
 QUICK = {"pools", "info", "plot-task-space", "plot-pool", "export", "example"}
 # A word the reader replaces with their own (path/to/arm.xml, DIR, POOL, <pool>): such a
 # command is parsed, not run.
