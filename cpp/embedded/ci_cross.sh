@@ -17,7 +17,7 @@ cd "$(dirname "$0")/../.."
 out=${1:-build/cross}
 start=$(date +%s)
 
-need=(arm-none-eabi-gcc qemu-system-arm qemu-aarch64 aarch64-linux-gnu-gcc)
+need=(arm-none-eabi-gcc qemu-system-arm qemu-aarch64 aarch64-linux-gnu-gcc aarch64-linux-gnu-g++)
 missing=()
 for t in "${need[@]}"; do command -v "$t" >/dev/null || missing+=("$t"); done
 if [ ${#missing[@]} -gt 0 ]; then
@@ -26,7 +26,7 @@ if [ ${#missing[@]} -gt 0 ]; then
         $sudo apt-get update -qq
         $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc-arm-none-eabi \
             libnewlib-arm-none-eabi qemu-system-arm qemu-user gcc-aarch64-linux-gnu \
-            libc6-dev-arm64-cross >/dev/null
+            g++-aarch64-linux-gnu libc6-dev-arm64-cross >/dev/null
     else
         echo "ci_cross.sh: skipped: ${missing[*]} missing and apt-get unavailable (not root, not CI)"
         exit 0
