@@ -248,3 +248,74 @@ def test_a_killed_driver_restarted_continues_training_nothing_twice(tmp_path, lo
         if ln.startswith("star train: partition") and " stored (" in ln
     ]
     assert len(trained) == 6 - len(kept)  # only the rest trained
+
+
+# ---- the baselines' training and the Fig. 3 sweep through the same backend choice
+
+
+def _network(path):
+    from star.paper.baselines.storage import load_network
+
+    layers, meta = load_network(path)
+    where = ("seconds", "created_unix", "command")  # when and how it was asked for
+    return layers, {k: v for k, v in meta.items() if k not in where}
+
+
+def test_a_baseline_trained_on_ray_is_the_one_trained_here(tmp_path, local_ray):
+    # a user's arm file (its bytes travel with the task), the cheapest kind, 2 steps
+    import shutil
+
+    import numpy as np
+
+    from star.paper.baselines.training import main
+    from star.paths import models_dir
+
+    arm = tmp_path / "my_arm.xml"
+    shutil.copy(models_dir() / "panda.xml", arm)
+    common = ["--robot", str(arm), "--kind", "abs-p0of32", "--steps", "2", "--hidden", "8"]
+    assert main([*common, "--out", str(tmp_path / "here")]) == 0
+    assert main([*common, "--backend", "ray", "--out", str(tmp_path / "ray")]) == 0
+    (a, meta_a), (b, meta_b) = (
+        _network(next((tmp_path / d).glob("*-abs-p0of32.npz"))) for d in ("here", "ray")
+    )
+    assert len(a) == len(b) == 5
+    for (Wa, ba), (Wb, bb) in zip(a, b, strict=True):
+        assert np.array_equal(Wa, Wb) and np.array_equal(ba, bb)
+    assert meta_a == meta_b
+
+
+def _fk_sweep(out, *extra):
+    cmd = [
+        sys.executable, str(TESTS.parent / "experiments" / "fig3" / "fk_sweep.py"),
+        "--out", str(out), "--setups", "drv90l-5dof", "--widths", "4", "8", "--steps", "3",
+    ]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **SAME}
+    done = subprocess.run([*cmd, *extra], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    doc = json.loads(out.read_text())
+    points = {p["K"]: {k: v for k, v in p.items() if k != "train_seconds"} for p in doc["points"]}
+    return points, doc["commands"]
+
+
+def test_fig3_fk_sweep_points_on_ray_are_the_ones_trained_here(tmp_path, local_ray):
+    here, cmd_here = _fk_sweep(tmp_path / "here.json")
+    there, cmd_there = _fk_sweep(tmp_path / "ray.json", "--backend", "ray", "--address", local_ray)
+    assert sorted(here) == [4, 8] and here == there
+    # where it ran is not recorded: the same command line apart from --out
+    assert cmd_here[0].replace("here.json", "ray.json") == cmd_there[0]
+
+
+def test_fig3_ppo_sweep_on_ray_records_its_finished_pools_as_here(tmp_path, local_ray):
+    # the shipped finished pools: nothing to train, the records the same either way
+    script = str(TESTS.parent / "experiments" / "fig3" / "ppo_sweep.py")
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **SAME}
+    docs = []
+    for name, extra in (("here", []), ("ray", ["--backend", "ray", "--address", local_ray])):
+        out = tmp_path / f"{name}.json"
+        cmd = [sys.executable, script, "--out", str(out), "--setups", "drv90l-5dof", *extra]
+        done = subprocess.run(
+            cmd, env=env, cwd=TESTS.parent, capture_output=True, text=True, timeout=60
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        docs.append(json.loads(out.read_text())["points"])
+    assert [p["K"] for p in docs[0]] == [64, 256] and docs[0] == docs[1]

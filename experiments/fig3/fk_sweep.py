@@ -18,6 +18,11 @@ Writes one JSON record per (set-up, K) to --out (resumable: done points are skip
 prints a line per point. Usage (about 2 h on one core for the default grid):
 
     python experiments/fig3/fk_sweep.py --out models/fig3/fk_sweep.json
+
+`--backend ray [--address HEAD:PORT]` trains each point as a Ray task of --threads CPUs
+(star.learning.ray_backend.RayTasks), as many at once as the cluster has room for; this
+process writes each record as it arrives (in the order they finish), and a point trains
+the same weights either way.
 """
 
 from __future__ import annotations
@@ -130,6 +135,15 @@ def train_point(arms: list[Robot], K: int, steps: int, seed: int) -> dict:
     }
 
 
+def point(name: str, K: int, steps: int, seed: int, threads: int) -> dict:
+    """The record of one sweep point (on whichever machine runs it)."""
+    torch.set_num_threads(threads)
+    arms = [load_robot(a) for a in SETUPS[name]]
+    rec = {"setup": name, "dof": sum(r.dof for r in arms), "trainer": "fk"}
+    rec.update(train_point(arms, K, steps, seed))
+    return rec
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="JSON file (resumable)")
@@ -138,37 +152,73 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=6000, help="Adam steps per point")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--backend", choices=("process", "ray"), default="process")
+    ap.add_argument("--address", default=None, help="--backend ray: the cluster's HEAD:PORT")
     args = ap.parse_args()
+    if args.address is not None and args.backend != "ray":
+        ap.error("--address is for --backend ray")
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     doc = json.loads(out.read_text()) if out.is_file() else {"points": []}
     cmd = "python experiments/fig3/fk_sweep.py " + " ".join(
         f"--{k} {' '.join(map(str, v)) if isinstance(v, list) else v}"
         for k, v in vars(args).items()
-        if k != "threads"
+        if k not in ("threads", "backend", "address")  # where it runs, not what
     )
     doc["commands"] = [c for c in doc.get("commands", [doc.get("command")]) if c] + [cmd]
     doc.pop("command", None)
     done = {(p["setup"], p["K"], p["steps"], p["seed"]) for p in doc["points"]}
-    for name in args.setups:
-        arms = [load_robot(a) for a in SETUPS[name]]
-        for K in args.widths:
-            if (name, K, args.steps, args.seed) in done:
-                continue
-            rec = {"setup": name, "dof": sum(r.dof for r in arms), "trainer": "fk"}
-            rec.update(train_point(arms, K, args.steps, args.seed))
-            doc["points"].append(rec)
-            tmp = out.with_name(f".{out.name}.tmp")
-            tmp.parent.mkdir(parents=True, exist_ok=True)
-            tmp.write_text(json.dumps(doc, indent=1) + "\n")
-            os.replace(tmp, out)
-            print(
-                f"{name:18s} dof {rec['dof']} K {K:4d} {rec['bytes_fp32']:9d} B  "
-                f"success {rec['success']:.3f}  median {rec['median_distance_mm']:.2f} mm  "
-                f"{rec['train_seconds']:.0f} s",
-                flush=True,
-            )
+    todo = [
+        (name, K)
+        for name in args.setups
+        for K in args.widths
+        if (name, K, args.steps, args.seed) not in done
+    ]
+
+    def store(rec: dict) -> None:
+        doc["points"].append(rec)
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps(doc, indent=1) + "\n")
+        os.replace(tmp, out)
+        print(
+            f"{rec['setup']:18s} dof {rec['dof']} K {rec['K']:4d} {rec['bytes_fp32']:9d} B  "
+            f"success {rec['success']:.3f}  median {rec['median_distance_mm']:.2f} mm  "
+            f"{rec['train_seconds']:.0f} s",
+            flush=True,
+        )
+
+    if args.backend == "ray":
+        on_ray(todo, args, store)
+    else:
+        for name, K in todo:
+            store(point(name, K, args.steps, args.seed, args.threads))
     print(f"wrote {out} ({len(doc['points'])} points)", flush=True)
+
+
+def on_ray(todo: list[tuple[str, int]], args: argparse.Namespace, store) -> None:
+    """Each point a Ray task of --threads CPUs, at most the cluster's room at once; store
+    each record as it arrives. A point that fails for good is named at the end, after
+    every other one is stored (a rerun trains only what is missing)."""
+    from star.learning.ray_backend import RayTasks, TaskFailed
+
+    tasks = RayTasks(point, args.address, cpus=args.threads)
+    failed = []
+    try:
+        waiting = list(todo)
+        while waiting or tasks.running:
+            while waiting and tasks.running < tasks.slots:
+                name, K = waiting.pop(0)
+                tasks.submit((name, K), name, K, args.steps, args.seed, args.threads)
+            try:
+                store(tasks.wait()[1])
+            except TaskFailed as exc:
+                print(f"failed: {exc}", flush=True)
+                failed.append(exc)
+    finally:
+        tasks.close()
+    if failed:
+        raise SystemExit(f"{len(failed)} point(s) failed; run the same command again")
 
 
 if __name__ == "__main__":

@@ -126,25 +126,32 @@ def portable(job: Job) -> Job:
     """job as it travels to a machine that shares no files with the driver: with the
     robot's file (a user's arm; the shipped arms come with the package) and the driver's
     star_version(). The spec (configurations, seed) and the sources already travel."""
-    source = parse_ref(job.spec.robot)[0]
-    robot_file = None
-    if source not in ROBOT_NAMES and source not in ROBOT_VARIANTS:
-        data = Path(source).read_bytes()
-        robot_file = RobotFile(Path(source).name, data, hashlib.sha256(data).hexdigest())
-    return replace(job, robot_file=robot_file, star_version=star_version())
+    return replace(job, robot_file=robot_file_of(job.spec.robot), star_version=star_version())
 
 
-def _arrived(job: Job) -> Job:
-    """A portable job on the machine that runs it: refused if this star is another than
-    the driver's; its robot file written to a temporary folder and the spec pointed at it."""
-    if job.star_version is not None and job.star_version != star_version():
+def robot_file_of(ref: str) -> RobotFile | None:
+    """The file a robot ref names, to carry to another machine; None for a shipped arm."""
+    source = parse_ref(ref)[0]
+    if source in ROBOT_NAMES or source in ROBOT_VARIANTS:
+        return None
+    data = Path(source).read_bytes()
+    return RobotFile(Path(source).name, data, hashlib.sha256(data).hexdigest())
+
+
+def check_star_version(driver: str | None) -> None:
+    """On a worker: refuse (StarVersionError) a task whose driver runs another star."""
+    if driver is not None and driver != star_version():
         raise StarVersionError(
-            f"this worker runs star {star_version()}, the driver star {job.star_version}: "
+            f"this worker runs star {star_version()}, the driver star {driver}: "
             "install the same star on every machine of the cluster"
         )
-    rf = job.robot_file
+
+
+def arrived_robot(ref: str, rf: RobotFile | None) -> str:
+    """On a worker: ref pointed at the carried robot file (written to a temporary folder,
+    its sha256 checked); ref itself without one."""
     if rf is None:
-        return job
+        return ref
     if hashlib.sha256(rf.data).hexdigest() != rf.sha256:
         raise ValueError(f"robot file {rf.name}: its bytes do not match their sha256")
     folder = Path(tempfile.gettempdir()) / "star-robots" / rf.sha256[:16]
@@ -154,7 +161,16 @@ def _arrived(job: Job) -> Job:
         tmp = folder / f".{rf.name}.{os.getpid()}"
         tmp.write_bytes(rf.data)
         os.replace(tmp, path)
-    ref = robot_ref(str(path), *parse_ref(job.spec.robot)[1:])
+    return robot_ref(str(path), *parse_ref(ref)[1:])
+
+
+def _arrived(job: Job) -> Job:
+    """A portable job on the machine that runs it: refused if this star is another than
+    the driver's; its robot file written to a temporary folder and the spec pointed at it."""
+    check_star_version(job.star_version)
+    if job.robot_file is None:
+        return job
+    ref = arrived_robot(job.spec.robot, job.robot_file)
     return replace(job, spec=replace(job.spec, robot=ref), robot_file=None)
 
 
@@ -467,9 +483,12 @@ __all__ = [
     "JobResult",
     "RobotFile",
     "StarVersionError",
+    "arrived_robot",
+    "check_star_version",
     "family_window",
     "portable",
     "ppo_env",
+    "robot_file_of",
     "run_job",
     "star_version",
     "train_partition",

@@ -8,7 +8,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,6 +26,7 @@ from star.provenance import recorded_command
 
 if TYPE_CHECKING:
     from star.kinematics.robots import Robot
+    from star.learning.jobs import RobotFile
 
 KINDS = (
     "memrich",
@@ -264,8 +265,46 @@ def _claim_run_dir(run_dir: str | None, ident: dict[str, Any]) -> None:
     atomic_write_json(f, ident)
 
 
+@dataclass(frozen=True)
+class WarmStart:
+    """A stored relative network to start a *-ppo run from (--init-from), read on the
+    driver: its layers, meta, file name and the file's sha256."""
+
+    layers: Layers
+    meta: dict[str, Any]
+    file: str
+    sha256: str
+
+
+@dataclass(frozen=True)
+class BaselineJob:
+    """One baseline training run, whole (picklable: it travels to a Ray worker): the robot
+    ref (and, for a user's arm, its file: star.learning.jobs.robot_file_of), the kind, the
+    command's options and the warm start. train_baseline is a pure, seeded function of it."""
+
+    robot: str
+    kind: str
+    args: dict[str, Any]
+    warm: WarmStart | None = None
+    robot_file: RobotFile | None = None
+
+
+def train_baseline(job: BaselineJob, robot: Robot | None = None) -> tuple[Layers, dict[str, Any]]:
+    """Run job (robot: the loaded arm where the caller has it, else loaded here from the
+    job): (layers, meta without the driver's fields)."""
+    import torch
+
+    from star.kinematics.robots import load_robot
+    from star.learning.jobs import arrived_robot
+
+    torch.set_num_threads(job.args["threads"])
+    if robot is None:
+        robot = load_robot(arrived_robot(job.robot, job.robot_file))
+    return _train_kind(robot, job.kind, argparse.Namespace(**job.args), sys.stderr, job.warm)
+
+
 def _train_kind(
-    robot: Robot, kind: str, args: argparse.Namespace, log: Any
+    robot: Robot, kind: str, args: argparse.Namespace, log: Any, warm: WarmStart | None = None
 ) -> tuple[Layers, dict[str, Any]]:
     if kind in ("memrich", "rel-p0of32"):
         common = {"steps": args.steps, "max_seconds": args.max_seconds, "seed": args.seed}
@@ -320,7 +359,7 @@ def _train_kind(
             max_step=RELATIVE_MAX_STEP,
             starts=starts,
         )
-        init, init_meta = _warm_start(robot, args.init_from)
+        init, init_meta = _warm_start(robot, warm)
         ident = {"robot": robot.name, "kind": kind, "K": K, "seed": args.seed}
         if kind == "heuristic-ppo":
             ident["partitions"] = args.partitions
@@ -376,14 +415,11 @@ def _train_kind(
     raise ValueError(f"unknown kind {kind!r}; known: {KINDS}")
 
 
-def _warm_start(robot: Robot, path: str | None) -> tuple[Any, dict[str, Any]]:
-    """(init_actor for train_ppo, what to record) from a stored relative network, widened
-    (star.learning.transfer.widen_layers) when the new network is wider; (None, {}) without one."""
+def _load_warm(robot: Robot, path: str | None) -> WarmStart | None:
+    """The --init-from network, read and checked on the driver (None without one)."""
     if path is None:
-        return None, {}
+        return None
     import hashlib
-
-    from star.learning.transfer import widen_layers
 
     layers, meta = load_network(path)
     if meta.get("mapping") != "relative" or meta.get("robot") != robot.name:
@@ -392,13 +428,24 @@ def _warm_start(robot: Robot, path: str | None) -> tuple[Any, dict[str, Any]]:
             f"not a relative network of {robot.name}"
         )
     file = Path(path) if Path(path).suffix == ".npz" else Path(path).with_suffix(".npz")
+    return WarmStart(layers, meta, file.name, hashlib.sha256(file.read_bytes()).hexdigest())
+
+
+def _warm_start(robot: Robot, warm: WarmStart | None) -> tuple[Any, dict[str, Any]]:
+    """(init_actor for train_ppo, what to record) from a stored relative network, widened
+    (star.learning.transfer.widen_layers) when the new network is wider; (None, {}) without one."""
+    if warm is None:
+        return None, {}
+    from star.learning.transfer import widen_layers
+
+    layers, meta = warm.layers, warm.meta
 
     def init(actor: Any) -> None:
         actor.import_layers(widen_layers(layers, actor.export_layers()))
 
     return init, {
-        "file": file.name,
-        "sha256": hashlib.sha256(file.read_bytes()).hexdigest(),
+        "file": warm.file,
+        "sha256": warm.sha256,
         "K": int(meta["K"]),
         "kind": meta.get("kind"),
         "start_check": (
@@ -429,7 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--run-dir",
         default=None,
         help="*-ppo kinds: folder for the PPO log and checkpoint; a run stopped there continues "
-        "(a folder holding another run is refused)",
+        "(a folder holding another run is refused); with --backend ray, on the machine that "
+        "runs the training",
     )
     ap.add_argument(
         "--partitions",
@@ -462,6 +510,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="*-ppo kinds: first iterations that train only the critic (for a warm start)",
     )
+    ap.add_argument(
+        "--backend",
+        choices=("process", "ray"),
+        default="process",
+        help="where the training runs: this process, or a Ray task of --threads CPUs on the "
+        "cluster at --address (a local instance without one); the network file is written "
+        "here either way (docs/training.md, 'Training on a cluster (Ray)')",
+    )
+    ap.add_argument("--address", default=None, help="--backend ray: the cluster's HEAD:PORT")
     return ap
 
 
@@ -481,8 +538,14 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     t0 = time.time()
     try:
+        if args.address is not None and args.backend != "ray":
+            raise ValueError("--address is for --backend ray")
         robot = load_robot(args.robot)
-        layers, meta = _train_kind(robot, args.kind, args, sys.stderr)
+        job = BaselineJob(args.robot, args.kind, _job_args(args), _load_warm(robot, args.init_from))
+        if args.backend == "ray":
+            layers, meta = _on_ray(job, args)
+        else:
+            layers, meta = train_baseline(job, robot)
     except ValueError as exc:  # an unknown robot, a --run-dir holding another run
         print(f"python -m star.paper.baselines: error: {exc}", file=sys.stderr)
         return 2
@@ -501,3 +564,28 @@ def main(argv: list[str] | None = None) -> int:
     save_network(out, layers, meta)
     print(json.dumps({k: v for k, v in meta.items() if k != "history"}, indent=1))
     return 0
+
+
+def _job_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The options the training reads (not where it runs)."""
+    return {k: v for k, v in vars(args).items() if k not in ("backend", "address", "out")}
+
+
+def _on_ray(job: BaselineJob, args: argparse.Namespace) -> tuple[Layers, dict[str, Any]]:
+    """train_baseline(job) as one Ray task of --threads CPUs (star.learning.ray_backend):
+    the arm file's bytes travel with it, the layers and meta come back. A task that
+    fails for good raises ValueError, saying why."""
+    import os
+
+    from star.learning.jobs import robot_file_of
+    from star.learning.ray_backend import RayTasks, TaskFailed
+
+    local_cpus = None if args.address else max(os.cpu_count() or 1, args.threads)
+    tasks = RayTasks(train_baseline, args.address, local_cpus, cpus=args.threads)
+    try:
+        tasks.submit(job.kind, replace(job, robot_file=robot_file_of(job.robot)))
+        return tasks.wait()[1]
+    except TaskFailed as exc:
+        raise ValueError(f"the training task {exc}") from None
+    finally:
+        tasks.close()
