@@ -13,7 +13,10 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """--help shows each option's default, except where there is none to show."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
-        if action.default in (None, False, argparse.SUPPRESS) or action.required:
+        default = action.default
+        # identity, not ==: a default of 0 is shown (0 == False); an empty list is none
+        none = default is None or default is False or default is argparse.SUPPRESS
+        if none or default == [] or action.required:
             return action.help or ""
         return super()._get_help_string(action) or ""
 

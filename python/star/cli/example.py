@@ -58,6 +58,13 @@ def run_example_command(args: argparse.Namespace) -> int:
     header = out / C_HEADER
     for name in (*EXAMPLES[args.language], *([C_HEADER] if args.pool is not None else [])):
         check_output_file(out / name, "-o")  # before any work
+    for src in sources:  # a copy the user has edited is theirs: never replaced
+        mine = out / src.name
+        if mine.is_file() and mine.read_bytes() != src.read_bytes():
+            raise ValueError(
+                f"-o {out}: {mine} exists and differs from STAR's {src.name} (edited?); "
+                "STAR does not replace it: move it away or give another -o"
+            )
     if args.pool is not None:  # `star export --pool POOL --header DIR/star_pool.h`
         from star.cli import export
 

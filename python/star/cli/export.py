@@ -114,13 +114,32 @@ def _pool_networks(
     return nets, P, source, robot, inner
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    """a and b name one file: the same path once resolved, or (both existing) one inode."""
+    if a.resolve() == b.resolve():
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist yet
+        return False
+
+
 def run_export_command(args: argparse.Namespace) -> int:
-    from star.files import atomic_write_bytes, check_output_file, load_npy
+    from star.files import atomic_write_bytes, check_output_file, load_npy, probe_writable
     from star.hardware.export import export_header, render_header, render_streamed
 
-    check_output_file(args.header, "--header")  # before any work
+    header = check_output_file(args.header, "--header")  # before any work
+    probe_writable(header.parent)
     if args.blob is not None:
-        check_output_file(args.blob, "--blob")
+        blob_path = check_output_file(args.blob, "--blob")
+        if _same_file(header, blob_path):
+            raise ValueError(
+                f"--blob {args.blob} is the --header file: the header would overwrite the "
+                "blob; give the blob a file of its own (e.g. pool.bin)"
+            )
+        probe_writable(blob_path.parent)
+    if args.pool is None and args.robot is not None:
+        raise ValueError("--robot needs --pool (a network file records no arm)")
     calib = None
     if args.calibration:
         calib = load_npy(args.calibration, "--calibration file")

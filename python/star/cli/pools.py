@@ -63,7 +63,9 @@ def _add_pools(sub: argparse._SubParsersAction) -> None:
         "folders STAR_POOL_PATH names (separated by ':').",
         formatter_class=HelpFormatter,
     )
-    p.add_argument("--dir", action="append", default=[], help="a folder holding pool folders")
+    p.add_argument(
+        "--dir", action="append", default=[], help="a folder holding pool folders (repeatable)"
+    )
     p.add_argument("--robot", default=None, help="only this robot's pools")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_pools)
