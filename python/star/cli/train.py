@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import sys
 from typing import TYPE_CHECKING, Any
 
@@ -246,6 +247,9 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
     ppo.max_iterations = args.max_iterations
     ppo.stop_success = stop
     if args.trainer != "fk":  # refuse before a pool folder is made
+        from star.learning.envs import check_task_settings
+
+        check_task_settings(episode_steps=reach.episode_steps)  # before what depends on it
         ppo.check(episode_steps=reach.episode_steps)
     fk = FKConfig(max_steps=args.fk_steps, max_seconds=args.max_seconds, stop_success=stop)
     spec = TrainSpec(
@@ -392,6 +396,12 @@ def _without(command: str, flags: tuple[str, ...]) -> str:
     return " ".join(out)
 
 
+#: the --address forms Ray joins: HOST:PORT, ray://HOST:PORT (Ray Client), auto
+_RAY_ADDRESS = re.compile(
+    r"auto|(?:ray://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(?P<port>[0-9]{1,5})"
+)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
@@ -401,6 +411,16 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     check_output_dir(args.out, "--out")
     probe_writable(args.out)  # a read-only or unwritable --out, before any training
+    if args.backend == "ray":  # no Ray, or no address Ray could join: before --out is made
+        from star.learning.ray_backend import import_ray
+
+        import_ray()
+        m = None if args.address is None else _RAY_ADDRESS.fullmatch(args.address)
+        if args.address is not None and not (m and 0 < int(m["port"] or 1) < 65536):
+            raise ValueError(
+                f"--address {args.address!r}: give the Ray head's HOST:PORT (what ray start "
+                "--head prints, e.g. 10.0.0.5:6379), ray://HOST:PORT or auto"
+            )
     for i in args.seeds or []:
         if args.partitions is not None and not 0 <= i < args.partitions:
             raise ValueError(f"--seeds {i}: must be a partition in [0, {args.partitions})")

@@ -209,6 +209,31 @@ def _check_same(pool: WeightPool, spec: TrainSpec, budget: int, precision: str, 
             f"{pool.path} holds a pool made with {have}, this command asks for {want}; "
             "use another --out or the same options"
         )
+    # the recipe (--preset, --set): the training length may change (a longer retrain)
+    recorded, asked = pool.meta.get("train_config") or {}, spec.to_dict()
+    differ = [
+        f"{key} {recorded[key]!r} (this command: {asked[key]!r})"
+        for key in ("arm_families",)
+        if key in recorded and recorded[key] != asked[key]
+    ]
+    for section in ("reach", "ppo") if spec.trainer != "fk" else ():
+        old, new = recorded.get(section) or {}, asked[section]
+        differ += [
+            f"{section}.{key} {old[key]!r} (this command: {new[key]!r})"
+            for key in new
+            if key in old and key not in _LENGTH_KEYS and old[key] != new[key]
+        ]
+    if differ:
+        more = f", and {len(differ) - 4} more" if len(differ) > 4 else ""
+        raise PoolError(
+            f"{pool.path} was trained with other settings: {'; '.join(differ[:4])}{more}. "
+            "A pool is not mixed: give its own --preset and --set (pool.json's train_config "
+            "records them) or another --out"
+        )
+
+
+#: PPO settings a continued run may change: how long it trains, not how
+_LENGTH_KEYS = frozenset({"max_seconds", "max_iterations", "stop_success"})
 
 
 def _check_transfer(pool: WeightPool, transfer: TransferSpec | None) -> None:

@@ -342,6 +342,27 @@ def _check_core(cfg: PPOConfig) -> None:
         if not getattr(cfg, name) >= 1:
             raise ValueError(f"{name} {getattr(cfg, name)}: must be >= 1")
     cfg.num_envs  # noqa: B018 - raises where batch_size is no multiple of num_steps
+    # the float settings (a --set value is finite, so these bounds are all they need)
+    for name, ok, must in (
+        ("learning_rate", cfg.learning_rate > 0, "> 0"),
+        ("gamma", 0 <= cfg.gamma <= 1, "in [0, 1]"),
+        ("gae_lambda", 0 <= cfg.gae_lambda <= 1, "in [0, 1]"),
+        ("clip_coef", cfg.clip_coef > 0, "> 0"),
+        ("vf_coef", cfg.vf_coef >= 0, ">= 0"),
+        ("ent_coef", cfg.ent_coef >= 0, ">= 0"),
+        ("max_grad_norm", cfg.max_grad_norm > 0, "> 0"),
+        ("desired_kl", cfg.desired_kl > 0, "> 0"),
+        ("log_std_lr_scale", cfg.log_std_lr_scale > 0, "> 0"),
+    ):
+        if not ok:
+            raise ValueError(f"{name} {getattr(cfg, name)}: must be {must}")
+    if cfg.num_minibatches > cfg.batch_size:
+        raise ValueError(
+            f"num_minibatches {cfg.num_minibatches}: at most batch_size {cfg.batch_size} "
+            "(a minibatch holds one transition at least)"
+        )
+    if not 0 < cfg.lr_min <= cfg.lr_max:
+        raise ValueError(f"lr_min {cfg.lr_min}, lr_max {cfg.lr_max}: need 0 < lr_min <= lr_max")
     if cfg.critic_warmup < 0:
         raise ValueError(f"critic_warmup must be >= 0, got {cfg.critic_warmup}")
     if cfg.actor_inputs not in ("all", "target"):
