@@ -68,6 +68,7 @@ from star.records import (
     NUMBERS,
     OBJECT,
     OBJECT_OR_NULL,
+    POSITIVE,
     RATE,
     SHA256,
     STR,
@@ -179,7 +180,7 @@ def _read_meta(meta_path: Path) -> dict[str, Any]:
         raise PoolError(f"{meta_path.parent} is not a weight pool: {META_FILE} not found") from None
     try:
         meta = json.loads(data)
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+    except (ValueError, RecursionError) as exc:  # ValueError: JSON, UTF-8, a 4,300-digit int
         what = "nested too deeply" if isinstance(exc, RecursionError) else f"not valid JSON: {exc}"
         raise PoolError(f"{meta_path} is corrupted ({what})") from None
     PoolMeta.from_dict(meta, str(meta_path), error=PoolError)
@@ -259,7 +260,7 @@ class EvaluationRecord(Record):
 
     partition: int | None = spec(INT)
     precision: str | None = spec(STR)
-    targets: int | None = spec(INT)
+    targets: int | None = spec(POSITIVE)
     success: float | None = spec(RATE)
     success_one_shot: float | None = spec(RATE)
     median_distance_m: float | None = spec(NUMBER)
@@ -300,7 +301,7 @@ class PoolMeta(Record):
     P: int = spec(int_in(1, 2**31 - 1), required=True)
     K: int = spec(int_in(1, 1 << 20), required=True)
     precision: str = spec(one_of("fp32", "int16"), required=True)
-    budget_bytes: int | None = spec(COUNT)
+    budget_bytes: int | None = spec(int_in(1, 2**63 - 1))
     layer_sizes: list[list[int]] | None = spec(LIST)
     trainer: str | None = spec(STR)
     train_config: dict[str, Any] | None = spec(OBJECT)

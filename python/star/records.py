@@ -48,6 +48,12 @@ def is_number(v: Any) -> bool:
 
 COUNT = Kind("an integer >= 0", lambda v: is_int(v) and v >= 0)
 INT = Kind("an integer or null", lambda v: v is None or is_int(v))
+#: a count that is at least 1 (tasks, bytes), or null; at most 2**63 - 1, which every
+#: JSON reader holds exactly
+POSITIVE = Kind(
+    "an integer in [1, 2**63 - 1] or null",
+    lambda v: v is None or (is_int(v) and 1 <= v < 2**63),
+)
 RATE = Kind("a number in [0, 1] or null", lambda v: v is None or (is_number(v) and 0 <= v <= 1))
 NUMBER = Kind("a finite number or null", lambda v: v is None or is_number(v))
 STR = Kind("a string", lambda v: isinstance(v, str))
@@ -65,6 +71,15 @@ INTS_OR_NULL = Kind(
 )
 NUMBERS = Kind("a list of finite numbers", lambda v: isinstance(v, list) and all(map(is_number, v)))
 ANY = Kind("anything", lambda v: True)
+
+
+def shown(v: Any, limit: int = 60) -> str:
+    """repr(v) for an error line: at most `limit` characters (a huge integer or a deep
+    nest is cut, "..." marking the cut)."""
+    if is_int(v) and v.bit_length() > 200:  # repr of a 4,300-digit int would raise
+        return f"an integer of {v.bit_length()} bits"
+    text = repr(v)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def int_in(lo: int, hi: int) -> Kind:
@@ -121,7 +136,7 @@ class Record:
                 raise error(f"{where} lacks the field {what}{name!r}")
         for name, kind, _ in cls.specs():
             if name in obj and not kind.ok(obj[name]):
-                raise error(f"{where}: {what}{name} must be {kind.desc}, got {obj[name]!r}")
+                raise error(f"{where}: {what}{name} must be {kind.desc}, got {shown(obj[name])}")
 
     @classmethod
     def from_dict(
@@ -195,6 +210,7 @@ __all__ = [
     "NUMBERS",
     "OBJECT",
     "OBJECT_OR_NULL",
+    "POSITIVE",
     "RATE",
     "SHA256",
     "STR",

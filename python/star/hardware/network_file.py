@@ -225,8 +225,9 @@ def load_meta(arrays: dict[str, np.ndarray]) -> NetworkMeta | None:
         raise NetworkFileError("'meta' must be a 0-d string array holding JSON")
     try:
         obj = json.loads(str(m))
-    except json.JSONDecodeError as exc:
-        raise NetworkFileError(f"'meta' is not valid JSON ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # ValueError: JSON, a 4,300-digit int
+        what = "nested too deeply" if isinstance(exc, RecursionError) else exc
+        raise NetworkFileError(f"'meta' is not valid JSON ({what})") from None
     return NetworkMeta.from_dict(obj, "meta", error=NetworkFileError)
 
 
