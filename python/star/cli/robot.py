@@ -122,7 +122,7 @@ def _add_plot_task_space(sub: argparse._SubParsersAction) -> None:
     add_robot_args(p)
     p.add_argument("--partitions", type=int, default=32, help="number of azimuth sectors P")
     p.add_argument("--samples", type=int, default=20_000, help="reachable points to draw")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampled joint configurations")
     p.add_argument("-o", "--output", required=True, help="PNG file to write")
     p.set_defaults(func=_cmd_plot_task_space)
 
