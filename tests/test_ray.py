@@ -306,13 +306,23 @@ def test_fig3_fk_sweep_points_on_ray_are_the_ones_trained_here(tmp_path, local_r
 
 
 def test_fig3_ppo_sweep_on_ray_records_its_finished_pools_as_here(tmp_path, local_ray):
-    # the shipped finished pools: nothing to train, the records the same either way
+    # finished one-partition pools (written here, the sweep's own are not in the repository):
+    # nothing to train, the records the same either way
+    from conftest import new_pool, random_actor
+    from star.kinematics.robots import load_robot
+
+    robot = load_robot("drv90l-5dof", floor=None)
+    for K in (64, 256):
+        pool = new_pool(tmp_path / "pools" / f"drv90l-5dof-K{K}", robot, P=1, K=K)
+        measured = {"success_one_shot": 0.5, "median_distance_m": 0.01, "train_seconds": 1.0}
+        pool.write_partition(0, random_actor(5, K, 0, 0.1), success_rate=0.6, **measured)
     script = str(TESTS.parent / "experiments" / "fig3" / "ppo_sweep.py")
     env = {**os.environ, "OMP_NUM_THREADS": "1", **SAME}
     docs = []
     for name, extra in (("here", []), ("ray", ["--backend", "ray", "--address", local_ray])):
         out = tmp_path / f"{name}.json"
-        cmd = [sys.executable, script, "--out", str(out), "--setups", "drv90l-5dof", *extra]
+        where = ["--pools", str(tmp_path / "pools"), "--setups", "drv90l-5dof"]
+        cmd = [sys.executable, script, "--out", str(out), *where, *extra]
         done = subprocess.run(
             cmd, env=env, cwd=TESTS.parent, capture_output=True, text=True, timeout=60
         )
