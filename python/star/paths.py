@@ -16,3 +16,15 @@ def models_dir() -> Path:
         f"STAR's models/ folder was not found next to {_HERE} nor in the source tree; "
         "reinstall the package (pip install .)"
     )
+
+
+def cpp_file(folder: str, name: str) -> Path:
+    """A C file STAR ships (cpp/embedded/, cpp/examples/): installed as star/<folder>/
+    (CMakeLists.txt), or the source tree's cpp/<folder>/ (an editable install)."""
+    for candidate in (_HERE / folder / name, _HERE.parents[1] / "cpp" / folder / name):
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(
+        f"STAR's {name} was not found in {_HERE / folder} nor in the source tree's "
+        f"cpp/{folder}/; reinstall the package (pip install .)"
+    )

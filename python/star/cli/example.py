@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from star.cli.common import HelpFormatter
+from star.paths import cpp_file
 
 #: The examples by language: the files `star example LANG` writes (installed as
 #: star/examples/ by CMakeLists.txt, or the source tree's cpp/examples/).
@@ -17,17 +18,7 @@ C_HEADER = "star_pool.h"
 
 def example_path(name: str) -> Path:
     """An example's file: installed (star/examples/), or the source tree's cpp/examples/."""
-    here = Path(__file__).resolve().parent
-    for candidate in (
-        here.parent / "examples" / name,
-        here.parents[2] / "cpp" / "examples" / name,
-    ):
-        if candidate.is_file():
-            return candidate
-    raise FileNotFoundError(
-        f"STAR's example {name} was not found in {here.parent / 'examples'} nor in the "
-        "source tree's cpp/examples/; reinstall the package (pip install .)"
-    )
+    return cpp_file("examples", name)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -75,6 +75,7 @@ from star.hardware.quantize import (
     QuantizedNetwork,
     quantize,
 )
+from star.paths import cpp_file
 
 _PREFIX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
@@ -102,17 +103,7 @@ _ENGINE_SYMBOL = re.compile(r"\b(star_|STAR_)")
 def engine_path() -> Path:
     """cpp/embedded/star_engine.c, the C code of every header: installed, or the source
     tree's."""
-    here = Path(__file__).resolve().parent
-    for candidate in (
-        here.parent / "embedded" / ENGINE_FILE,
-        here.parents[2] / "cpp" / "embedded" / ENGINE_FILE,
-    ):
-        if candidate.is_file():
-            return candidate
-    raise FileNotFoundError(
-        f"STAR's embedded engine ({ENGINE_FILE}) was not found in {here.parent / 'embedded'} "
-        "nor in the source tree's cpp/embedded/; reinstall the package (pip install .)"
-    )
+    return cpp_file("embedded", ENGINE_FILE)
 
 
 def engine_sections(path: str | os.PathLike | None = None) -> dict[str, str]:
