@@ -332,3 +332,40 @@ def test_avr_progmem_keeps_the_weights_out_of_sram(tmp_path):
     size = subprocess.run(["avr-size", "-A", str(elf)], capture_output=True, text=True).stdout
     sec = {ln.split()[0]: int(ln.split()[1]) for ln in size.splitlines()[2:] if ln.split()[1:]}
     assert sec[".text"] > net.param_bytes and sec.get(".data", 0) + sec.get(".bss", 0) < 1024
+
+
+ARM_CC = shutil.which("arm-none-eabi-gcc")
+ARM_CXX = shutil.which("arm-none-eabi-g++")
+ARM_TU = r"""
+#include "net.h"
+#ifdef __cplusplus
+extern "C" int infer(const int16_t *x, int16_t *y);
+#endif
+int infer(const int16_t *x, int16_t *y) { return star_infer_q_net(0, x, y); }
+"""
+
+
+@pytest.mark.skipif(ARM_CC is None, reason="needs arm-none-eabi-gcc")
+@pytest.mark.parametrize("opt", ["-O0", "-O1", "-O2", "-Os", "-O3"])
+def test_dual_mac_loop_builds_strict_on_cortex_m4(tmp_path, opt):
+    """The dual-MAC (SMLALD) inner loop, which a DSP core (Cortex-M4) gets by default, is
+    clean under the strict flags at every -O, in C99 and C++, and it is really used;
+    STAR_NO_DSP gives the plain loop (no SMLALD). Odd widths (13 in, 7 out) take the
+    tail paths. Its results: cpp/embedded/ci_cross.sh (on the M4 under QEMU)."""
+    rng = np.random.default_rng(14)
+    (tmp_path / "net.h").write_text(render_header([make_net(rng, [13, 22, 22, 7])]))
+    src = tmp_path / "tu.c"
+    src.write_text(ARM_TU)
+    m4 = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
+    builds = [(ARM_CC, ["-std=c99"], [], True), (ARM_CC, ["-std=c99"], ["-DSTAR_NO_DSP"], False)]
+    if ARM_CXX is not None:
+        builds.append((ARM_CXX, ["-x", "c++", "-std=c++17"], [], True))
+    for cc, lang, extra, dual in builds:
+        obj = tmp_path / "tu.o"
+        cmd = [cc, *lang, *m4, opt, *STRICT, *extra, f"-I{tmp_path}", "-c", str(src)]
+        res = subprocess.run([*cmd, "-o", str(obj)], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+        dis = subprocess.run(
+            ["arm-none-eabi-objdump", "-d", str(obj)], capture_output=True, text=True, check=True
+        ).stdout
+        assert ("smlald" in dis) == dual, (cc, extra)

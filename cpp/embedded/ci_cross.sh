@@ -37,20 +37,31 @@ here=cpp/embedded
 strict=(-std=c99 -O2 -Wall -Wextra -Wpedantic -Wfloat-equal -Wconversion -Werror)
 python "$here/cross_cases.py" make drv90l-8KiB-fp32-ppo-P512 "$out" --per-key 4 --targets 3000
 
-# Cortex-M4 (FPU), bare metal: the board's start-up, the driver, newlib with semihosting.
+# Cortex-M4 (FPU, DSP extension), bare metal: the board's start-up, the driver, newlib with
+# semihosting. Twice: the dual-MAC (SMLALD) inner loop the M4 gets by default, and the plain
+# C loop (-DSTAR_NO_DSP, what a core without DSP runs); both must equal star._core.
 m4=(-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard)
 arm-none-eabi-gcc "${m4[@]}" -std=c99 -O2 -Wall -Wextra -Werror -c "$here/board_m4.c" \
     -DSTAR_BLOB='"pool.bin"' -DSTAR_CASES='"cases.bin"' -DSTAR_OUT='"out_m4.bin"' \
     -o "$out/board_m4.o"
-arm-none-eabi-gcc "${m4[@]}" "${strict[@]}" -ffunction-sections -fdata-sections \
-    -I"$out" -Dmain=star_driver_main -c "$here/stream_driver.c" -o "$out/driver_m4.o"
-arm-none-eabi-gcc "${m4[@]}" --specs=rdimon.specs -nostartfiles -T "$here/mps2_an386.ld" \
-    -Wl,--gc-sections "$out/board_m4.o" "$out/driver_m4.o" -o "$out/driver_m4.elf"
-arm-none-eabi-size "$out/driver_m4.elf"
-(cd "$out" && timeout 120 qemu-system-arm -M mps2-an386 -nographic \
-    -semihosting-config enable=on,target=native -kernel driver_m4.elf)
-echo "Cortex-M4 (qemu-system-arm mps2-an386, 1 MB flash / 64 KB SRAM):"
-python "$here/cross_cases.py" check "$out" "$out/out_m4.bin"
+for loop in dual-mac plain; do
+    def=(); [ "$loop" = plain ] && def=(-DSTAR_NO_DSP)
+    arm-none-eabi-gcc "${m4[@]}" "${strict[@]}" "${def[@]}" -ffunction-sections -fdata-sections \
+        -I"$out" -Dmain=star_driver_main -c "$here/stream_driver.c" -o "$out/driver_m4.o"
+    n_smlald=$(arm-none-eabi-objdump -d "$out/driver_m4.o" | grep -c smlald || true)
+    if [ "$loop" = dual-mac ] && [ "$n_smlald" = 0 ]; then
+        echo "ci_cross.sh: the Cortex-M4 build has no SMLALD: the dual-MAC loop is not used"
+        exit 1
+    fi
+    arm-none-eabi-gcc "${m4[@]}" --specs=rdimon.specs -nostartfiles -T "$here/mps2_an386.ld" \
+        -Wl,--gc-sections "$out/board_m4.o" "$out/driver_m4.o" -o "$out/driver_m4.elf"
+    [ "$loop" = dual-mac ] && arm-none-eabi-size "$out/driver_m4.elf"
+    rm -f "$out/out_m4.bin"
+    (cd "$out" && timeout 120 qemu-system-arm -M mps2-an386 -nographic \
+        -semihosting-config enable=on,target=native -kernel driver_m4.elf)
+    echo "Cortex-M4, $loop inner loop (qemu-system-arm mps2-an386, 1 MB flash / 64 KB SRAM):"
+    python "$here/cross_cases.py" check "$out" "$out/out_m4.bin"
+done
 
 # aarch64 Linux, static, under qemu-user.
 aarch64-linux-gnu-gcc "${strict[@]}" -static -I"$out" "$here/stream_driver.c" \

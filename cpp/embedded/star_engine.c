@@ -57,6 +57,18 @@
 #ifndef STAR_WEIGHTS_ATTR
 #define STAR_WEIGHTS_ATTR
 #endif
+/* The dual-MAC inner loop (SMLALD: two 16 x 16 products added to a 64-bit accumulator in
+ * one instruction) where the target has the DSP extension (Cortex-M4, M7, M33 with DSP,
+ * ARMv6 and ARMv7-A / R in A32 or T32); the plain C loop elsewhere, or where the user
+ * defines STAR_NO_DSP. Both give the same bits (star_dot2). arm_acle.h is the compiler's
+ * own header (GCC, Clang, armclang: ACLE's __smlald), not CMSIS. */
+#if defined(__ARM_FEATURE_DSP) && defined(__ARM_FEATURE_SIMD32) && !defined(STAR_NO_DSP) && \
+    !defined(STAR_AVR_PROGMEM)
+#define STAR_DUAL_MAC 1
+#include <arm_acle.h>
+#else
+#define STAR_DUAL_MAC 0
+#endif
 #if defined(STAR_SHARED_DATA) && !defined(STAR_IMPLEMENTATION)
 #define STAR_DECLARE_ONLY
 #endif
@@ -123,9 +135,29 @@ static inline int16_t star_sat16(int64_t v) {
     return (int16_t)(v > 32767 ? 32767 : (v < -32768 ? -32768 : v));
 }
 
+static inline int16_t star_sat16_32(int32_t v) {
+    return (int16_t)(v > 32767 ? 32767 : (v < -32768 ? -32768 : v));
+}
+
+/* The s > 0 case for s < 32 (every shipped layer) with 32-bit shifts: t = acc + 2^(s-1)
+ * in int64 as before; its floor(t / 2^s) has the high word h >> s and the low word
+ * (l >> s) | (h << (32 - s)) (h, l: t's words); when the high word is not the low word's
+ * sign, the quotient is outside int32 and saturates to t's sign. The same value as the
+ * 64-bit shift, in fewer instructions on 32-bit cores (the uint32 -> int32 conversion is
+ * the two's-complement one every compiler this header targets makes). */
+static inline int16_t star_round_shift(int64_t acc, int32_t s) {
+    const int64_t t = acc + (int64_t)((uint32_t)1 << (s - 1));
+    const int32_t h = (int32_t)(t >> 32);
+    const uint32_t l = (uint32_t)((uint64_t)t & 0xffffffffu);
+    const int32_t lo = (int32_t)((l >> s) | ((uint32_t)h << (32 - s)));
+    if ((h >> s) != (lo < 0 ? -1 : 0)) return (int16_t)(h < 0 ? -32768 : 32767);
+    return star_sat16_32(lo);
+}
+
 /* sat16(floor((acc + 2^(s-1)) / 2^s)) for s > 0 (round half up), acc for s = 0,
  * acc * 2^-s for s < 0 (clamped first: it saturates anyway). */
 static inline int16_t star_requantize(int64_t acc, int32_t s) {
+    if (s > 0 && s < 32) return star_round_shift(acc, s);
     if (s > 0) return star_sat16((acc + ((int64_t)1 << (s - 1))) >> s);
     if (s == 0) return star_sat16(acc);
     {
@@ -167,14 +199,92 @@ static inline int64_t star_dot(const int16_t *w, const int16_t *x, int32_t n, in
     return acc;
 }
 
+#if STAR_DUAL_MAC
+/* Rows w0 and w1 (n terms each) times x, added to *a0 and *a1: the products of star_dot,
+ * two at a time. SMLALD adds w[i] x[i] + w[i+1] x[i+1] to a 64-bit accumulator exactly
+ * (each product is at most 2^30 in magnitude; no saturation, no rounding, 64-bit wrap
+ * only), so each sum is the plain loop's sum of the same products: the same int64 for
+ * every input. On a big-endian target both words have their halves swapped alike, which
+ * pairs the same products. A word load of two int16 may be unaligned (odd widths), which
+ * ARMv7-M / ARMv7E-M and ARMv6 and later allow for LDR. The two rows share each load of x.
+ * The main loop (four columns of both rows a turn, 12 instructions per 8 MACs) is inline
+ * assembly because GCC 12, with the whole network inlined around it, spills the
+ * accumulators or the loop's end of the same loop written in C (per DRV90L inference on
+ * the M4 at -O2: 13,214 instructions with two columns a turn in C, 14,158 with four,
+ * 11,742 with this; docs/embedded.md). The tail is C (memcpy: one LDR, no strict-aliasing
+ * breach). */
+static inline void star_dot2(const int16_t *w0, const int16_t *w1, const int16_t *x, int32_t n,
+                             int64_t *a0, int64_t *a1) {
+    int64_t s0 = *a0, s1 = *a1;
+    int32_t i, k = n >> 2;
+    if (k > 0) { /* four columns a turn; x, w0, w1 move past them */
+        int32_t t0, t1, t2;
+        __asm__ volatile(
+            "1:\n\t"
+            "ldr %[t0], [%[x]], #4\n\t"
+            "ldr %[t1], [%[w0]], #4\n\t"
+            "ldr %[t2], [%[w1]], #4\n\t"
+            "smlald %Q[s0], %R[s0], %[t1], %[t0]\n\t"
+            "smlald %Q[s1], %R[s1], %[t2], %[t0]\n\t"
+            "ldr %[t0], [%[x]], #4\n\t"
+            "ldr %[t1], [%[w0]], #4\n\t"
+            "ldr %[t2], [%[w1]], #4\n\t"
+            "smlald %Q[s0], %R[s0], %[t1], %[t0]\n\t"
+            "smlald %Q[s1], %R[s1], %[t2], %[t0]\n\t"
+            "subs %[k], %[k], #1\n\t"
+            "bne 1b"
+            : [s0] "+r"(s0), [s1] "+r"(s1), [x] "+r"(x), [w0] "+r"(w0), [w1] "+r"(w1),
+              [k] "+r"(k), [t0] "=&r"(t0), [t1] "=&r"(t1), [t2] "=&r"(t2)
+            :
+            : "cc", "memory");
+        n &= 3;
+    }
+    for (i = 0; i + 1 < n; i += 2) {
+        int32_t xv, v0, v1;
+        memcpy(&xv, x + i, sizeof xv);
+        memcpy(&v0, w0 + i, sizeof v0);
+        memcpy(&v1, w1 + i, sizeof v1);
+        s0 = __smlald(v0, xv, s0);
+        s1 = __smlald(v1, xv, s1);
+    }
+    if (i < n) { /* odd n: the last term */
+        s0 += (int32_t)w0[i] * (int32_t)x[i];
+        s1 += (int32_t)w1[i] * (int32_t)x[i];
+    }
+    *a0 = s0;
+    *a1 = s1;
+}
+#endif
+
+/* Output o of layer L from its accumulator: requantize, then tanh if the layer has it. */
+static inline int16_t star_neuron(const star_layer_t *L, int64_t acc) {
+    const int16_t z = star_requantize(acc, L->shift);
+    return L->tanh ? star_tanh_q15(z) : z;
+}
+
+/* The bias of output o in the accumulator's format. */
+static inline int64_t star_bias_acc(const star_layer_t *L, int32_t o, int ram) {
+    const int16_t b = ram ? L->b[o] : STAR_RD16(&L->b[o]);
+    if (L->bias_shift < 31) /* one 32 x 32 -> 64 multiply (SMULL) instead of a 64-bit shift */
+        return (int64_t)b * (int64_t)((int32_t)1 << L->bias_shift);
+    return (int64_t)b * ((int64_t)1 << L->bias_shift);
+}
+
 static inline void star_layer(const star_layer_t *L, const int16_t *x, int16_t *y, int ram) {
-    int32_t o;
-    for (o = 0; o < L->out; ++o) {
-        const int16_t b = ram ? L->b[o] : STAR_RD16(&L->b[o]);
-        const int64_t acc = star_dot(L->w + (size_t)o * (size_t)L->in, x, L->in,
-                                     (int64_t)b * ((int64_t)1 << L->bias_shift), ram);
-        const int16_t z = star_requantize(acc, L->shift);
-        y[o] = L->tanh ? star_tanh_q15(z) : z;
+    int32_t o = 0;
+#if STAR_DUAL_MAC
+    for (; o + 1 < L->out; o += 2) { /* two rows at a time: one load of x for both */
+        const int16_t *w0 = L->w + (size_t)o * (size_t)L->in;
+        int64_t a0 = star_bias_acc(L, o, ram), a1 = star_bias_acc(L, o + 1, ram);
+        star_dot2(w0, w0 + L->in, x, L->in, &a0, &a1);
+        y[o] = star_neuron(L, a0);
+        y[o + 1] = star_neuron(L, a1);
+    }
+#endif
+    for (; o < L->out; ++o) {
+        const int64_t acc =
+            star_dot(L->w + (size_t)o * (size_t)L->in, x, L->in, star_bias_acc(L, o, ram), ram);
+        y[o] = star_neuron(L, acc);
     }
 }
 
