@@ -1,7 +1,9 @@
 """Training throughput: environment samples per second of STAR's trainers and of
-Stable-Baselines3's PPO, on one robot's partition 0, one thread each, in one run.
+Stable-Baselines3's PPO, on one robot's partition 0, one thread each, in one run; then
+many partitions trained one at a time against the same partitions trained at once.
 
     python bench/bench_training.py [--robot drv90l] [--seconds 20] [--profile]
+                                   [--partitions 16] [--iterations 200]
 
 Rows (each trains for --seconds of wall clock; samples = environment steps consumed,
 updates included):
@@ -18,6 +20,12 @@ updates included):
   actor's 4 x K tanh layers): the same task and FK, SB3's training loop.
 - SB3 PPO, MuJoCo: SB3's PPO on star/<Robot>Reach-v0, the Gymnasium environment in
   full physics (one environment; the PD servo settles on every action).
+
+Many partitions (the second table): partitions 0 .. --partitions - 1 trained for
+--iterations iterations each with `star train`'s configuration, one at a time by
+train_ppo, then all at once by star.learning.ppo.batched.train_ppo_batched (one thread
+both): wall time, samples per second, and each way's held-out kinematic success per
+partition (the last check's), so the speed-up is read beside what it trains.
 
 Needs stable-baselines3 (not a dependency of STAR: `pip install stable-baselines3`);
 without it the SB3 rows say so. --profile adds cProfile's top functions of the STAR
@@ -47,6 +55,7 @@ from star.learning.fk_trainer import FKConfig, train_fk
 from star.learning.jobs import ppo_env
 from star.learning.ppo import loop as ppo_loop
 from star.learning.ppo import train_ppo
+from star.learning.ppo.batched import train_ppo_batched
 from star.learning.ppo.rollout import collect_steps
 from star.learning.spec import TrainSpec, default_ppo_config, default_reach_config
 
@@ -189,6 +198,25 @@ def sb3_ppo(robot: Any, K: int, P: int, seconds: float, physics: bool) -> tuple[
     return int(model.num_timesteps), time.perf_counter() - t0
 
 
+def many_partitions(robot: Any, K: int, P: int, n: int, iterations: int) -> list[dict]:
+    """n partitions trained one at a time and batched: a row per way."""
+    ppo = replace(default_ppo_config(), max_iterations=iterations)
+    spec = TrainSpec(robot.name, K, reach=default_reach_config(), ppo=ppo)
+    rows = []
+    for way in ("one at a time", "batched"):
+        envs = [ppo_env(spec, robot, P, i) for i in range(n)]  # banks made before the clock
+        t0 = time.perf_counter()
+        if way == "batched":
+            res = train_ppo_batched(envs, K, ppo, [0] * n, progress=False)
+        else:
+            res = [train_ppo(e, K, ppo, seed=0, progress=False) for e in envs]
+        s = time.perf_counter() - t0
+        success = np.array([r.history[-1]["success"] for r in res])
+        samples = sum(int(r.history[-1]["samples"]) for r in res)
+        rows.append({"way": way, "seconds": s, "samples": samples, "success": success})
+    return rows
+
+
 def profile_ppo(robot: Any, K: int, P: int, seconds: float, top: int = 18) -> str:
     prof = cProfile.Profile()
     prof.enable()
@@ -204,6 +232,8 @@ def main() -> None:
     ap.add_argument("--robot", default="drv90l", choices=sorted(DESIGN))
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--partitions", type=int, default=16, help="for the second table")
+    ap.add_argument("--iterations", type=int, default=200, help="each, second table")
     args = ap.parse_args()
     torch.set_num_threads(1)
     robot = load_robot(args.robot)
@@ -242,6 +272,19 @@ def main() -> None:
         rates[name] = n / s
         ref = rates[runs[0][0]]
         print(f"| {name} | {n} | {s:.1f} | {n / s:,.0f} | {n / s / ref:.2f}x |", flush=True)
+    print(
+        f"\n{args.partitions} partitions (0-{args.partitions - 1}), {args.iterations} "
+        "iterations each; held-out kinematic success at the last check\n\n"
+        "| way | seconds | samples/s | vs one at a time | success mean | min | max |\n"
+        "|---|---|---|---|---|---|---|"
+    )
+    base = None
+    for row in many_partitions(robot, K, P, args.partitions, args.iterations):
+        rate = row["samples"] / row["seconds"]
+        base = base or rate
+        su = row["success"]
+        print(f"| {row['way']} | {row['seconds']:.1f} | {rate:,.0f} | {rate / base:.2f}x | "
+              f"{su.mean():.3f} | {su.min():.3f} | {su.max():.3f} |", flush=True)  # fmt: skip
     if args.profile:
         print("\ncProfile of the STAR PPO run (by own time):\n")
         print(profile_ppo(robot, K, P, args.seconds))

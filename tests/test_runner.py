@@ -31,12 +31,14 @@ class FakeBackend:
         self.most = max(self.most, len(self.queue))
 
     def wait(self):
-        job = self.queue.pop(0)
-        seed = job.key.pool_key(job.P)
-        record = {"success_rate": 0.5, "train_seconds": 0.0, "sources": sorted(job.sources)}
-        if job.key.inner:
-            record["r_xy_max_m"] = 0.3
-        return [JobResult(job.key, random_actor(self.robot.dof, K, seed), record)]
+        out, submitted = [], self.queue.pop(0)
+        for job in submitted.batch or (submitted,):  # a batch's jobs, or the one job
+            seed = job.key.pool_key(job.P)
+            record = {"success_rate": 0.5, "train_seconds": 0.0, "sources": sorted(job.sources)}
+            if job.key.inner:
+                record["r_xy_max_m"] = 0.3
+            out.append(JobResult(job.key, random_actor(self.robot.dof, K, seed), record))
+        return out
 
     def close(self):
         pass
@@ -49,6 +51,13 @@ def robot():
 
 def _spec():
     return TrainSpec(robot="panda", K=K, trainer="fk")
+
+
+def _ppo_spec():
+    """The "star" preset's PPO (its jobs train batched); nothing here runs it."""
+    from star.learning.spec import default_ppo_config, default_reach_config
+
+    return TrainSpec("panda", K, reach=default_reach_config(), ppo=default_ppo_config())
 
 
 def _store(pool, redo=()):
@@ -74,6 +83,59 @@ def test_no_more_jobs_run_at_once_than_the_backend_has_slots(tmp_path, robot):
     backend = FakeBackend(robot, slots=3)
     run_jobs(jobs, backend, _store(pool))
     assert backend.most == 3 and pool.is_complete()
+
+
+def test_batched_jobs_go_evenly_to_the_free_slots_and_store_what_one_at_a_time_stores(
+    tmp_path, robot
+):
+    plain = new_pool(tmp_path / "a", robot, 8, K)
+    jobs = plan_jobs(_ppo_spec(), 8, wanted_keys(8, None, ()), tmp_path)  # all ready at once
+    run_jobs(jobs, FakeBackend(robot, slots=2), _store(plain))
+    pool = new_pool(tmp_path / "b", robot, 8, K)
+    backend = FakeBackend(robot, slots=2)
+    run_jobs(jobs, backend, _store(pool), batch=3)
+    # 8 ready, 2 slots of at most 3: 3 + 3 first (evenly: ceil(6 / 2)), then the last 2
+    sizes = [len(j.batch) or 1 for j in backend.submitted]
+    assert sizes == [3, 3, 2] and backend.most == 2
+    assert pool.is_complete()
+    assert [pool.actor(i)[0][0].tobytes() for i in range(8)] == [
+        plain.actor(i)[0][0].tobytes() for i in range(8)
+    ]
+
+
+def test_only_ppo_jobs_that_train_batched_are_batched(tmp_path, robot):
+    """FK jobs, transfer jobs and a critic's PPO go one each (a batch would only make
+    their results land later)."""
+    from star.learning.ppo import PPOConfig
+
+    critic = replace(_ppo_spec(), ppo=PPOConfig())  # the paper's: a critic
+    for spec, transfer in ((_spec(), None), (critic, None), (_ppo_spec(), TransferSpec())):
+        pool = new_pool(tmp_path / f"p{len(list(tmp_path.iterdir()))}", robot, 8, K,
+                        partitions=[0])  # fmt: skip
+        seeds = [0] if transfer else ()
+        jobs = plan_jobs(spec, 8, wanted_keys(8, None, ()), tmp_path, transfer, seeds)
+        backend = FakeBackend(robot, slots=2)
+        run_jobs(jobs, backend, _store(pool), batch=4)
+        assert all(not j.batch for j in backend.submitted) and pool.is_complete()
+
+
+def test_a_failed_batch_fails_each_of_its_actors(tmp_path, robot):
+    from star.learning.jobs import JobFailed
+    from star.learning.runner import JobsFailed
+
+    class FailingBatches(FakeBackend):
+        def wait(self):
+            job = self.queue[0]
+            if job.batch:
+                self.queue.pop(0)
+                raise JobFailed(job.key, "its worker died")
+            return super().wait()
+
+    pool = new_pool(tmp_path / "p", robot, 4, K)
+    jobs = plan_jobs(_ppo_spec(), 4, wanted_keys(4, None, ()), tmp_path)
+    with pytest.raises(JobsFailed) as err:
+        run_jobs(jobs, FailingBatches(robot, slots=1), _store(pool), batch=2)
+    assert sorted(f.key.partition for f in err.value.failed) == [0, 1, 2, 3]
 
 
 def test_an_inner_actor_is_stored_after_its_sector(tmp_path, robot):
@@ -126,6 +188,23 @@ def _tiny_ppo_spec():
     )
 
 
+def test_a_batch_of_ppo_jobs_trains_each_like_its_own_job(tmp_path):
+    """run_job on a batch: every job's steps, the PPO runs batched; each actor measured
+    in physics with its own record, as a job alone records it."""
+    from star.learning.jobs import Job, batch_of, run_job
+
+    spec = _tiny_ppo_spec()
+    jobs = [Job(ActorKey(i), 4, spec, run_dir=str(tmp_path / f"p{i}")) for i in (1, 3)]
+    results = run_job(batch_of(jobs))
+    assert [r.key for r in results] == [ActorKey(1), ActorKey(3)]
+    (alone,) = run_job(jobs[0])
+    for res in results:
+        assert res.record["ppo_iterations"] == 3 and res.record["trainer"] == "ppo"
+        assert set(res.record) == set(alone.record)
+        assert (tmp_path / f"p{res.key.partition}" / "ppo" / "log.csv").is_file()
+    assert _weights(results[0].layers) != _weights(results[1].layers)
+
+
 def _weights(layers):
     import hashlib
 
@@ -143,7 +222,7 @@ def test_a_ppo_job_is_a_pure_function_of_its_job():
     spec = _tiny_ppo_spec()
     alpha = spec.reach.alpha
     job = Job(ActorKey(1), 4, spec)
-    first, second = run_job(job), run_job(job)
+    (first,), (second,) = run_job(job), run_job(job)
     assert spec.reach.alpha == alpha
     assert _weights(first.layers) == _weights(second.layers)
 

@@ -1,7 +1,7 @@
 """`star train`: size the actor to a memory budget, search P, train a weight pool.
 
 star train --robot panda --budget 32KiB --precision fp32 (--partitions P | --search)
-           [--rho 0.98] [--workers N] [--backend process|ray [--address HOST:PORT]]
+           [--rho 0.98] [--workers N] [--batch N] [--backend process|ray [--address HOST:PORT]]
            [--trainer ppo|fk|fk+ppo] [--seed S]
            [--preset star|paper] [--set ppo.KEY=VALUE ...] --out DIR
 
@@ -153,6 +153,13 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rho", type=float, default=0.98, help="success rate to accept P")
     p.add_argument("--tau", type=float, default=0.005, help="success distance, metres")
     p.add_argument("--workers", type=int, default=1, help="parallel partition trainers")
+    p.add_argument(
+        "--batch",
+        type=int,
+        default=1,
+        help="up to N actors per worker at once, their PPO runs trained as one batched "
+        "program (about 2x the samples per second at 16; the 'star' preset only)",
+    )
     p.add_argument(
         "--backend",
         choices=("process", "ray"),
@@ -311,6 +318,7 @@ _TRAIN_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "rho": (0.0, 1.0, False),
     "tau": (0.0, None, False),
     "workers": (1, 256, True),
+    "batch": (1, 4096, True),
     "threads": (1, 1024, True),
     "hidden": (1, MAX_HIDDEN, True),
     "eval_targets": (1, None, True),
@@ -476,6 +484,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             command=args.recorded_command,  # star.cli.main's, computed once
             backend=args.backend,
             address=args.address,
+            batch=args.batch,
         )
     except JobsFailed as exc:
         print(

@@ -176,7 +176,8 @@ def measure_normaliser(env: TorchReachEnv, n: int = 8192, seed: int = 0) -> Norm
     return Normaliser(obs.mean(0), obs.std(0).clamp_min(1e-3))
 
 
-def _task_obs(env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+def task_obs(env: TorchReachEnv, starts: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Eq. 2's observations of (start q, target) pairs (rad, m): the arm at its start."""
     p0 = env._fk(starts)
     return torch.cat([starts, p0, targets, (p0 - targets).norm(dim=-1, keepdim=True)], -1)
 
@@ -190,7 +191,7 @@ def mean_action(
 ) -> torch.Tensor:
     """The policy mean's joint targets (rad), clipped to the limits as the env clips them,
     for (start q, target) pairs."""
-    return env.clip(actor(_task_obs(env, starts, targets)))
+    return env.clip(actor(task_obs(env, starts, targets)))
 
 
 @torch.no_grad()
@@ -199,7 +200,7 @@ def one_shot_checks(
 ) -> list[torch.Tensor]:
     """one_shot_check of several actors on the same pairs, in one FK pass for all of them
     (training checks the iterate and the weight average every iteration)."""
-    obs = _task_obs(env, starts, targets)
+    obs = task_obs(env, starts, targets)
     q = torch.cat([env.clip(a(obs)) for a in actors])
     d = (env._fk(q) - targets.repeat(len(actors), 1)).norm(dim=-1)
     return list(d.split(len(targets)))
@@ -216,7 +217,7 @@ def rollout_checks(
     max_step = cast(float, env.max_step)  # a relative env always has one
 
     def step(q: torch.Tensor, p: torch.Tensor, tar: torch.Tensor) -> torch.Tensor:
-        obs = _task_obs(env, q, tar)
+        obs = task_obs(env, q, tar)
         dq = torch.cat([a(o) for a, o in zip(actors, obs.split(n), strict=True)])
         return env.clip(q + dq.clamp(-max_step, max_step))
 
@@ -286,4 +287,5 @@ __all__ = [
     "one_shot_check",
     "one_shot_checks",
     "rollout_checks",
+    "task_obs",
 ]

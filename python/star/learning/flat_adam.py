@@ -96,6 +96,16 @@ class FlatAdam:
                 denom.add_(self.eps)
                 data.addcdiv_(exp_avg, denom, value=(g["lr"] / bias1) * -1)
 
+    def repack(self) -> None:
+        """Make every parameter a view of this optimiser's buffers again, keeping the
+        values it has now (after a RowAdam trained it as one of its rows)."""
+        with torch.no_grad():
+            for g, (data, grad) in zip(self.param_groups, self._flat, strict=True):
+                views = zip(_views(g["params"], data), _views(g["params"], grad), strict=True)
+                for p, (d, gv) in zip(g["params"], views, strict=True):
+                    d.copy_(p.data)
+                    p.data, p.grad = d, gv
+
     def state_dict(self) -> dict[str, Any]:
         """torch.optim.Adam's state_dict layout (parameters numbered across groups)."""
         state: dict[int, dict[str, torch.Tensor]] = {}
@@ -173,3 +183,114 @@ def _views(params: Sequence[torch.Tensor], flat: torch.Tensor) -> list[torch.Ten
         out.append(flat[o : o + n].view(p.shape))
         o += n
     return out
+
+
+class RowAdam:
+    """Adam for `rows` independent copies of one parameter set, stacked on a leading axis
+    (star.learning.ppo.batched trains many partitions' actors at once).
+
+    Every parameter is (rows, ...), packed as in FlatAdam into one flat buffer per group
+    (each parameter a contiguous view of it), and a row is one copy: its own learning
+    rate (group "lr" is a (rows,) float64 tensor), its own step count (copies resumed
+    at different iterations) and its own gradient-norm clip. Per row the arithmetic is
+    torch.optim.Adam's; the gradient norm is the row's Euclidean norm in one sum, not
+    torch's norm of per-parameter norms, so a row equals FlatAdam within float
+    rounding, not bit for bit.
+    """
+
+    def __init__(
+        self,
+        groups: Sequence[dict[str, Any]],
+        rows: int,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+    ) -> None:
+        self.rows, self.betas, self.eps = int(rows), (float(betas[0]), float(betas[1])), float(eps)
+        self.param_groups: list[dict[str, Any]] = []
+        self._flat: list[tuple[torch.Tensor, torch.Tensor]] = []
+        self._moments: list[tuple[torch.Tensor, torch.Tensor]] = []
+        self._row_of: list[torch.Tensor] = []  # each buffer element's row
+        self.steps = torch.zeros(self.rows, dtype=torch.float64)
+        for g in groups:
+            params = list(g["params"])
+            if not params or any(p.dim() < 1 or p.shape[0] != self.rows for p in params):
+                raise ValueError(f"every group needs parameters of {self.rows} rows")
+            lr = torch.as_tensor(g["lr"], dtype=torch.float64).expand(self.rows).clone()
+            self.param_groups.append({**g, "params": params, "lr": lr})
+            self._flat.append(_pack(params))
+            rows_ = [torch.arange(self.rows).repeat_interleave(p[0].numel()) for p in params]
+            self._row_of.append(torch.cat(rows_))
+            data = self._flat[-1][0]
+            self._moments.append((torch.zeros_like(data), torch.zeros_like(data)))
+
+    def zero_grad(self) -> None:
+        for _, grad in self._flat:
+            grad.zero_()
+
+    def clip_grad_norm_(self, max_norm: float) -> torch.Tensor:
+        """Each row's gradients scaled to a total norm of at most max_norm; the (rows,)
+        norms before."""
+        sq = torch.zeros(self.rows)
+        for (_, grad), row_of in zip(self._flat, self._row_of, strict=True):
+            sq.index_add_(0, row_of, grad * grad)
+        total = sq.sqrt()
+        coef = torch.clamp(max_norm / (total + 1e-6), max=1.0)
+        for (_, grad), row_of in zip(self._flat, self._row_of, strict=True):
+            grad.mul_(coef[row_of])
+        return total
+
+    def step(self) -> None:
+        """One Adam step of every row, each at its own learning rate and step count."""
+        beta1, beta2 = self.betas
+        self.steps += 1
+        bias1 = 1 - beta1**self.steps  # float64, as torch's Python-float bias terms
+        bias2_sqrt = (1 - beta2**self.steps).sqrt().float()
+        with torch.no_grad():
+            for g, (data, grad), (exp_avg, exp_avg_sq), row_of in zip(
+                self.param_groups, self._flat, self._moments, self._row_of, strict=True
+            ):
+                exp_avg.lerp_(grad, 1 - beta1)
+                exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+                denom = (exp_avg_sq.sqrt() / bias2_sqrt[row_of]).add_(self.eps)
+                rate = (g["lr"] / bias1).float()[row_of]
+                data.addcdiv_(exp_avg * rate, denom, value=-1.0)
+
+    def _row(self, g: dict[str, Any], flat: torch.Tensor, r: int) -> list[torch.Tensor]:
+        """Row r of one group's buffer: a view per parameter, of one copy's shape."""
+        return [v[r] for v in _views(g["params"], flat)]
+
+    def row_state_dict(self, r: int) -> dict[str, Any]:
+        """Row r as torch.optim.Adam's state_dict of one copy's parameters (FlatAdam and
+        torch load it)."""
+        state: dict[int, dict[str, torch.Tensor]] = {}
+        groups, i = [], 0
+        for g, (exp_avg, exp_avg_sq) in zip(self.param_groups, self._moments, strict=True):
+            ids = []
+            for m, v in zip(self._row(g, exp_avg, r), self._row(g, exp_avg_sq, r), strict=True):
+                if self.steps[r] > 0:
+                    step = torch.tensor(float(self.steps[r]))
+                    state[i] = {"step": step, "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
+                ids.append(i)
+                i += 1
+            hyper = {k: v for k, v in g.items() if k not in ("params", "lr")}
+            groups.append({**_TORCH_KEYS, **hyper, "lr": float(g["lr"][r]),
+                           "betas": self.betas, "eps": self.eps, "params": ids})  # fmt: skip
+        return {"state": state, "param_groups": groups}
+
+    def load_row_state_dict(self, r: int, sd: dict[str, Any]) -> None:
+        """Row r from one copy's optimiser state (FlatAdam's or torch's state_dict)."""
+        saved = sd["param_groups"]
+        if len(saved) != len(self.param_groups):
+            raise ValueError("optimiser state of other parameter groups")
+        steps = {float(st["step"]) for st in sd["state"].values()}
+        if len(steps) > 1:
+            raise ValueError(f"optimiser state with unequal step counts {sorted(steps)}")
+        self.steps[r] = steps.pop() if steps else 0.0
+        for s, g, (exp_avg, exp_avg_sq) in zip(saved, self.param_groups, self._moments,
+                                               strict=True):  # fmt: skip
+            ms, vs = self._row(g, exp_avg, r), self._row(g, exp_avg_sq, r)
+            for i, m, v in zip(s["params"], ms, vs, strict=True):
+                st = sd["state"].get(i)
+                m.copy_(st["exp_avg"] if st else torch.zeros_like(m))
+                v.copy_(st["exp_avg_sq"] if st else torch.zeros_like(v))
+            g["lr"][r] = float(s["lr"])

@@ -19,8 +19,7 @@ import hashlib
 import math
 import os
 import tempfile
-import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -44,8 +43,8 @@ from star.learning.envs import TorchReachEnv
 from star.learning.fk_trainer import train_fk
 from star.learning.keys import ActorKey
 from star.learning.physics import evaluate_actor
-from star.learning.ppo import train_ppo
 from star.learning.spec import TrainSpec
+from star.learning.steps import Clock, PPORun, Steps, drive, run_together
 from star.learning.transfer import joint_shifts, turn_actor
 from star.pool import layers_to_torch
 
@@ -54,7 +53,7 @@ from star.pool import layers_to_torch
 # that the first updates do not explore far from an actor that already works.
 WARM_LOG_STD = -5.5
 
-JobKind = Literal["train", "transfer"]
+JobKind = Literal["train", "transfer", "batch"]
 
 
 class StarVersionError(RuntimeError):
@@ -88,7 +87,8 @@ class Job:
     kind "train": trained from scratch by spec.trainer. kind "transfer": turned from
     `sources` (partition -> its stored layers: the wave neighbours and the seeds, which
     the driver fills in once `after` is stored) and fine-tuned below rho for at most
-    fine_tune_seconds (s)."""
+    fine_tune_seconds (s). kind "batch": the jobs of `batch`, run in one process with
+    their PPO runs batched (star.learning.steps.run_together); its key is the first's."""
 
     key: ActorKey
     P: int  # partitions (azimuth sectors) of the pool
@@ -103,6 +103,7 @@ class Job:
     # one, and the driver's star_version() (a worker with another one refuses the job)
     robot_file: RobotFile | None = None
     star_version: str | None = None
+    batch: tuple[Job, ...] = ()
 
 
 def star_version() -> str:
@@ -126,7 +127,35 @@ def portable(job: Job) -> Job:
     """job as it travels to a machine that shares no files with the driver: with the
     robot's file (a user's arm; the shipped arms come with the package) and the driver's
     star_version(). The spec (configurations, seed) and the sources already travel."""
-    return replace(job, robot_file=robot_file_of(job.spec.robot), star_version=star_version())
+    batch = tuple(portable(j) for j in job.batch)
+    return replace(job, robot_file=robot_file_of(job.spec.robot), star_version=star_version(),
+                   batch=batch)  # fmt: skip
+
+
+def batch_of(jobs: Sequence[Job]) -> Job:
+    """One job that runs `jobs` in one process, their PPO runs batched."""
+    first = jobs[0]
+    return Job(first.key, first.P, first.spec, kind="batch", batch=tuple(jobs))
+
+
+def one_thread(job: Job) -> Job:
+    """job (and a batch's every job) with one torch thread, as a worker process runs it."""
+    batch = tuple(one_thread(j) for j in job.batch)
+    return replace(job, spec=replace(job.spec, threads=1), batch=batch)
+
+
+def trains_ppo_batched(job: Job) -> bool:
+    """Whether job trains an actor from scratch by PPO in a configuration that trains
+    batched (star.learning.ppo.batched: one-shot task groups): the jobs worth a batch. A
+    transfer job is not: most only turn and measure, and a batch's results land together."""
+    ppo, reach = job.spec.ppo, job.spec.reach
+    one_shot = ppo.groups is not None and reach.episode_steps == 1
+    return job.kind == "train" and job.spec.trainer in ("ppo", "fk+ppo") and one_shot
+
+
+def keys_of(job: Job) -> list[ActorKey]:
+    """The actors a job makes: its own, or a batch's jobs'."""
+    return [j.key for j in job.batch] if job.kind == "batch" else [job.key]
 
 
 def robot_file_of(ref: str) -> RobotFile | None:
@@ -184,20 +213,19 @@ class JobResult:
     record: dict[str, Any]
 
 
-def run_job(job: Job) -> JobResult:
-    """Make job's actor (the one function a backend runs)."""
-    job = _arrived(job)
+def run_job(job: Job) -> list[JobResult]:
+    """Make job's actors (the one function a backend runs): one, or a batch's."""
+    if job.kind == "batch":
+        return run_together([job_steps(_arrived(j)) for j in job.batch])
+    return [drive(job_steps(_arrived(job)))]
+
+
+def job_steps(job: Job) -> Steps[JobResult]:
+    """The steps of an arrived job (see star.learning.steps)."""
     if job.kind == "transfer":
-        return transfer_partition(
-            job.spec,
-            job.P,
-            job.key.partition,
-            dict(job.sources),
-            job.rho,
-            job.fine_tune_seconds,
-            job.run_dir,
-        )
-    return train_partition(job.spec, job.P, job.key, job.run_dir)
+        return transfer_steps(job.spec, job.P, job.key.partition, dict(job.sources), job.rho,
+                              job.fine_tune_seconds, job.run_dir)  # fmt: skip
+    return train_steps(job.spec, job.P, job.key, job.run_dir)
 
 
 def family_window(spec: TrainSpec, robot: Robot, P: int, key: ActorKey) -> Joint1Window | None:
@@ -247,9 +275,14 @@ def ppo_env(spec: TrainSpec, robot: Robot, P: int, key: ActorKey | int) -> Torch
 def train_partition(spec: TrainSpec, P: int, key: ActorKey, run_dir: str | None) -> JobResult:
     """Train key's actor (partition i of P, or i's inner actor on its inner band) by
     spec.trainer and measure it in physics."""
+    return drive(train_steps(spec, P, key, run_dir))
+
+
+def train_steps(spec: TrainSpec, P: int, key: ActorKey, run_dir: str | None) -> Steps:
+    """train_partition's steps; its PPO run is yielded (see Steps)."""
     torch.set_num_threads(spec.threads)
     robot = load_robot(spec.robot)
-    t0 = time.monotonic()
+    clock = Clock()
     extra: dict[str, Any] = {}
     window = family_window(spec, robot, P, key)
     if window is not None:
@@ -258,9 +291,13 @@ def train_partition(spec: TrainSpec, P: int, key: ActorKey, run_dir: str | None)
     if spec.trainer in ("fk", "fk+ppo"):
         layers, fk_actor = _train_fk(spec, robot, P, key, run_dir, extra)
     if spec.trainer in ("ppo", "fk+ppo"):
-        layers = _train_ppo(spec, robot, P, key, run_dir, extra, fk_actor)
+        res = yield from clock.paused(_ppo_run(spec, robot, P, key, run_dir, fk_actor))
+        extra["ppo_iterations"] = res.iterations
+        extra["ppo_seconds"] = res.seconds
+        extra["ppo_kinematic_success"] = res.success
+        layers = res.layers
     extra["trainer"] = spec.trainer
-    return _measured(spec, robot, P, key, layers, time.monotonic() - t0, extra)
+    return _measured(spec, robot, P, key, layers, clock.seconds(), extra)
 
 
 def _train_fk(
@@ -281,17 +318,15 @@ def _train_fk(
     return res.layers, res.actor
 
 
-def _train_ppo(
+def _ppo_run(
     spec: TrainSpec,
     robot: Robot,
     P: int,
     key: ActorKey,
     run_dir: str | None,
-    extra: dict[str, Any],
     fk_actor: Actor | None,
-) -> Layers:
-    """PPO training of key's actor, from fk_actor where given (fk+ppo); its measurements
-    go into `extra`."""
+) -> PPORun:
+    """The PPO run of key's actor, from fk_actor where given (fk+ppo)."""
     env = ppo_env(spec, robot, P, key)
     warm = None
     cfg = spec.ppo
@@ -309,19 +344,7 @@ def _train_ppo(
         def warm(actor: Actor) -> None:
             actor.net.load_state_dict(fk_actor.net.state_dict())
 
-    res = train_ppo(
-        env,
-        spec.K,
-        cfg,
-        seed=spec.seed,
-        run_dir=_sub(run_dir, "ppo"),
-        init_actor=warm,
-        progress=f"{key}, PPO:",
-    )
-    extra["ppo_iterations"] = res.iterations
-    extra["ppo_seconds"] = res.seconds
-    extra["ppo_kinematic_success"] = res.success
-    return res.layers
+    return PPORun(env, spec.K, cfg, spec.seed, _sub(run_dir, "ppo"), warm, f"{key}, PPO:")
 
 
 def _measured(
@@ -377,9 +400,22 @@ def transfer_partition(
     max_seconds (s, stopping at rho) and it is measured again. Below rho means below by
     more than twice the measurement's standard error, so noise alone does not start a
     fine-tune."""
+    return drive(transfer_steps(spec, P, i, sources, rho, max_seconds, run_dir))
+
+
+def transfer_steps(
+    spec: TrainSpec,
+    P: int,
+    i: int,
+    sources: dict[int, Layers],
+    rho: float,
+    max_seconds: float,
+    run_dir: str | None,
+) -> Steps:
+    """transfer_partition's steps; its fine-tune is yielded (see Steps)."""
     torch.set_num_threads(spec.threads)
     robot = load_robot(spec.robot)
-    t0 = time.monotonic()
+    clock = Clock()
     key = ActorKey(i)
     env = ppo_env(spec, robot, P, key)
     layers, extra = _best_turned(spec, robot, P, i, sources, env)
@@ -390,12 +426,15 @@ def transfer_partition(
     n = spec.eval_targets
     extra["fine_tune_below"] = rho - 2.0 * math.sqrt(rho * (1.0 - rho) / n)
     extra["kinematic_success_after"] = extra["kinematic_success_before"]
-    turned = _measured(spec, robot, P, key, layers, time.monotonic() - t0, extra)
+    turned = _measured(spec, robot, P, key, layers, clock.seconds(), extra)
     if turned.record["success_rate"] >= extra["fine_tune_below"] or max_seconds <= 0:
         return turned
     extra["physics_success_before"] = turned.record["success_rate"]
-    layers = _fine_tune(spec, robot, layers, env, rho, max_seconds, run_dir, extra)
-    return _measured(spec, robot, P, key, layers, time.monotonic() - t0, extra)
+    run = _fine_tune(spec, robot, layers, env, rho, max_seconds, run_dir)
+    res = yield from clock.paused(run)
+    extra.update(ppo_iterations=res.iterations, ppo_seconds=res.seconds, trainer="turned+ppo")
+    extra["kinematic_success_after"] = res.success
+    return _measured(spec, robot, P, key, res.layers, clock.seconds(), extra)
 
 
 def _best_turned(
@@ -441,10 +480,9 @@ def _fine_tune(
     rho: float,
     max_seconds: float,
     run_dir: str | None,
-    extra: dict[str, Any],
-) -> Layers:
-    """A turned actor fine-tuned by PPO from a small exploration std, for at most
-    max_seconds (s) or until rho; its measurements go into `extra`."""
+) -> PPORun:
+    """The PPO run that fine-tunes a turned actor from a small exploration std, for at
+    most max_seconds (s) or until rho."""
     cfg = spec.ppo
     # reads p_tar only (the default trainer's actors): keep it so; else read all inputs
     W0 = np.asarray(layers[0][0])
@@ -458,18 +496,11 @@ def _fine_tune(
         actor_inputs="target" if target_only else "all",
         hard_tasks=cfg.hard_tasks if target_only else None,
     )
-    res = train_ppo(
-        env,
-        spec.K,
-        ft,
-        seed=spec.seed,
-        run_dir=_sub(run_dir, "ppo"),
-        init_actor=lambda actor: actor.import_layers(layers),
-        progress=False,
-    )
-    extra.update(ppo_iterations=res.iterations, ppo_seconds=res.seconds, trainer="turned+ppo")
-    extra["kinematic_success_after"] = res.success
-    return res.layers
+
+    def warm(actor: Actor) -> None:
+        actor.import_layers(layers)
+
+    return PPORun(env, spec.K, ft, spec.seed, _sub(run_dir, "ppo"), warm, "")
 
 
 def _sub(run_dir: str | None, name: str) -> str | None:
@@ -484,13 +515,20 @@ __all__ = [
     "RobotFile",
     "StarVersionError",
     "arrived_robot",
+    "batch_of",
     "check_star_version",
     "family_window",
+    "job_steps",
+    "keys_of",
+    "trains_ppo_batched",
+    "one_thread",
     "portable",
     "ppo_env",
     "robot_file_of",
     "run_job",
     "star_version",
     "train_partition",
+    "train_steps",
     "transfer_partition",
+    "transfer_steps",
 ]

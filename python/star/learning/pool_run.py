@@ -58,6 +58,7 @@ class PoolRun:
     P: int | None = None  # None: found by the search
     rho: float = 0.98  # success (share of physics tasks) a partition is accepted at
     workers: int = 1  # processes training at once (star.learning.runner)
+    batch: int = 1  # actors per job at most, their PPO runs batched (runner.run_jobs)
     backend: str = "process"  # or "ray" (star.learning.ray_backend)
     address: str | None = None  # the Ray cluster's (None: a local instance)
     search: SearchSpec = field(default_factory=SearchSpec)
@@ -83,6 +84,7 @@ def train_pool(
     retrain: Sequence[int] | str | None = None,
     backend: str = "process",
     address: str | None = None,
+    batch: int = 1,
 ) -> WeightPool:
     """Algorithm 1 end to end; P given skips the search. Resumes whatever `out` holds.
 
@@ -95,6 +97,8 @@ def train_pool(
     backend, address: where the jobs run (star.learning.runner.backend_for): "process"
     (this process, or `workers` processes) or "ray" (the cluster at address, or a local
     instance); the same command stores the same actors on either.
+    batch: up to this many ready actors per job, their PPO runs trained as one batched
+    program (star.learning.ppo.batched; the "star" preset's configuration only).
     """
     return run_pool(
         PoolRun(
@@ -106,6 +110,7 @@ def train_pool(
             P=P,
             rho=rho,
             workers=workers,
+            batch=batch,
             backend=backend,
             address=address,
             search=SearchSpec(start_P, max_P, tuple(bounds_files or ())),
@@ -161,7 +166,7 @@ def _run_locked(run: PoolRun) -> WeightPool:
         if run.transfer is not None and P > 1:
             seeds = _seeds(run, P, robot, keys, where, store, backend, redo)
         jobs = plan_jobs(spec, P, keys, run.out, run.transfer, seeds, where, run.rho, redo)
-        run_jobs(jobs, backend, store)
+        run_jobs(jobs, backend, store, run.batch)
     finally:
         backend.close()
     record_wall_time(pool, time.monotonic() - t0)

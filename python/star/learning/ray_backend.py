@@ -23,7 +23,6 @@ pool's Jobs: the baselines' training (star.paper.baselines) and the Fig. 3 sweep
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 from star.learning.jobs import (
@@ -32,6 +31,7 @@ from star.learning.jobs import (
     JobResult,
     StarVersionError,
     check_star_version,
+    one_thread,
     portable,
     run_job,
     star_version,
@@ -166,7 +166,7 @@ class RayBackend:
         address: str | None = None,
         num_cpus: int | None = None,
         max_retries: int = MAX_RETRIES,
-        fn: Callable[[Job], JobResult] = run_job,
+        fn: Callable[[Job], list[JobResult]] = run_job,
     ) -> None:
         self._ray, self._started = ray_init(address, num_cpus)
         self.slots = cluster_cpus(self._ray)
@@ -175,8 +175,7 @@ class RayBackend:
         self._running: dict[Any, Job] = {}  # ObjectRef -> its job
 
     def submit(self, job: Job) -> None:
-        one_thread = replace(job, spec=replace(job.spec, threads=1))
-        self._running[self._task.remote(portable(one_thread))] = job
+        self._running[self._task.remote(portable(one_thread(job)))] = job
 
     def wait(self) -> list[JobResult]:
         ray = self._ray
@@ -184,7 +183,7 @@ class RayBackend:
         ref = ready[0]
         job = self._running.pop(ref)
         try:
-            return [ray.get(ref)]
+            return list(ray.get(ref))
         except ray.exceptions.RayError as exc:  # its own code raised, or its worker died
             raise JobFailed(job.key, why_failed(ray, exc, self.max_retries)) from None
 

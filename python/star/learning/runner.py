@@ -30,7 +30,16 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import replace
 from typing import Protocol
 
-from star.learning.jobs import Job, JobFailed, JobResult, run_job
+from star.learning.jobs import (
+    Job,
+    JobFailed,
+    JobResult,
+    batch_of,
+    keys_of,
+    one_thread,
+    run_job,
+    trains_ppo_batched,
+)
 from star.learning.keys import ActorKey
 from star.learning.store import ResultStore
 
@@ -71,7 +80,7 @@ class SerialBackend:
         self._queue.append(job)
 
     def wait(self) -> list[JobResult]:
-        return [run_job(self._queue.pop(0))]
+        return run_job(self._queue.pop(0))
 
     def close(self) -> None:
         self._queue.clear()
@@ -84,7 +93,7 @@ class ProcessBackend:
     def __init__(self, workers: int) -> None:
         self.slots = workers
         self._ex: ProcessPoolExecutor | None = None
-        self._running: set[Future[JobResult]] = set()
+        self._running: set[Future[list[JobResult]]] = set()
 
     def submit(self, job: Job) -> None:
         if self._ex is None:
@@ -94,12 +103,11 @@ class ProcessBackend:
                 initializer=_die_with_parent,
                 initargs=(os.getpid(),),
             )
-        one_thread = replace(job, spec=replace(job.spec, threads=1))
-        self._running.add(self._ex.submit(run_job, one_thread))
+        self._running.add(self._ex.submit(run_job, one_thread(job)))
 
     def wait(self) -> list[JobResult]:
         finished, self._running = wait(self._running, return_when=FIRST_COMPLETED)
-        return [f.result() for f in finished]
+        return [res for f in finished for res in f.result()]
 
     def close(self) -> None:
         if self._ex is not None:
@@ -140,10 +148,14 @@ def _die_with_parent(parent_pid: int) -> None:
             os._exit(1)
 
 
-def run_jobs(jobs: Mapping[ActorKey, Job], backend: Backend, store: ResultStore) -> None:
+def run_jobs(
+    jobs: Mapping[ActorKey, Job], backend: Backend, store: ResultStore, batch: int = 1
+) -> None:
     """Run every job whose actor is not stored yet (or is being retrained: store.redo),
     each once the actors it waits for are stored, lowest key first; store each result
-    as it lands."""
+    as it lands. batch > 1: the PPO jobs ready at once (jobs.trains_ppo_batched) go to
+    the free slots in batches of at most `batch` (jobs.batch_of: their PPO runs train
+    together), as evenly as the slots allow; the other jobs one each."""
     have = store.finished()
     pending = {k: job for k, job in jobs.items() if k not in have or k in store.redo}
     for k, job in pending.items():
@@ -153,7 +165,7 @@ def run_jobs(jobs: Mapping[ActorKey, Job], backend: Backend, store: ResultStore)
                 f"{k} starts from partition(s) {missing}, which are neither trained "
                 "nor asked for: add them to --only"
             )
-    running: set[ActorKey] = set()
+    running: dict[ActorKey, set[ActorKey]] = {}  # a submission's key -> actors not back yet
     failed: list[JobFailed] = []
     blocked: list[ActorKey] = []
     while pending or running:
@@ -163,9 +175,12 @@ def run_jobs(jobs: Mapping[ActorKey, Job], backend: Backend, store: ResultStore)
             blocked.append(k)
         done = store.done()
         ready = sorted(k for k, job in pending.items() if all(d in done for d in job.after))
-        for k in ready[: max(0, backend.slots - len(running))]:
-            backend.submit(_with_sources(pending.pop(k), store))
-            running.add(k)
+        batched = [k for k in ready if batch > 1 and trains_ppo_batched(pending[k])]
+        for group in _groups(ready, batched, backend.slots - len(running), batch):
+            chosen = [_with_sources(pending.pop(k), store) for k in group]
+            job = chosen[0] if len(chosen) == 1 else batch_of(chosen)
+            backend.submit(job)
+            running[job.key] = set(keys_of(job))
         if not running:
             if not pending:
                 break  # the rest wait for failed jobs
@@ -173,15 +188,33 @@ def run_jobs(jobs: Mapping[ActorKey, Job], backend: Backend, store: ResultStore)
             raise RuntimeError(f"{', '.join(map(str, sorted(pending)))} wait on each other")
         try:
             results = backend.wait()
-        except JobFailed as exc:
-            running.discard(exc.key)
-            failed.append(exc)
+        except JobFailed as exc:  # a batch fails as a whole
+            failed += [JobFailed(k, exc.why) for k in sorted(running.pop(exc.key))]
             continue
         for res in results:
-            running.discard(res.key)
+            sub = next(s for s, keys in running.items() if res.key in keys)
+            running[sub].discard(res.key)
+            if not running[sub]:
+                del running[sub]
             store.put(res)
     if failed:
         raise JobsFailed(failed, blocked)
+
+
+def _groups(
+    ready: list[ActorKey], batched: list[ActorKey], free: int, batch: int
+) -> list[list[ActorKey]]:
+    """The ready actors to submit now, at most one submission per free slot, lowest key
+    first: those in `batched` in batches of at most `batch`, split evenly over the
+    slots they take (so that every slot gets work), the others one each."""
+    if free <= 0 or not ready:
+        return []
+    take = batched[: free * batch]
+    n = min(free, len(take)) if take else 1
+    size = max(1, -(-len(take) // n))  # ceil
+    units = [take[i : i + size] for i in range(0, len(take), size)]
+    units += [[k] for k in ready if k not in set(batched)]
+    return sorted(units, key=lambda u: u[0])[:free]
 
 
 def _with_sources(job: Job, store: ResultStore) -> Job:

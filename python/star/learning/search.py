@@ -148,7 +148,7 @@ def _try(
     cand = candidate_dir(out, P)
     job = Job(ActorKey(0), P, spec, run_dir=str(cand / "train"))
     if backend is None:
-        res = run_job(job)
+        (res,) = run_job(job)
     else:
         backend.submit(job)
         try:

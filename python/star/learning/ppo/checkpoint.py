@@ -56,7 +56,9 @@ def save_checkpoint(run: Run, ckpt_path: Path | None, seconds: float) -> None:
     tmp = ckpt_path.with_suffix(".tmp")
     priority = env.bank.priority
     ck = {
-        "actor": run.actor.state_dict(),
+        # clones: in a batch (star.learning.ppo.batched) the weights are views of every
+        # run's stacked rows, and torch.save would write the whole stack
+        "actor": {k: v.clone() for k, v in run.actor.state_dict().items()},
         "critic": run.critic.state_dict(),
         "optimizer": run.opt.state_dict(),
         "iteration": run.it,

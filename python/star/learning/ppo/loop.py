@@ -201,13 +201,20 @@ def _optimiser(actor: Actor, critic: Critic, cfg: PPOConfig) -> tuple[list[nn.Pa
 
 
 def check(
-    run: Run, b: Batch, stats: dict[str, float], seconds: float
+    run: Run,
+    b: Batch,
+    stats: dict[str, float],
+    seconds: float,
+    distances: list[torch.Tensor] | None = None,
 ) -> tuple[dict[str, float], Candidate]:
     """The held-out check of the iterate (and of what the options add, in one pass):
-    this iteration's log row, and the actor the run would return now."""
+    this iteration's log row, and the actor the run would return now. distances, if
+    given, are that pass's result, computed elsewhere (star.learning.ppo.batched)."""
     extra = [(part, part.checked_actor()) for part in run.parts]
     checked = [(part, a) for part, a in extra if a is not None]
-    d_ev, *d_extra = run.checks([run.actor, *(a for _, a in checked)])
+    if distances is None:
+        distances = run.checks([run.actor, *(a for _, a in checked)])
+    d_ev, *d_extra = distances
     row = _row(run, b, stats, seconds, d_ev)
     current = Candidate(run.actor, row["success"], row["median_distance"], "last iterate")
     by_part = {id(part): d for (part, _), d in zip(checked, d_extra, strict=True)}

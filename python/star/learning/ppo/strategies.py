@@ -90,10 +90,18 @@ class DrawHardTasks(Strategy):
 
     def __init__(self, option: HardTasks) -> None:
         self.option = option
+        # the bank's distances when a batch of runs computed them for this one
+        # (star.learning.ppo.batched), used at the next due draw instead of its own pass
+        self.pending: torch.Tensor | None = None
+
+    def due(self, run: Run) -> bool:
+        return run.it % self.EVERY == 0
 
     def before_rollout(self, run: Run) -> None:
-        if run.it % self.EVERY == 0:
-            weight = bank_distances(run.actor, run.env).double().numpy() ** self.option.power
+        if self.due(run):
+            d = self.pending if self.pending is not None else bank_distances(run.actor, run.env)
+            self.pending = None
+            weight = d.double().numpy() ** self.option.power
             run.env.bank.set_priority(weight, self.option.share)
 
 
