@@ -240,7 +240,10 @@ def main() -> None:
     budget, P = DESIGN[args.robot]
     K = max_hidden_width(parse_budget(budget), robot.dof, "fp32")
     runs: list[tuple[str, Any]] = [
-        ("STAR PPO (batched kinematic env)", lambda: star_ppo(robot, K, P, args.seconds)),
+        (
+            "STAR PPO (one partition, batched kinematic env)",
+            lambda: star_ppo(robot, K, P, args.seconds),
+        ),
         ("STAR PPO, step by step + torch Adam", lambda: star_ppo_steps(robot, K, P, args.seconds)),
         ("STAR FK trainer", lambda: star_fk(robot, K, P, args.seconds)),
     ]
@@ -271,7 +274,7 @@ def main() -> None:
         n, s = fn()
         rates[name] = n / s
         ref = rates[runs[0][0]]
-        print(f"| {name} | {n} | {s:.1f} | {n / s:,.0f} | {n / s / ref:.2f}x |", flush=True)
+        print(f"| {name} | {n} | {s:.1f} | {n / s:,.0f} | {n / s / ref:.3g}x |", flush=True)
     print(
         f"\n{args.partitions} partitions (0-{args.partitions - 1}), {args.iterations} "
         "iterations each; held-out kinematic success at the last check\n\n"

@@ -299,15 +299,15 @@ def _bar(G: int, progress: bool | str) -> ProgressBar | None:
 
 
 def _status(runs: list[Run], live: list[int], results: dict[int, PPOResult]) -> str:
-    """The batch's progress line: runs done, and the live runs' iterations and checks."""
+    """The batch's progress line after the count of runs done: the live runs' iterations
+    and held-out checks, or the lowest success at the end."""
     if not live:
-        worst = min(r.success for r in results.values())
-        return f"{len(results)} done, lowest success {worst:.3f}"
+        return f"done, lowest success {min(r.success for r in results.values()):.3f}"
     last = [runs[g].history[-1] for g in live if runs[g].history]
-    its = [runs[g].it for g in live]
+    its = sorted({runs[g].it for g in live})
+    it = f"{its[0]}" if len(its) == 1 else f"{its[0]}-{its[-1]}"
     succ = sorted(h["success"] for h in last) or [math.nan]
-    return (f"{len(results)} done, {len(live)} training (iteration {min(its)}-{max(its)}, "
-            f"success {succ[0]:.3f}-{succ[-1]:.3f})")  # fmt: skip
+    return f"done, {len(live)} training (iteration {it}, success {succ[0]:.3f}-{succ[-1]:.3f})"
 
 
 def iteration(
