@@ -91,6 +91,17 @@ def _sha(pool):
     return [pool.info(i)["sha256"] for i in pool.finished()]
 
 
+def test_a_batched_pool_on_ray_is_the_process_backends(tmp_path, local_ray):
+    """--batch on Ray: each task trains its batch's PPO runs together, as a worker
+    process does (two slots each way, so the batches are the same)."""
+    spec, kw = _ppo_spec(), dict(P=4, rho=0.5, transfer=None, workers=2, batch=2)
+    a = train_pool(spec, 1024, "fp32", tmp_path / "process", **kw)
+    b = train_pool(spec, 1024, "fp32", tmp_path / "ray", backend="ray", address=local_ray, **kw)
+    assert a.is_complete() and b.is_complete()
+    assert _sha(a) == _sha(b)
+    assert all(b.info(i)["ppo_iterations"] == 3 for i in b.finished())
+
+
 def test_ray_stores_the_same_pool_as_the_process_backend(tmp_path, local_ray):
     for spec in (_fk_spec(), _ppo_spec()):
         name = spec.trainer
