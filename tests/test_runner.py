@@ -119,6 +119,15 @@ def test_only_ppo_jobs_that_train_batched_are_batched(tmp_path, robot):
         assert all(not j.batch for j in backend.submitted) and pool.is_complete()
 
 
+def test_seeds_go_alone_so_that_transfer_jobs_are_not_held_back(tmp_path, robot):
+    pool = new_pool(tmp_path / "p", robot, 8, K)
+    plan = plan_jobs(_ppo_spec(), 8, wanted_keys(8, None, ()), tmp_path, TransferSpec(), [0, 4])
+    backend = FakeBackend(robot, slots=1)  # one slot: the two seeds would share a batch
+    run_jobs(plan, backend, _store(pool), batch=4)
+    assert [len(j.batch) for j in backend.submitted[:2]] == [0, 0]  # seeds 0 and 4, alone
+    assert pool.is_complete()
+
+
 def test_a_failed_batch_fails_each_of_its_actors(tmp_path, robot):
     from star.learning.jobs import JobFailed
     from star.learning.runner import JobsFailed

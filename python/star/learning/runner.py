@@ -155,7 +155,8 @@ def run_jobs(
     each once the actors it waits for are stored, lowest key first; store each result
     as it lands. batch > 1: the PPO jobs ready at once (jobs.trains_ppo_batched) go to
     the free slots in batches of at most `batch` (jobs.batch_of: their PPO runs train
-    together), as evenly as the slots allow; the other jobs one each."""
+    together), as evenly as the slots allow; the other jobs, and the ones transfer jobs
+    wait for, one each."""
     have = store.finished()
     pending = {k: job for k, job in jobs.items() if k not in have or k in store.redo}
     for k, job in pending.items():
@@ -165,6 +166,9 @@ def run_jobs(
                 f"{k} starts from partition(s) {missing}, which are neither trained "
                 "nor asked for: add them to --only"
             )
+    # an actor transfer jobs start from (a seed) goes alone: in a batch it would hold
+    # them back until the whole batch is done
+    awaited = {d for job in pending.values() if job.kind == "transfer" for d in job.after}
     running: dict[ActorKey, set[ActorKey]] = {}  # a submission's key -> actors not back yet
     failed: list[JobFailed] = []
     blocked: list[ActorKey] = []
@@ -175,7 +179,8 @@ def run_jobs(
             blocked.append(k)
         done = store.done()
         ready = sorted(k for k, job in pending.items() if all(d in done for d in job.after))
-        batched = [k for k in ready if batch > 1 and trains_ppo_batched(pending[k])]
+        batched = [k for k in ready if batch > 1 and trains_ppo_batched(pending[k])
+                   and k not in awaited]  # fmt: skip
         for group in _groups(ready, batched, backend.slots - len(running), batch):
             chosen = [_with_sources(pending.pop(k), store) for k in group]
             job = chosen[0] if len(chosen) == 1 else batch_of(chosen)
