@@ -158,7 +158,8 @@ def _run_locked(run: PoolRun) -> WeightPool:
     keys = sorted(set(keys) | redo)
     t0 = time.monotonic()
     todo = [k for k in keys if k not in have or k in redo]
-    announce(spec, len(todo), run.workers, run.transfer)
+    family = sum(1 for k in todo if k.inner or k.partition in where.family)
+    announce(spec, len(todo), run.workers, run.transfer, family)
     store = ResultStore(pool, t0, len(todo), redo)
     backend = backend_for(run.workers, run.backend, run.address)
     try:
@@ -235,11 +236,18 @@ def _seeds(
 #: check, physics check on eval_targets tasks): 5-9 s per partition at 250-500 physics
 #: tasks on the shipped Panda P = 128 and DRV90L P = 512 pools (README, "Typical times").
 TURN_SECONDS = (5.0, 10.0)
+#: Seconds an FK step of a family-window actor takes on one core (batch 4,096): 12,000
+#: steps took 66 s for a DRV90L K = 22 actor (2026-12-18, the one-command run of issue 33).
+FK_STEP_SECONDS = 0.0055
 
 
-def announce(spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | None) -> None:
+def announce(
+    spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | None, family: int = 0
+) -> None:
     """Before a run of more than one partition: an estimate of its wall time from the
-    settings (the seeds' limits, the turns' measured cost, the fine-tune cap, workers)."""
+    settings (the seeds' limits, the turns' measured cost, the fine-tune cap, workers).
+    family: how many of the n are trained in their arm family's window (sectors behind
+    the base and inner actors: FK, then PPO for up to the fine-tune cap)."""
     if n <= 1:
         return
     each = spec.ppo.max_seconds if spec.trainer == "ppo" else spec.fk.max_seconds
@@ -257,14 +265,23 @@ def announce(spec: TrainSpec, n: int, workers: int, transfer: TransferSpec | Non
         )
         return
     seeds = min(n, len(transfer.seeds) if transfer.seeds else 2)
-    turned = n - seeds
-    lo = (seeds * each + turned * TURN_SECONDS[0]) / w
-    hi = (seeds * each + turned * (TURN_SECONDS[1] + transfer.fine_tune_seconds)) / w
-    typical = (seeds * each + turned * TURN_SECONDS[1]) / w
+    family = min(family, n - seeds)
+    turned = n - seeds - family
+    fam_fk = transfer.family_fk_steps * FK_STEP_SECONDS
+    fam = family * (fam_fk + transfer.fine_tune_seconds)  # their PPO rarely stops early
+    lo = (seeds * each + fam + turned * TURN_SECONDS[0]) / w
+    hi = (seeds * each + fam + turned * (TURN_SECONDS[1] + transfer.fine_tune_seconds)) / w
+    typical = (seeds * each + fam + turned * TURN_SECONDS[1]) / w
+    in_window = (
+        f"{family} trained in their arm family's joint-1 window (FK, about {fam_fk:.0f} s "
+        f"here, then PPO for up to {transfer.fine_tune_seconds:.0f} s), "
+        if family
+        else ""
+    )
     print(
         f"star train: {n} partitions with {w} worker(s): {seeds} seed(s) in full (up to "
-        f"{each:.0f} s each), {turned} turned from their neighbours ({TURN_SECONDS[0]:.0f}-"
-        f"{TURN_SECONDS[1]:.0f} s each here) and fine-tuned for up to "
+        f"{each:.0f} s each), {in_window}{turned} turned from their neighbours "
+        f"({TURN_SECONDS[0]:.0f}-{TURN_SECONDS[1]:.0f} s each here) and fine-tuned for up to "
         f"{transfer.fine_tune_seconds:.0f} s only where one falls below rho. Estimate: about "
         f"{_hours(lo)}-{_hours(typical)} if few need a fine-tune, at most {_hours(hi)} if all "
         "do. Stop any time: the same command continues.",
