@@ -278,7 +278,7 @@ def train_partition(spec: TrainSpec, P: int, key: ActorKey, run_dir: str | None)
     return drive(train_steps(spec, P, key, run_dir))
 
 
-def train_steps(spec: TrainSpec, P: int, key: ActorKey, run_dir: str | None) -> Steps:
+def train_steps(spec: TrainSpec, P: int, key: ActorKey, run_dir: str | None) -> Steps[JobResult]:
     """train_partition's steps; its PPO run is yielded (see Steps)."""
     torch.set_num_threads(spec.threads)
     robot = load_robot(spec.robot)
@@ -411,7 +411,7 @@ def transfer_steps(
     rho: float,
     max_seconds: float,
     run_dir: str | None,
-) -> Steps:
+) -> Steps[JobResult]:
     """transfer_partition's steps; its fine-tune is yielded (see Steps)."""
     torch.set_num_threads(spec.threads)
     robot = load_robot(spec.robot)

@@ -118,7 +118,8 @@ class ActorStack:
         of that shape runs about 2.5x faster on the CPU than x @ W^T with the bias fused
         (baddbmm)."""
         last = len(self.W) - 1
-        for i, (W, b) in enumerate(zip(self.W, self.b, strict=True)):
+        for i, (weight, b) in enumerate(zip(self.W, self.b, strict=True)):
+            W: torch.Tensor = weight
             if i == 0 and len(self.read) < W.shape[2]:
                 W = W.index_select(2, self.read)
             x = torch.bmm(W, x) + b[:, :, None]
@@ -147,7 +148,7 @@ def _linears(actor: Actor) -> list[nn.Linear]:
     return [m for m in actor.net if isinstance(m, nn.Linear)]
 
 
-def _stacked(params: Sequence[nn.Parameter]) -> nn.Parameter:
+def _stacked(params: Sequence[torch.Tensor]) -> nn.Parameter:
     data = torch.stack([p.detach() for p in params])
     return nn.Parameter(data, requires_grad=params[0].requires_grad)
 
