@@ -233,8 +233,8 @@ static inline void star_dot2(const int16_t *w0, const int16_t *w1, const int16_t
             "smlald %Q[s1], %R[s1], %[t2], %[t0]\n\t"
             "subs %[k], %[k], #1\n\t"
             "bne 1b"
-            : [s0] "+r"(s0), [s1] "+r"(s1), [x] "+r"(x), [w0] "+r"(w0), [w1] "+r"(w1),
-              [k] "+r"(k), [t0] "=&r"(t0), [t1] "=&r"(t1), [t2] "=&r"(t2)
+            : [s0] "+r"(s0), [s1] "+r"(s1), [x] "+r"(x), [w0] "+r"(w0), [w1] "+r"(w1), [k] "+r"(k),
+              [t0] "=&r"(t0), [t1] "=&r"(t1), [t2] "=&r"(t2)
             :
             : "cc", "memory");
         n &= 3;
