@@ -12,39 +12,19 @@ from star.kinematics.robots import load_robot
 from star.learning.actor import one_shot_checks
 from star.learning.envs import ReachConfig, TorchReachEnv
 from star.learning.flat_adam import FlatAdam, RowAdam
-from star.learning.ppo import (
-    AlphaAdapt,
-    BoundPenalty,
-    HardTasks,
-    PPOConfig,
-    StdSteering,
-    TaskGroups,
-    WeightAverage,
-)
+from star.learning.ppo import PPOConfig
 from star.learning.ppo.batched import Stack, batch_loss, collect, train_ppo_batched
 from star.learning.ppo.checkpoint import start
 from star.learning.ppo.estimates import gaussian_log_prob
 from star.learning.ppo.loop import new_run
+from star.learning.presets import default_ppo_config
 
-# the "star" preset's options, at test sizes
-STAR_LIKE = dict(
-    batch_size=512,
-    num_steps=4,
-    update_epochs=2,
-    num_minibatches=2,
-    eval_targets=256,
-    checkpoint_every=1,
-    desired_kl=0.1,
-    init_log_std=-2.0,
-    actor_inputs="target",
-    alpha=AlphaAdapt(3.0, stat="mean"),
-    std=StdSteering(2.0, joint_ratio=10.0),
-    groups=TaskGroups(8),
-    hard_tasks=HardTasks(0.5),
-    average=WeightAverage(0.99),
-    keep_best=True,
-    bound=BoundPenalty(1000.0),
-)
+
+def _star(**kw):
+    """The "star" preset's PPO (star.learning.presets) at test sizes."""
+    sizes = dict(batch_size=512, num_steps=4, update_epochs=2, num_minibatches=2,
+                 eval_targets=256, checkpoint_every=1)  # fmt: skip
+    return replace(default_ppo_config(), **{**sizes, **kw})
 
 
 def _envs(cfg, partitions, robot="drv90l", P=16):
@@ -67,7 +47,7 @@ def _runs(cfg, partitions):
 
 def test_the_stack_computes_what_each_actor_computes():
     torch.set_num_threads(1)
-    cfg = PPOConfig(**STAR_LIKE)
+    cfg = _star()
     runs = _runs(cfg, [0, 5, 11])
     for i, run in enumerate(runs):  # three different actors
         with torch.no_grad():
@@ -90,7 +70,7 @@ def test_each_run_gets_its_own_gradient():
     """The batched loss's gradient in row g is the gradient of run g's own minibatch loss
     (its surrogate and its bound penalty), computed the single-run way."""
     torch.set_num_threads(1)
-    cfg = PPOConfig(**STAR_LIKE)
+    cfg = _star()
     runs = _runs(cfg, [2, 9])
     with torch.no_grad():  # means beyond the limits, so that the penalty pulls
         runs[1].actor.net[-1].bias[1] = 1.5
@@ -154,7 +134,7 @@ def test_row_adam_rows_are_flat_adams():
 
 def test_batched_training_learns_logs_checkpoints_and_continues(tmp_path):
     torch.set_num_threads(1)
-    cfg = PPOConfig(**STAR_LIKE, max_iterations=30)
+    cfg = _star(max_iterations=30)
     dirs = [tmp_path / "a", tmp_path / "b"]
     res = train_ppo_batched(_envs(cfg, [0, 7]), 8, cfg, [0, 1], dirs, progress=False)
     assert [r.iterations for r in res] == [30, 30]
@@ -179,7 +159,7 @@ def test_batched_training_learns_logs_checkpoints_and_continues(tmp_path):
 def test_each_run_stops_on_its_own_and_the_rest_go_on(tmp_path):
     """A run that meets stop_success leaves the batch; the others are stacked again."""
     torch.set_num_threads(1)
-    cfg = PPOConfig(**STAR_LIKE, max_iterations=6, stop_success=0.5)
+    cfg = _star(max_iterations=6, stop_success=0.5)
     envs = _envs(cfg, [0, 7, 12])
     res = train_ppo_batched(envs, 8, cfg, [0, 1, 2], progress=False)
     assert [r.iterations for r in res] == [6, 6, 6]  # none reaches 0.5 in 6
@@ -193,6 +173,6 @@ def test_what_it_cannot_batch_is_refused():
     env = TorchReachEnv(load_robot("drv90l"), 16, 0, cfg.num_envs, ReachConfig(), bank_size=500)
     with pytest.raises(ValueError, match="one-shot task groups"):
         train_ppo_batched([env], 8, cfg, [0], progress=False)
-    good = PPOConfig(**STAR_LIKE)
+    good = _star()
     with pytest.raises(ValueError, match="one seed, run_dir and init_actor per env"):
         train_ppo_batched(_envs(good, [0, 1]), 8, good, [0], progress=False)
