@@ -165,6 +165,15 @@ def test_an_inner_env_draws_its_targets_inside_the_band():
         assert (partition_of(xyz, 512) == 380).all()
     with pytest.raises(ValueError, match="r_xy_max"):
         sample_targets(robot, 512, 380, 10, np.random.default_rng(0), r_xy_max=0.0)
+    # the sector's own actor's env: the rest of the sector, beyond the band
+    env = TorchReachEnv(robot, 512, 380, 4, bank_size=400, r_xy_min=SPLIT_R_XY_M)
+    _, held = held_out_tasks(env, 200, 0)
+    for xyz in (env.bank.xyz, held.double().numpy()):
+        assert (np.hypot(xyz[:, 0], xyz[:, 1]) >= SPLIT_R_XY_M).all()
+        assert (partition_of(xyz, 512) == 380).all()
+    for bad in ({"r_xy_min": -0.1}, {"r_xy_min": 0.4, "r_xy_max": 0.3}):
+        with pytest.raises(ValueError, match="r_xy_min"):
+            sample_targets(robot, 512, 380, 10, np.random.default_rng(0), **bad)
 
 
 def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
@@ -185,6 +194,7 @@ def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
     assert e["r_xy_max_m"] == SPLIT_R_XY_M and e["trainer"] == "fk+ppo"
     assert e["joint1_window"]["family"] == "side"
     assert "joint1_window" not in pool.info(k)  # the sector's own actor: the whole range
+    assert pool.info(k)["r_xy_min_m"] == SPLIT_R_XY_M  # and the targets beyond the band
     assert (out / "train" / f"partition_{k:04d}" / "inner" / "fk" / "log.csv").is_file()
     # the selector sends the sector's near targets to the inner actor
     tar, _ = sample_targets(robot, P, k, 300, np.random.default_rng(1))
@@ -211,6 +221,23 @@ def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
         train_pool(_tiny_spec(), 1024, "fp32", out, P=P, rho=0.5, transfer=transfer, retrain=[P])
 
 
+def test_automatic_seeds_are_partition_0_and_the_middle_of_the_split_sectors(tmp_path):
+    from star.learning.pool_run import train_pool
+    from star.learning.spec import TransferSpec
+    from star.pool import WeightPool
+
+    transfer = TransferSpec(fine_tune_seconds=0.5, family_fk_steps=30)  # seeds "auto"
+    with pytest.raises(ValueError, match=r"from partitions \[0, 23\], and \[0, 23\] are"):
+        train_pool(_tiny_spec(), 1024, "fp32", tmp_path / "a", P=32, rho=0.5, only=[1],
+                   transfer=transfer)  # fmt: skip
+    out = tmp_path / "b"
+    train_pool(_tiny_spec(), 1024, "fp32", out, P=32, rho=0.5, only=[0, 23], transfer=transfer)
+    pool = WeightPool.load(out)
+    assert pool.meta["transfer"]["seeds"] == [0, 23]
+    assert pool.finished_keys() == [0, 23, 32 + 23]
+    assert pool.info(23)["r_xy_min_m"] == SPLIT_R_XY_M and "r_xy_min_m" not in pool.info(0)
+
+
 def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path, monkeypatch):
     import star.deploy.evaluate
     import star.learning.physics
@@ -233,6 +260,11 @@ def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path, monkeypatch):
     assert (partition_of(seen[0], 512) == 380).all()
     with pytest.raises(Exception, match="inner actor for partition 381"):
         star.deploy.evaluate.evaluate_pool(pool, robot, 512 + 381, n_targets=3)
+    # the sector's own actor: the targets the selector sends it, beyond the band
+    res = star.deploy.evaluate.evaluate_pool(pool, robot, 380, n_targets=20, max_inferences=1)
+    assert res["partition"] == 380 and res["r_xy_min_m"] == 0.35
+    assert (np.hypot(seen[1][:, 0], seen[1][:, 1]) >= 0.35).all()
+    assert (partition_of(seen[1], 512) == 380).all()
 
 
 def test_a_retrain_is_judged_on_the_larger_kinematic_check_where_both_have_one():

@@ -149,6 +149,20 @@ def test_train_presets_and_settings():
     assert last.ppo.learning_rate == 2e-4
     args, _ = _recipe("--preset", "paper", "--transfer")
     assert args.transfer and not args.arm_families
+    assert args.seed_trainer is None  # the paper's seeds: PPO, as its partitions
+
+
+def test_train_transfer_defaults_are_the_transfer_specs():
+    """The flags' defaults are TransferSpec's (the CLI does not import it, for speed);
+    the star preset's PPO seeds train by FK first, other trainers' seeds by theirs."""
+    from star.learning.spec import TransferSpec
+
+    args, _ = _recipe()
+    assert args.fine_tune_seconds == TransferSpec.fine_tune_seconds
+    assert args.family_fk_steps == TransferSpec.family_fk_steps
+    assert args.seed_trainer == "fk+ppo"
+    assert _recipe("--trainer", "fk")[0].seed_trainer is None
+    assert _recipe("--seed-trainer", "ppo")[0].seed_trainer == "ppo"
 
 
 @pytest.mark.parametrize(

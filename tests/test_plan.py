@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 
 from star.kinematics.robots import load_robot
+from star.learning.arm_family import SPLIT_R_XY_M
 from star.learning.keys import ActorKey
 from star.learning.plan import (
     Sectors,
+    back_seed,
     choose_seeds,
     plan_jobs,
     retrain_keys,
@@ -79,6 +81,13 @@ def test_family_sectors_and_inner_actors_train_in_their_window():
     assert jobs[ActorKey(23, True)].run_dir == "/pool/train/partition_0023/inner"
     # 21 starts from 22 (a family sector, one step nearer a seed) and from the seeds
     assert jobs[ActorKey(21)].after == (ActorKey(22), ActorKey(23), ActorKey(24))
+    # a split sector's own actor is trained and measured beyond its inner actor's band,
+    # every other actor on its whole sector (or band)
+    for k, job in jobs.items():
+        own_of_split = not k.inner and k.partition in where.split
+        assert job.spec.r_xy_min == (SPLIT_R_XY_M if own_of_split else None), k
+    assert "r_xy_min" not in _spec().to_dict()  # pools' recorded configs stay as they were
+    assert jobs[ActorKey(23)].spec.to_dict()["r_xy_min"] == SPLIT_R_XY_M
 
 
 def test_the_plan_is_a_pure_function_and_its_jobs_travel():
@@ -108,6 +117,17 @@ def test_automatic_seeds_skip_family_sectors_and_good_sectors():
     assert choose_seeds(scores, (), 0.95) == [0, 4]
     assert choose_seeds(scores, {4}, 0.95) == [0, 2]  # 4 trains on its own
     assert choose_seeds(scores, (), 0.05) == [0]  # every sector carries over well enough
+
+
+def test_the_back_seed_is_the_middle_of_the_sectors_behind_the_base():
+    assert back_seed(frozenset(), 32) is None
+    assert back_seed({23, 24, 25}, 32) == 24
+    assert back_seed({23, 24}, 32) == 23  # a tie: the lower one
+    assert back_seed({30, 31, 0, 1, 2}, 32) == 0  # round the ring's end
+    assert back_seed(set(range(4)), 4) == 0
+    robot = load_robot("panda")
+    where = sectors(_spec(), robot, 32, TransferSpec())
+    assert back_seed(where.split, 32) == 23
 
 
 def test_sectors_and_retrain_keys_from_the_arm():

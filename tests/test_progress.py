@@ -38,9 +38,14 @@ def test_star_train_estimates_its_wall_time_up_front(capsys):
     assert "2 seed(s) in full" in err and "126 turned" in err
     assert "about 15 min-20 min if few need a fine-tune, at most 1 h 24 min if all do" in err
     # the same with 8 of them in their family's window: 12,000 FK steps (66 s) + 60 s PPO
-    _announce(spec, 128, 2, TransferSpec(fine_tune_seconds=60.0), family=8)
+    fam = TransferSpec(fine_tune_seconds=60.0, family_fk_steps=12_000)
+    _announce(spec, 128, 2, fam, family=8)
     err = capsys.readouterr().err
     assert "8 trained in their arm family's joint-1 window (FK, about 66 s here" in err
     assert "118 turned" in err and "about 23 min-28 min if few need a fine-tune" in err
+    # seeds by FK first: 20,000 steps (110 s) more each
+    spec.fk = SimpleNamespace(max_seconds=600.0, max_steps=20_000)
+    _announce(spec, 128, 2, TransferSpec(fine_tune_seconds=60.0, seed_trainer="fk+ppo"))
+    assert "2 seed(s) in full (up to 710 s each)" in capsys.readouterr().err
     _announce(spec, 1, 1, None)  # one partition: its own progress bar says enough
     assert capsys.readouterr().err == ""

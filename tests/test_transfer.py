@@ -192,6 +192,7 @@ def _transfer_pool(out, seeds):
 
 
 def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
+    from star.learning.spec import TransferSpec
     from star.pool import PoolError
 
     out = tmp_path / "pool"
@@ -199,7 +200,7 @@ def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
     assert pool.is_complete()
     meta = json.loads((out / "pool.json").read_text())
     assert meta["transfer"]["seeds"] == [0]
-    want = {"seeds": [0], "fine_tune_seconds": 0.0, "family_fk_steps": 12_000}
+    want = {"seeds": [0], "fine_tune_seconds": 0.0, "family_fk_steps": TransferSpec.family_fk_steps}
     assert meta["transfer"]["requested"] == want
     assert "start_from" not in meta["partitions"]["0"]  # the seed is trained in full
     assert meta["train_wall_seconds_total"] > 0

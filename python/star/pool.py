@@ -222,6 +222,8 @@ class PartitionRecord(Record):
     fk_kinematic_success: float | None = spec(RATE)
     ppo_seconds: float | None = spec(NUMBER)
     ppo_kinematic_success: float | None = spec(RATE)
+    # a split sector's own actor: trained and measured beyond its inner actor's band (m)
+    r_xy_min_m: float | None = spec(NUMBER)
     joint1_window: dict[str, Any] | None = spec(OBJECT)
     fine_tune_below: float | None = spec(NUMBER)
     candidates: list[dict[str, Any]] | None = spec(LIST)

@@ -55,30 +55,33 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         metavar="I",
-        help="seed partitions trained in full (default: 0, plus the sector where partition "
-        "0's turned actor scores worst if it is below --rho)",
+        help="seed partitions trained in full (default: 0, plus the middle of the sectors "
+        "straight behind the base where the arm has such sectors, else the sector where "
+        "partition 0's turned actor scores worst if it is below --rho)",
     )
     x.add_argument(
         "--seed-trainer",
         choices=["ppo", "fk", "fk+ppo"],
         default=None,
-        help="trainer of the seed partitions (default: --trainer); fk+ppo warms PPO up "
-        "with the FK trainer, which finds the arm's other configuration at the joint-1 "
-        "wrap far sooner",
+        help="trainer of the seed partitions (default: the preset's where --trainer is "
+        "ppo, fk+ppo for star; else --trainer); fk+ppo warms PPO up with --fk-steps of "
+        "the FK trainer, which gets PPO's success in about 0.6 of its time",
     )
     x.add_argument(
         "--fine-tune-seconds",
         type=float,
-        default=120.0,
-        help="at most this long fine-tuning a transferred partition (0 = none)",
+        default=60.0,  # TransferSpec.fine_tune_seconds (tests/test_cli.py pins them)
+        help="at most this long fine-tuning a transferred partition (0 = none), and the "
+        "PPO phase of a sector trained in its arm family's window (default: %(default)s)",
     )
     x.add_argument(
         "--family-fk-steps",
         type=int,
-        default=12_000,
+        default=8_000,  # TransferSpec.family_fk_steps
         help="a sector behind the base that joint 1 cannot point at trains from scratch "
         "in one arm family's joint-1 window: this many FK steps, then PPO for at most "
-        "--fine-tune-seconds (0 = turn and fine-tune it like any other)",
+        "--fine-tune-seconds (0 = turn and fine-tune it like any other; default: "
+        "%(default)s)",
     )
     x.add_argument(
         "--arm-families",
@@ -287,7 +290,8 @@ def _recipe(args: argparse.Namespace) -> tuple[ReachConfig, PPOConfig]:
 
 
 def _preset_defaults(args: argparse.Namespace) -> None:
-    """--transfer and --arm-families not given: the preset's."""
+    """--transfer, --arm-families and (for a PPO pool) --seed-trainer not given: the
+    preset's."""
     from star.learning.presets import PRESETS
 
     preset = PRESETS[args.preset]
@@ -295,6 +299,8 @@ def _preset_defaults(args: argparse.Namespace) -> None:
         args.transfer = preset.transfer
     if args.arm_families is None:
         args.arm_families = preset.arm_families
+    if args.seed_trainer is None and args.trainer == "ppo":
+        args.seed_trainer = preset.seed_trainer
 
 
 def _retrain_arg(values: list[str] | None) -> list[int] | str | None:

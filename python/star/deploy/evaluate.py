@@ -1,6 +1,7 @@
 """Evaluation of a weight pool in full MuJoCo physics (used by `star eval`).
 
-One partition's actor on its sector (or an inner actor on its inner band), or the whole
+One partition's actor on the targets the selector sends it (its sector, less the inner band
+where it has an inner actor; an inner actor on that band), or the whole
 task space: targets drawn from uniform joint configurations, the weight selector
 (pool.select) picking each task's actor. The tasks, the actors' arithmetic (fp32 or
 int16) and what is reported are star.learning.physics's: training accepts a partition
@@ -33,9 +34,10 @@ def evaluate_pool(
     settle_seconds: float = 3.0,
     precision: str = "fp32",
 ) -> dict[str, Any]:
-    """Evaluate one partition's actor of `pool` (on its sector; a key P + i: partition i's
-    inner actor, on its inner band), or (partition None) the whole task space, with the
-    actors deployed at `precision` ("fp32" or "int16").
+    """Evaluate one partition's actor of `pool` (on its sector, or beyond the inner band
+    where the sector has an inner actor; a key P + i: partition i's inner actor, on its
+    inner band), or (partition None) the whole task space, with the actors deployed at
+    `precision` ("fp32" or "int16").
 
     The whole-space evaluation draws targets from uniform joint configurations
     and lets the weight selector (pool.select) pick each task's actor; it needs
@@ -51,6 +53,8 @@ def evaluate_pool(
     }
     if partition is not None:
         band = pool.info(partition)["r_xy_max_m"] if partition >= pool.P else None
+        # a sector with an inner actor: its own actor serves the targets beyond that band
+        outer = None if band is not None else pool.inner_radii().get(partition)
         return {
             **head,
             **evaluate_actor(
@@ -65,8 +69,10 @@ def evaluate_pool(
                 settle_seconds,
                 precision,
                 r_xy_max=band,
+                r_xy_min=outer,
             ),
             **({"inner_actor_of": partition - pool.P} if band is not None else {}),
+            **({"r_xy_min_m": outer} if outer is not None else {}),
         }
     if not pool.is_complete():
         raise ValueError(

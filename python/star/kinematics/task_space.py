@@ -426,10 +426,12 @@ def sample_targets(
     n: int,
     rng: np.random.Generator,
     r_xy_max: float | None = None,
+    r_xy_min: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """n reachable targets (metres) in sector i of P, with joint configurations reaching them.
     With r_xy_max (m), only targets nearer than it to the z axis (a sector's inner band,
-    star.learning.arm_family.inner_band): the same distribution, cut there.
+    star.learning.arm_family.inner_band); with r_xy_min (m), only those at least that far
+    from it (the rest of a split sector, its own actor's): the same distribution, cut there.
 
     Distribution: joints 2..n uniform inside their limits; the azimuth uniform
     inside the sector, obtained by turning joint 1 (the base yaw, about the z
@@ -448,6 +450,8 @@ def sample_targets(
         raise ValueError(f"n must be >= 0, got {n}")
     if r_xy_max is not None and not r_xy_max > 0:
         raise ValueError(f"r_xy_max must be > 0 m, got {r_xy_max}")
+    if r_xy_min is not None and not (r_xy_min >= 0 and r_xy_min < (r_xy_max or math.inf)):
+        raise ValueError(f"r_xy_min must be >= 0 m and below r_xy_max, got {r_xy_min}")
     lo, hi = robot.joint_limits
     phi_lo, phi_hi = sector_bounds(i, P)
     sign = _joint1_is_base_yaw(robot)
@@ -484,6 +488,8 @@ def sample_targets(
             keep &= xyz[:, 2] >= robot.floor_z
         if r_xy_max is not None:
             keep &= np.hypot(xyz[:, 0], xyz[:, 1]) < r_xy_max
+        if r_xy_min is not None:
+            keep &= np.hypot(xyz[:, 0], xyz[:, 1]) >= r_xy_min
         out_xyz.append(xyz[keep])
         out_q.append(q[keep])
         have += int(keep.sum())

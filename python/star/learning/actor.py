@@ -233,7 +233,7 @@ def held_out_tasks(env: TorchReachEnv, n: int, seed: int) -> tuple[torch.Tensor,
     from star.kinematics.task_space import sample_targets
 
     rng = np.random.default_rng([seed, 424242])
-    xyz, _ = sample_targets(env.robot, env.P, env.partition, n, rng, env.r_xy_max)
+    xyz, _ = sample_targets(env.robot, env.P, env.partition, n, rng, env.r_xy_max, env.r_xy_min)
     starts = torch.as_tensor(env.sample_starts(n, rng), dtype=torch.float32)
     return starts, torch.as_tensor(xyz, dtype=torch.float32)
 

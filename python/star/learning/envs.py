@@ -192,11 +192,12 @@ class TargetBank:
         size: int,
         seed: int,
         r_xy_max: float | None = None,
+        r_xy_min: float | None = None,
     ) -> None:
         from star.kinematics.task_space import sample_targets
 
         rng = np.random.default_rng([seed, partition, 7919])
-        self.xyz, self.q = sample_targets(robot, P, partition, size, rng, r_xy_max)
+        self.xyz, self.q = sample_targets(robot, P, partition, size, rng, r_xy_max, r_xy_min)
         # Optional prioritised draws (star.learning.ppo.PPOConfig.hard_task_share), see
         # set_priority.
         self.priority: np.ndarray | None = None
@@ -276,6 +277,7 @@ class TorchReachEnv:
         starts: TargetBank | None = None,
         joint1_window: tuple[float, float] | None = None,
         r_xy_max: float | None = None,
+        r_xy_min: float | None = None,
     ) -> None:
         import torch
 
@@ -304,9 +306,10 @@ class TorchReachEnv:
         self.obs_dim = obs_dim(robot.dof)
         self.rng = np.random.default_rng([seed, partition, 1])
         # an inner band's env (star.learning.arm_family.inner_band) draws its targets nearer than
-        # r_xy_max (m) to the z axis, training and held-out checks alike
-        self.r_xy_max = r_xy_max
-        self.bank = bank or TargetBank(robot, P, partition, bank_size, seed, r_xy_max)
+        # r_xy_max (m) to the z axis, a split sector's own actor's at least r_xy_min (m) from
+        # it: training and held-out checks alike
+        self.r_xy_max, self.r_xy_min = r_xy_max, r_xy_min
+        self.bank = bank or TargetBank(robot, P, partition, bank_size, seed, r_xy_max, r_xy_min)
         lo, hi = robot.joint_limits
         self.lo = torch.tensor(lo, dtype=torch.float32)
         self.hi = torch.tensor(hi, dtype=torch.float32)

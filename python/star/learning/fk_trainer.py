@@ -95,7 +95,7 @@ def train_fk(
 
     ev_rng = np.random.default_rng([seed, 424242])  # the same held-out draw as PPO's
     ev_xyz, _ = sample_targets(
-        env.robot, env.P, env.partition, cfg.eval_targets, ev_rng, env.r_xy_max
+        env.robot, env.P, env.partition, cfg.eval_targets, ev_rng, env.r_xy_max, env.r_xy_min
     )
     ev_tar = torch.as_tensor(ev_xyz, dtype=torch.float32)
     ev_start = torch.as_tensor(env.robot.sample_q(cfg.eval_targets, ev_rng), dtype=torch.float32)

@@ -262,6 +262,7 @@ def _env(
         group=group,
         joint1_window=None if w is None else (w.lo, w.hi),
         r_xy_max=_inner(robot, P, key).r_xy_max if key.inner else None,
+        r_xy_min=None if key.inner else spec.r_xy_min,
     )
 
 
@@ -357,8 +358,10 @@ def _measured(
     extra: dict[str, Any],
 ) -> JobResult:
     """A trained actor's result: its layers and its success in MuJoCo physics (an inner
-    actor on its inner band); train_s in seconds."""
+    actor on its inner band, a split sector's own actor on the rest); train_s in seconds."""
     band = {"r_xy_max_m": _inner(robot, P, key).r_xy_max} if key.inner else {}
+    if not key.inner and spec.r_xy_min is not None:
+        band = {"r_xy_min_m": spec.r_xy_min}
     ev = evaluate_actor(
         robot,
         layers,
@@ -369,6 +372,7 @@ def _measured(
         tau=spec.reach.tau,
         seed=spec.seed + 1,
         r_xy_max=band.get("r_xy_max_m"),
+        r_xy_min=band.get("r_xy_min_m"),
     )
     record = {
         **band,

@@ -97,13 +97,14 @@ def evaluate_actor(
     settle_seconds: float = 3.0,
     precision: str = "fp32",
     r_xy_max: float | None = None,
+    r_xy_min: float | None = None,
 ) -> dict[str, Any]:
     """Success and distances of one partition's actor on n_targets physics tasks (metres);
-    with r_xy_max (m), on the partition's inner band only."""
+    with r_xy_max (m), on the partition's inner band only; with r_xy_min (m), on the rest."""
     check_eval_size(n_targets, robot.dof)
     act = policy(robot, layers, precision)
     rng = np.random.default_rng([seed, 99])
-    tar, _ = sample_targets(robot, P, partition, n_targets, rng, r_xy_max)
+    tar, _ = sample_targets(robot, P, partition, n_targets, rng, r_xy_max, r_xy_min)
     starts = robot.sample_q(n_targets, rng)
     res = run_tasks(robot, tar, starts, [act] * n_targets, max_inferences, tau, settle_seconds)
     return {"P": P, "partition": partition, "seed": seed, "precision": precision, **res}

@@ -11,7 +11,9 @@ Without transfer every actor trains from scratch. With transfer (star.learning.t
 - a sector joint 1 cannot point at (star.learning.arm_family.wrap_sectors) trains from
   scratch in its family's window (FK, then a short PPO), waiting for nothing;
 - a sector straight behind the base gets an inner actor for its near targets
-  (arm_family.split_sectors), trained like a family sector after the sector's own.
+  (arm_family.split_sectors), trained like a family sector after the sector's own; the
+  sector's own actor trains and is measured on the rest (TrainSpec.r_xy_min), the
+  targets the selector sends it, which one arm family reaches (the back family).
 """
 
 from __future__ import annotations
@@ -23,11 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from star.kinematics.robots import Robot
-from star.learning.arm_family import split_sectors, wrap_sectors
+from star.learning.arm_family import SPLIT_R_XY_M, split_sectors, wrap_sectors
 from star.learning.jobs import Job
 from star.learning.keys import ActorKey
 from star.learning.spec import TrainSpec, TransferSpec
-from star.learning.transfer import wave_parents
+from star.learning.transfer import ring_distance, wave_parents
 
 
 @dataclass(frozen=True)
@@ -93,6 +95,20 @@ def choose_seeds(scores: np.ndarray, family: Collection[int], rho: float) -> lis
     open_[sorted(family)] = False
     worst = int(np.flatnonzero(open_)[np.argmin(scores[open_])])
     return [0] + ([worst] if scores[worst] < rho and worst != 0 else [])
+
+
+def back_seed(split: Collection[int], P: int) -> int | None:
+    """The seed of the sectors straight behind the base (`split`, arm_family.split_sectors)
+    or None if there are none: the one farthest round the ring from every other sector.
+    Their own actors reach with the back family (joint 1 pointing the other way), which no
+    turn of partition 0's actor gives, so they need a seed of their own; it is known from
+    the arm alone, so it trains beside partition 0 rather than after it."""
+    if not split:
+        return None
+    others = [i for i in range(P) if i not in split]
+    if not others:
+        return 0
+    return max(sorted(split), key=lambda i: ring_distance(i, others, P))
 
 
 def run_dir(out: Path, key: ActorKey, retrain: Collection[ActorKey]) -> str:
@@ -184,21 +200,23 @@ def plan_jobs(
     # into its sector: a seed trained elsewhere may carry over better than the
     # neighbours' (itself a seed turned, where they were not fine-tuned).
     starts = {i: sorted(set(ps) | set(seeds)) for i, ps in wave_parents(P, list(seeds)).items()}
+    outer = replace(spec, r_xy_min=SPLIT_R_XY_M)  # a split sector's own actor
     jobs: dict[ActorKey, Job] = {}
     for k in keys:
+        s = outer if not k.inner and k.partition in where.split else spec
         if k.inner or k.partition in where.family:
-            jobs[k] = family_job(spec, P, k, out, transfer, rho, retrain)
+            jobs[k] = family_job(s, P, k, out, transfer, rho, retrain)
         elif k.partition in seeds:
-            jobs[k] = train_job(spec, P, k, out, transfer, retrain)
+            jobs[k] = train_job(s, P, k, out, transfer, retrain)
         else:
-            jobs[k] = transfer_job(
-                spec, P, k.partition, starts[k.partition], out, transfer, rho, retrain
-            )
+            jobs[k] = transfer_job(s, P, k.partition, starts[k.partition], out, transfer, rho,
+                                   retrain)  # fmt: skip
     return jobs
 
 
 __all__ = [
     "Sectors",
+    "back_seed",
     "choose_seeds",
     "family_job",
     "plan_jobs",

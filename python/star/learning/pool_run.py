@@ -20,9 +20,11 @@ from typing import Any
 
 from star.files import FolderBusyError, folder_lock
 from star.kinematics.robots import Robot, load_robot
+from star.learning.arm_family import SPLIT_R_XY_M
 from star.learning.keys import ActorKey
 from star.learning.plan import (
     Sectors,
+    back_seed,
     choose_seeds,
     plan_jobs,
     retrain_keys,
@@ -198,8 +200,10 @@ def _seeds(
     redo: set[ActorKey],
 ) -> list[int]:
     """The seed partitions of a transfer run, recorded in pool.json (a resumed run keeps
-    them). "auto": partition 0 is trained first; the second seed is the sector where its
-    turned actor scores worst, when that is below rho (plan.choose_seeds)."""
+    them). "auto": partition 0, and where some sectors lie straight behind the base, the
+    middle of those (plan.back_seed), both trained with the rest; else partition 0 is
+    trained first and the second seed is the sector where its turned actor scores worst,
+    when that is below rho (plan.choose_seeds)."""
     assert run.transfer is not None
     pool = store.pool
     rec = transfer_record(pool, run.transfer, run.rho)
@@ -209,17 +213,24 @@ def _seeds(
         seeds = sorted(set(run.transfer.seeds))
         if any(not 0 <= s < P for s in seeds):
             raise ValueError(f"--seeds must be in [0, {P}), got {run.transfer.seeds}")
+    elif (back := back_seed(where.split, P)) is not None:
+        seeds = sorted({0, back})
+        _check_seeds_wanted(seeds, keys, store)
+        print(
+            f"star train: seeds {seeds}: partition 0, and {back}, in the middle of the "
+            "sectors straight behind the base (their own actors reach with the arm leaning "
+            "back, which no turn of partition 0 gives)",
+            file=sys.stderr,
+        )
     else:
         first = ActorKey(0)
         if first not in store.finished():
-            if first not in keys:
-                raise ValueError(
-                    "transfer starts from partition 0: train it first (--only 0) or "
-                    "train without transfer (--no-transfer)"
-                )
+            _check_seeds_wanted([0], keys, store)
             job = train_job(run.spec, P, first, run.out, run.transfer, redo)
             run_jobs({first: job}, backend, store)
-        scores = turned_scores(robot, store.layers(first), 0, P, tau=run.spec.reach.tau)
+        outer = dict.fromkeys(where.split, SPLIT_R_XY_M)  # split sectors' own actors' targets
+        scores = turned_scores(robot, store.layers(first), 0, P, tau=run.spec.reach.tau,
+                               r_xy_min=outer)  # fmt: skip
         seeds = choose_seeds(scores, where.family, run.rho)
         rec["turned_seed0_kinematic_success"] = [round(float(x), 4) for x in scores]
         print(
@@ -230,6 +241,18 @@ def _seeds(
     rec["seeds"] = seeds
     pool.save_meta()
     return seeds
+
+
+def _check_seeds_wanted(seeds: list[int], keys: list[ActorKey], store: ResultStore) -> None:
+    """A transfer run starts from its seeds: each stored or trained by this run."""
+    missing = [s for s in seeds if ActorKey(s) not in store.finished() and ActorKey(s) not in keys]
+    if missing:
+        only = " ".join(str(s) for s in seeds)
+        raise ValueError(
+            f"transfer starts from partitions {seeds}, and {missing} are neither stored nor "
+            f"asked for: train them first (--only {only}) or train without transfer "
+            "(--no-transfer)"
+        )
 
 
 #: Seconds a turned partition takes on one core of the build machine (turn, kinematic
@@ -265,6 +288,8 @@ def announce(
         )
         return
     seeds = min(n, len(transfer.seeds) if transfer.seeds else 2)
+    if transfer.seed_trainer == "fk+ppo" and spec.trainer == "ppo":
+        each += min(spec.fk.max_seconds, spec.fk.max_steps * FK_STEP_SECONDS)
     family = min(family, n - seeds)
     turned = n - seeds - family
     fam_fk = transfer.family_fk_steps * FK_STEP_SECONDS

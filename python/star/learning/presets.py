@@ -32,8 +32,9 @@ from star.learning.ppo.config import (
 
 @dataclass(frozen=True)
 class Preset:
-    """A named way to train: its reach task (given tau, m), its PPO config, and whether
-    sectors are trained by transfer and in arm families."""
+    """A named way to train: its reach task (given tau, m), its PPO config, whether
+    sectors are trained by transfer and in arm families, and the seeds' trainer where
+    the pool's is PPO (None: PPO too)."""
 
     name: str
     summary: str
@@ -41,6 +42,7 @@ class Preset:
     ppo: Callable[[], PPOConfig]
     transfer: bool
     arm_families: bool
+    seed_trainer: str | None = None
 
 
 def default_reach_config(tau: float = 0.005) -> ReachConfig:
@@ -87,6 +89,9 @@ PRESETS: dict[str, Preset] = {
         default_ppo_config,
         transfer=True,
         arm_families=True,
+        # FK first, then PPO: the same success as PPO alone in about 0.6 of the time
+        # (DRV90L seed 0 of 512: 0.990 in 511 s against 0.988 in 600 s; docs/training.md)
+        seed_trainer="fk+ppo",
     ),
     "paper": Preset(
         "paper",

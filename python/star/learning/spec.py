@@ -34,8 +34,12 @@ class TrainSpec:
     bank_size: int = 200_000  # training targets per partition
     # hold joint 1 to one arm family in sectors it cannot point at (star.learning.arm_family)
     arm_families: bool = True
+    # a split sector's own actor (m): trained and measured on its targets at least this far
+    # from the z axis, the rest being its inner actor's (star.learning.plan; None: all)
+    r_xy_min: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        band = {} if self.r_xy_min is None else {"r_xy_min": self.r_xy_min}
         return {
             "robot": self.robot,
             "K": self.K,
@@ -48,6 +52,7 @@ class TrainSpec:
             "max_inferences": self.max_inferences,
             "bank_size": self.bank_size,
             "arm_families": self.arm_families,
+            **band,
         }
 
 
@@ -57,14 +62,16 @@ class TransferSpec:
     from its neighbours' turned actors (star.learning.transfer) and fine-tuned only below rho."""
 
     seeds: list[int] | None = None  # None: partition 0, plus the sector it serves worst
-    fine_tune_seconds: float = 120.0
+    fine_tune_seconds: float = 60.0
     # trainer of the seeds not yet trained (None: the pool's); recorded per partition
     seed_trainer: str | None = None
     # a sector joint 1 cannot point at (star.learning.arm_family) trains from scratch in its
     # family's window: this many FK steps (a step count, not seconds, so that the
     # learning rate anneals fully and a rerun is the same), then PPO for at most
-    # fine_tune_seconds
-    family_fk_steps: int = 12_000
+    # fine_tune_seconds. 8,000 steps and 60 s: 0.982 and 0.989 in physics for DRV90L
+    # sector 373 of 512 and 384's inner actor, 108 s each, against 0.984-0.995 in 189 s
+    # for 12,000 and 120 s (docs/training.md, "One command from nothing")
+    family_fk_steps: int = 8_000
 
     def to_dict(self) -> dict[str, Any]:
         seeds = "auto" if self.seeds is None else sorted(set(self.seeds))
