@@ -128,6 +128,21 @@ def test_seeds_go_alone_so_that_transfer_jobs_are_not_held_back(tmp_path, robot)
     assert pool.is_complete()
 
 
+def test_the_seeds_start_before_lower_keys_that_nothing_waits_for(tmp_path, robot):
+    """Family sectors are ready at once too, and their keys may be lower than a seed's;
+    every transfer job waits for the seeds, so the seeds take the free slots first."""
+    from star.learning.plan import Sectors
+
+    where = Sectors(family=frozenset({2, 3}), split=frozenset())
+    pool = new_pool(tmp_path / "p", robot, 8, K)
+    plan = plan_jobs(_ppo_spec(), 8, wanted_keys(8, None, ()), tmp_path, TransferSpec(),
+                     [0, 5], where)  # fmt: skip
+    backend = FakeBackend(robot, slots=2)
+    run_jobs(plan, backend, _store(pool), batch=4)
+    assert [j.key.partition for j in backend.submitted[:2]] == [0, 5]
+    assert pool.is_complete()
+
+
 def test_a_failed_batch_fails_each_of_its_actors(tmp_path, robot):
     from star.learning.jobs import JobFailed
     from star.learning.runner import JobsFailed
