@@ -25,7 +25,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import sys
-from collections.abc import Collection, Mapping
+from collections import Counter
+from collections.abc import Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import replace
 from typing import Protocol
@@ -152,8 +153,8 @@ def run_jobs(
     jobs: Mapping[ActorKey, Job], backend: Backend, store: ResultStore, batch: int = 1
 ) -> None:
     """Run every job whose actor is not stored yet (or is being retrained: store.redo),
-    each once the actors it waits for are stored, the ones transfer jobs wait for (the
-    seeds) first, then lowest key first; store each result
+    each once the actors it waits for are stored, the ones most transfer jobs wait for
+    first (the seeds: all of them), then lowest key first; store each result
     as it lands. batch > 1: the PPO jobs ready at once (jobs.trains_ppo_batched) go to
     the free slots in batches of at most `batch` (jobs.batch_of: their PPO runs train
     together), as evenly as the slots allow; the other jobs, and the ones transfer jobs
@@ -168,8 +169,8 @@ def run_jobs(
                 "nor asked for: add them to --only"
             )
     # an actor transfer jobs start from (a seed) goes alone: in a batch it would hold
-    # them back until the whole batch is done
-    awaited = {d for job in pending.values() if job.kind == "transfer" for d in job.after}
+    # them back until the whole batch is done; the more wait for it, the sooner it starts
+    waiters = Counter(d for job in pending.values() if job.kind == "transfer" for d in job.after)
     running: dict[ActorKey, set[ActorKey]] = {}  # a submission's key -> actors not back yet
     failed: list[JobFailed] = []
     blocked: list[ActorKey] = []
@@ -181,8 +182,8 @@ def run_jobs(
         done = store.done()
         ready = sorted(k for k, job in pending.items() if all(d in done for d in job.after))
         batched = [k for k in ready if batch > 1 and trains_ppo_batched(pending[k])
-                   and k not in awaited]  # fmt: skip
-        for group in _groups(ready, batched, backend.slots - len(running), batch, awaited):
+                   and k not in waiters]  # fmt: skip
+        for group in _groups(ready, batched, backend.slots - len(running), batch, waiters):
             chosen = [_with_sources(pending.pop(k), store) for k in group]
             job = chosen[0] if len(chosen) == 1 else batch_of(chosen)
             backend.submit(job)
@@ -212,12 +213,14 @@ def _groups(
     batched: list[ActorKey],
     free: int,
     batch: int,
-    awaited: Collection[ActorKey] = (),
+    waiters: Mapping[ActorKey, int] | None = None,
 ) -> list[list[ActorKey]]:
-    """The ready actors to submit now, at most one submission per free slot, those in
-    `awaited` first (the seeds: every transfer job waits for them), then lowest key
+    """The ready actors to submit now, at most one submission per free slot, those most
+    jobs wait for first (`waiters`: actor -> how many; the seeds, which every transfer
+    job waits for, before a family sector one neighbour waits for), then lowest key
     first: those in `batched` in batches of at most `batch`, split evenly over the
     slots they take (so that every slot gets work), the others one each."""
+    waiters = waiters or {}
     if free <= 0 or not ready:
         return []
     take = batched[: free * batch]
@@ -225,7 +228,7 @@ def _groups(
     size = max(1, -(-len(take) // n))  # ceil
     units = [take[i : i + size] for i in range(0, len(take), size)]
     units += [[k] for k in ready if k not in set(batched)]
-    return sorted(units, key=lambda u: (u[0] not in awaited, u[0]))[:free]
+    return sorted(units, key=lambda u: (-waiters.get(u[0], 0), u[0]))[:free]
 
 
 def _with_sources(job: Job, store: ResultStore) -> Job:
