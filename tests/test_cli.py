@@ -163,6 +163,9 @@ def test_train_transfer_defaults_are_the_transfer_specs():
     assert args.seed_trainer == "fk+ppo"
     assert _recipe("--trainer", "fk")[0].seed_trainer is None
     assert _recipe("--seed-trainer", "ppo")[0].seed_trainer == "ppo"
+    # PPO stops at rho + 0.01, but short of 1.0, which 2,048 held-out tasks cannot tell
+    assert _recipe("--rho", "0.99")[1].ppo.stop_success == 0.999
+    assert _recipe("--rho", "0.99", "--stop-success", "1")[1].ppo.stop_success == 1.0
 
 
 @pytest.mark.parametrize(

@@ -70,7 +70,7 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
     x.add_argument(
         "--fine-tune-seconds",
         type=float,
-        default=60.0,  # TransferSpec.fine_tune_seconds (tests/test_cli.py pins them)
+        default=30.0,  # TransferSpec.fine_tune_seconds (tests/test_cli.py pins them)
         help="at most this long fine-tuning a transferred partition (0 = none), and the "
         "PPO phase of a sector trained in its arm family's window (default: %(default)s)",
     )
@@ -233,7 +233,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         help="stop when the kinematic held-out one-shot success reaches this "
-        "(default: rho + 0.01, capped at 1)",
+        "(default: rho + 0.01, capped at 0.999: 2 misses in PPO's 2,048 held-out tasks)",
     )
     _add_recipe_flags(p)
     p.set_defaults(func=cmd_train)
@@ -252,7 +252,9 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
             f"{_TRAIN_RANGES['hidden'][1]} this trainer supports; give a smaller budget"
         )
     reach, ppo = _recipe(args)
-    stop = args.stop_success if args.stop_success is not None else min(1.0, args.rho + 0.01)
+    # capped at 0.999: 2 misses in the 2,048 held-out tasks; training on for 1.0 would
+    # only spend the rest of --max-seconds (the DRV90L back seed: 0.999 in 200 of 600 s)
+    stop = args.stop_success if args.stop_success is not None else min(0.999, args.rho + 0.01)
     ppo.max_seconds = args.max_seconds
     ppo.max_iterations = args.max_iterations
     ppo.stop_success = stop

@@ -62,7 +62,7 @@ class TransferSpec:
     from its neighbours' turned actors (star.learning.transfer) and fine-tuned only below rho."""
 
     seeds: list[int] | None = None  # None: partition 0, plus the sector it serves worst
-    fine_tune_seconds: float = 60.0
+    fine_tune_seconds: float = 30.0
     # trainer of the seeds not yet trained (None: the pool's); recorded per partition
     seed_trainer: str | None = None
     # a sector joint 1 cannot point at (star.learning.arm_family) trains from scratch in its
@@ -70,7 +70,8 @@ class TransferSpec:
     # learning rate anneals fully and a rerun is the same), then PPO for at most
     # fine_tune_seconds. 8,000 steps and 60 s: 0.982 and 0.989 in physics for DRV90L
     # sector 373 of 512 and 384's inner actor, 108 s each, against 0.984-0.995 in 189 s
-    # for 12,000 and 120 s (docs/training.md, "One command from nothing")
+    # for 12,000 and 120 s; most of PPO's gain comes in its first 10-20 s
+    # (docs/training.md, "One command from nothing")
     family_fk_steps: int = 8_000
 
     def to_dict(self) -> dict[str, Any]:
