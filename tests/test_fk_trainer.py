@@ -43,37 +43,3 @@ def test_a_step_capped_run_returns_its_last_weights():
     for (Wa, _), (Wb, _) in zip(a.layers, b.layers, strict=True):
         np.testing.assert_array_equal(Wa, Wb)  # deterministic, and the last iterate
     assert (a.success, a.median_distance) == _check(a, env, 256)
-
-
-def test_batched_fk_trains_each_actor_as_its_own_run_would(tmp_path):
-    """train_fk_batched: the same tasks, initial weights, checks and stops as train_fk per
-    actor; the weights agree to float32 rounding. One env counts every task within 10 m
-    as a success, so that run stops at its first check and the others are stacked again
-    (their Adam state carried over) and go on."""
-    from dataclasses import replace
-
-    from star.learning.fk_trainer import train_fk_batched
-
-    torch.set_num_threads(1)
-
-    def envs():
-        out = [TorchReachEnv(load_robot("panda"), 8, i, 1, default_reach_config(),
-                             bank_size=2000) for i in (1, 2, 3)]  # fmt: skip
-        out[1].cfg = replace(out[1].cfg, tau=10.0)
-        return out
-
-    cfg = FKConfig(max_steps=40, eval_every=10, eval_targets=256, batch_size=256,
-                   stop_success=0.5)  # fmt: skip
-    pairs = zip(envs(), (4, 5, 6), strict=True)
-    lone = [train_fk(e, 8, cfg, seed=s, progress=False) for e, s in pairs]
-    dirs = [tmp_path / str(i) for i in range(3)]
-    together = train_fk_batched(envs(), 8, cfg, [4, 5, 6], dirs, progress=False)
-    assert [r.steps for r in lone] == [r.steps for r in together] == [40, 10, 40]
-    for a, b in zip(lone, together, strict=True):
-        assert a.success == b.success
-        assert abs(a.median_distance - b.median_distance) < 1e-6
-        for (Wa, ba), (Wb, bb) in zip(a.layers, b.layers, strict=True):
-            np.testing.assert_allclose(Wa, Wb, atol=1e-5)
-            np.testing.assert_allclose(ba, bb, atol=1e-5)
-    rows = [(d / "log.csv").read_text().splitlines() for d in dirs]
-    assert [len(r) for r in rows] == [5, 2, 5]  # a header and a row per check

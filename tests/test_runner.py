@@ -229,33 +229,6 @@ def test_a_batch_of_ppo_jobs_trains_each_like_its_own_job(tmp_path):
     assert _weights(results[0].layers) != _weights(results[1].layers)
 
 
-def test_a_batch_of_fk_ppo_jobs_trains_their_fk_runs_together_too(tmp_path, monkeypatch):
-    """A family sector's job (FK, then PPO) in a batch: the FK runs train as one batched
-    program (train_fk_batched), then the PPO runs; each record as a job alone makes it."""
-    import star.learning.steps
-    from star.learning.fk_trainer import FKConfig
-    from star.learning.jobs import Job, batch_of, run_job
-
-    fk = FKConfig(max_steps=20, eval_every=10, eval_targets=64, batch_size=128)
-    spec = replace(_tiny_ppo_spec(), trainer="fk+ppo", fk=fk)
-    seen = []
-    batched = star.learning.steps.train_fk_batched
-
-    def spy(envs, *rest, **kw):
-        seen.append(len(envs))
-        return batched(envs, *rest, **kw)
-
-    monkeypatch.setattr(star.learning.steps, "train_fk_batched", spy)
-    jobs = [Job(ActorKey(i), 4, spec, run_dir=str(tmp_path / f"p{i}")) for i in (1, 3)]
-    results = run_job(batch_of(jobs))
-    (alone,) = run_job(jobs[0])
-    assert seen == [2]  # the two FK runs as one; the lone job trained its own by train_fk
-    for res in results:
-        assert res.record["trainer"] == "fk+ppo" and set(res.record) == set(alone.record)
-        assert (tmp_path / f"p{res.key.partition}" / "fk" / "log.csv").is_file()
-        assert res.record["fk_seconds"] > 0 and res.record["ppo_iterations"] == 3
-
-
 def _weights(layers):
     import hashlib
 

@@ -40,10 +40,11 @@ from star.layers import Layers
 from star.learning.actor import Actor, held_out_tasks, one_shot_checks
 from star.learning.arm_family import InnerBand, Joint1Window, inner_band, joint1_window
 from star.learning.envs import TorchReachEnv
+from star.learning.fk_trainer import train_fk
 from star.learning.keys import ActorKey
 from star.learning.physics import evaluate_actor
 from star.learning.spec import TrainSpec
-from star.learning.steps import Clock, FKRun, PPORun, Steps, drive, run_together
+from star.learning.steps import Clock, PPORun, Steps, drive, run_together
 from star.learning.transfer import joint_shifts, turn_actor
 from star.pool import layers_to_torch
 
@@ -289,10 +290,7 @@ def train_steps(spec: TrainSpec, P: int, key: ActorKey, run_dir: str | None) -> 
         extra["joint1_window"] = window.to_dict()
     fk_actor = None
     if spec.trainer in ("fk", "fk+ppo"):
-        fk = yield from clock.paused(_fk_run(spec, robot, P, key, run_dir))
-        extra["fk_seconds"] = fk.seconds
-        extra["fk_kinematic_success"] = fk.success
-        layers, fk_actor = fk.layers, fk.actor
+        layers, fk_actor = _train_fk(spec, robot, P, key, run_dir, extra)
     if spec.trainer in ("ppo", "fk+ppo"):
         res = yield from clock.paused(_ppo_run(spec, robot, P, key, run_dir, fk_actor))
         extra["ppo_iterations"] = res.iterations
@@ -303,10 +301,22 @@ def train_steps(spec: TrainSpec, P: int, key: ActorKey, run_dir: str | None) -> 
     return _measured(spec, robot, P, key, layers, clock.seconds(), extra)
 
 
-def _fk_run(spec: TrainSpec, robot: Robot, P: int, key: ActorKey, run_dir: str | None) -> FKRun:
-    """The FK training run of key's actor."""
+def _train_fk(
+    spec: TrainSpec,
+    robot: Robot,
+    P: int,
+    key: ActorKey,
+    run_dir: str | None,
+    extra: dict[str, Any],
+) -> tuple[Layers, Actor]:
+    """FK training of key's actor; its measurements go into `extra`."""
     env = _env(spec, robot, P, key, 1, 1)
-    return FKRun(env, spec.K, spec.fk, spec.seed, _sub(run_dir, "fk"), f"{key}, FK:")
+    res = train_fk(
+        env, spec.K, spec.fk, seed=spec.seed, run_dir=_sub(run_dir, "fk"), progress=f"{key}, FK:"
+    )
+    extra["fk_seconds"] = res.seconds
+    extra["fk_kinematic_success"] = res.success
+    return res.layers, res.actor
 
 
 def _ppo_run(

@@ -1,12 +1,11 @@
 """A job's steps, and who runs their PPO: one run at a time, or many runs batched.
 
 A job (star.learning.jobs) is written as a generator of its steps: it does its own work
-(turning, physics measurements) and, where it needs training, yields a PPORun or an
-FKRun and gets back that run's PPOResult or FKResult. `drive` runs one job's steps, each
-run alone (train_ppo, train_fk); `run_together` runs several jobs' steps, and the runs
-that share a config wait for each other and train as one batched program
-(star.learning.ppo.batched, star.learning.fk_trainer.train_fk_batched). The job's code
-is the same either way.
+(FK training, turning, physics measurements) and, where it needs PPO, yields a PPORun
+and gets back that run's PPOResult. `drive` runs one job's steps, each PPO run by
+train_ppo; `run_together` runs several jobs' steps, and PPO runs that share a config
+wait for each other and train as one batched program (star.learning.ppo.batched). The
+job's code is the same either way.
 """
 
 from __future__ import annotations
@@ -18,7 +17,6 @@ from typing import Any, TypeVar
 
 from star.learning.actor import Actor
 from star.learning.envs import TorchReachEnv
-from star.learning.fk_trainer import FKConfig, FKResult, train_fk, train_fk_batched
 from star.learning.ppo import PPOConfig, PPOResult, train_ppo
 from star.learning.ppo.batched import check_batchable, train_ppo_batched
 
@@ -43,10 +41,8 @@ class PPORun:
         return train_ppo(self.env, self.K, self.cfg, seed=self.seed, run_dir=self.run_dir,
                          init_actor=self.init_actor, progress=self.label or False)  # fmt: skip
 
-    def batchable_with(self, other: Run) -> bool:
+    def batchable_with(self, other: PPORun) -> bool:
         """Whether the two can train in one batch: one width, one config, a batchable one."""
-        if not isinstance(other, PPORun):
-            return False
         if self.K != other.K or self.cfg != other.cfg or self.env.num_envs != other.env.num_envs:
             return False
         try:
@@ -56,31 +52,8 @@ class PPORun:
         return True
 
 
-@dataclass
-class FKRun:
-    """An FK training run a job asks for: train_fk's arguments (label as PPORun's)."""
-
-    env: TorchReachEnv
-    K: int
-    cfg: FKConfig
-    seed: int
-    run_dir: str | None
-    label: str
-
-    def train(self) -> FKResult:
-        """This run alone, by train_fk."""
-        return train_fk(self.env, self.K, self.cfg, seed=self.seed, run_dir=self.run_dir,
-                        progress=self.label or False)  # fmt: skip
-
-    def batchable_with(self, other: Run) -> bool:
-        """Whether the two can train in one batch: FK runs of one width and config."""
-        return isinstance(other, FKRun) and (self.K, self.cfg) == (other.K, other.cfg)
-
-
-Run = PPORun | FKRun
-Result = PPOResult | FKResult
-# a job's steps: yields the runs it needs, is sent each one's result, returns its own
-Steps = Generator[Run, Result, R]
+# a job's steps: yields the PPO runs it needs, is sent each one's result, returns its own
+Steps = Generator[PPORun, PPOResult, R]
 
 
 class Clock:
@@ -90,7 +63,7 @@ class Clock:
     def __init__(self) -> None:
         self.t0, self.other = time.monotonic(), 0.0
 
-    def paused(self, run: Run) -> Generator[Run, Result, Any]:
+    def paused(self, run: PPORun) -> Generator[PPORun, PPOResult, PPOResult]:
         """yield from clock.paused(run): the run's result, its seconds counted."""
         t = time.monotonic()
         res = yield run
@@ -102,7 +75,7 @@ class Clock:
 
 
 def drive(steps: Steps[R]) -> R:
-    """One job's steps, each run trained alone (train_ppo, train_fk)."""
+    """One job's steps, each PPO run trained alone (train_ppo)."""
     try:
         run = next(steps)
         while True:
@@ -113,10 +86,10 @@ def drive(steps: Steps[R]) -> R:
 
 def run_together(jobs: Sequence[Steps[R]]) -> list[R]:
     """Several jobs' steps in this process: each job's own steps one job after another,
-    and the runs they ask for trained together, each batch of runs that can train
-    together (batchable_with) as one batched program. Results in order."""
+    and the PPO runs they ask for trained together, each batch of runs that can train
+    together (PPORun.batchable_with) as one batched program. Results in order."""
     results: dict[int, R] = {}
-    asks: dict[int, Run] = {}
+    asks: dict[int, PPORun] = {}
 
     def advance(i: int, value: Any) -> None:
         try:
@@ -133,23 +106,20 @@ def run_together(jobs: Sequence[Steps[R]]) -> list[R]:
             run = asks.pop(first)
             advance(first, run.train())
             continue
-        out = _train_batched([asks.pop(i) for i in group])
+        runs = [asks.pop(i) for i in group]
+        label = f"{len(runs)} actors, batched PPO:"
+        out = train_ppo_batched(
+            [r.env for r in runs],
+            runs[0].K,
+            runs[0].cfg,
+            [r.seed for r in runs],
+            [r.run_dir for r in runs],
+            progress=label,
+            init_actors=[r.init_actor for r in runs],
+        )
         for i, res in zip(group, out, strict=True):
             advance(i, res)
     return [results[i] for i in range(len(jobs))]
 
 
-def _train_batched(runs: Sequence[Run]) -> Sequence[Result]:
-    """Runs that train together (all PPO or all FK), as one batched program."""
-    envs, seeds, dirs = [r.env for r in runs], [r.seed for r in runs], [r.run_dir for r in runs]
-    first = runs[0]
-    if isinstance(first, FKRun):
-        label = f"{len(runs)} actors, batched FK:"
-        return train_fk_batched(envs, first.K, first.cfg, seeds, dirs, progress=label)
-    inits = [r.init_actor for r in runs if isinstance(r, PPORun)]
-    label = f"{len(runs)} actors, batched PPO:"
-    return train_ppo_batched(envs, first.K, first.cfg, seeds, dirs, progress=label,
-                             init_actors=inits)  # fmt: skip
-
-
-__all__ = ["Clock", "FKRun", "PPORun", "Steps", "drive", "run_together"]
+__all__ = ["Clock", "PPORun", "Steps", "drive", "run_together"]
