@@ -20,7 +20,6 @@ from typing import Any
 
 from star.files import FolderBusyError, folder_lock
 from star.kinematics.robots import Robot, load_robot
-from star.learning.arm_family import SPLIT_R_XY_M
 from star.learning.keys import ActorKey
 from star.learning.plan import (
     Sectors,
@@ -228,9 +227,7 @@ def _seeds(
             _check_seeds_wanted([0], keys, store)
             job = train_job(run.spec, P, first, run.out, run.transfer, redo)
             run_jobs({first: job}, backend, store)
-        outer = dict.fromkeys(where.split, SPLIT_R_XY_M)  # split sectors' own actors' targets
-        scores = turned_scores(robot, store.layers(first), 0, P, tau=run.spec.reach.tau,
-                               r_xy_min=outer)  # fmt: skip
+        scores = turned_scores(robot, store.layers(first), 0, P, tau=run.spec.reach.tau)
         seeds = choose_seeds(scores, where.family, run.rho)
         rec["turned_seed0_kinematic_success"] = [round(float(x), 4) for x in scores]
         print(

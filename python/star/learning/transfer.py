@@ -26,7 +26,6 @@ function-preserving widening, Chen, Goodfellow and Shlens, ICLR 2016).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -179,19 +178,11 @@ def wave_parents(P: int, seeds: list[int]) -> dict[int, list[int]]:
 
 
 def turned_scores(
-    robot: Robot,
-    layers: Layers,
-    src: int,
-    P: int,
-    n: int = 256,
-    tau: float = 0.005,
-    seed: int = 0,
-    r_xy_min: Mapping[int, float] | None = None,
+    robot: Robot, layers: Layers, src: int, P: int, n: int = 256, tau: float = 0.005, seed: int = 0
 ) -> np.ndarray:
     """Kinematic one-shot success (share within tau) of sector src's actor turned into
     every sector (the better of its joint-1 shifts), on n targets per sector: where the
-    actor carries over and where the arm needs another configuration. r_xy_min: sector ->
-    radius (m) below which its targets are not its own actor's (an inner actor's)."""
+    actor carries over and where the arm needs another configuration."""
     from star.kinematics.task_space import sample_targets
     from star.learning.envs import observation
     from star.pool import layers_forward
@@ -199,7 +190,7 @@ def turned_scores(
     out = np.zeros(P)
     for i in range(P):
         rng = np.random.default_rng([seed, i, 31])
-        tar, _ = sample_targets(robot, P, i, n, rng, r_xy_min=(r_xy_min or {}).get(i))
+        tar, _ = sample_targets(robot, P, i, n, rng)
         q0 = robot.sample_q(n, rng)
         obs = observation(q0, robot.fk(q0), tar)
         for beta in joint_shifts(robot, src, i, P):
