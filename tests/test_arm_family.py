@@ -221,21 +221,40 @@ def test_a_transfer_run_trains_an_inner_actor_for_a_split_sector(tmp_path):
         train_pool(_tiny_spec(), 1024, "fp32", out, P=P, rho=0.5, transfer=transfer, retrain=[P])
 
 
-def test_automatic_seeds_are_partition_0_and_the_middle_of_the_split_sectors(tmp_path):
+def test_the_front_sector_is_where_joint_1_points_from_mid_range():
+    """The DRV90L's zero pose, joint 1 in mid-range, reaches into the front sector; for
+    both arms it lies across the base from the sectors straight behind it."""
+    from star.kinematics.task_space import partition_of
+    from star.learning.arm_family import front_sector
+    from star.learning.plan import back_seed
+    from star.learning.transfer import ring_distance
+
+    robot = load_robot("drv90l")
+    q = np.zeros((1, robot.dof))
+    q[0, 0] = float(np.mean([v[0] for v in robot.joint_limits]))
+    for P in (32, 512):
+        assert abs(int(partition_of(robot.fk(q), P)[0]) - front_sector(robot, P)) <= 1
+    for name, P in (("drv90l", 512), ("panda", 32), ("panda", 512)):  # with split sectors
+        robot = load_robot(name)
+        front, back = front_sector(robot, P), back_seed(split_sectors(robot, P), P)
+        assert ring_distance(front, [back], P) >= P // 2 - 1, (name, P, front, back)
+
+
+def test_automatic_seeds_are_the_front_sector_and_the_middle_of_the_split_sectors(tmp_path):
     from star.learning.pool_run import train_pool
     from star.learning.spec import TransferSpec
     from star.pool import WeightPool
 
     transfer = TransferSpec(fine_tune_seconds=0.5, family_fk_steps=30)  # seeds "auto"
-    with pytest.raises(ValueError, match=r"from partitions \[0, 23\], and \[0, 23\] are"):
+    with pytest.raises(ValueError, match=r"from partitions \[7, 23\], and \[7, 23\] are"):
         train_pool(_tiny_spec(), 1024, "fp32", tmp_path / "a", P=32, rho=0.5, only=[1],
                    transfer=transfer)  # fmt: skip
     out = tmp_path / "b"
-    train_pool(_tiny_spec(), 1024, "fp32", out, P=32, rho=0.5, only=[0, 23], transfer=transfer)
+    train_pool(_tiny_spec(), 1024, "fp32", out, P=32, rho=0.5, only=[7, 23], transfer=transfer)
     pool = WeightPool.load(out)
-    assert pool.meta["transfer"]["seeds"] == [0, 23]
-    assert pool.finished_keys() == [0, 23, 32 + 23]
-    assert pool.info(23)["r_xy_min_m"] == SPLIT_R_XY_M and "r_xy_min_m" not in pool.info(0)
+    assert pool.meta["transfer"]["seeds"] == [7, 23]
+    assert pool.finished_keys() == [7, 23, 32 + 23]
+    assert pool.info(23)["r_xy_min_m"] == SPLIT_R_XY_M and "r_xy_min_m" not in pool.info(7)
 
 
 def test_star_eval_of_an_inner_actor_draws_its_band(tmp_path, monkeypatch):

@@ -95,6 +95,27 @@ def _pointing_angle(robot: Robot, phi: np.ndarray) -> np.ndarray | None:
     return np.remainder(sign * (phi0 - phi) + math.pi, TWO_PI) - math.pi
 
 
+def front_sector(robot: Robot, P: int) -> int | None:
+    """The sector the arm's reach plane points at with joint 1 in the middle of its range
+    (None where joint 1 is not a base yaw or the reach has no azimuth). Only the front
+    family reaches it (turning round would take joint 1 half a turn, past its limits), so
+    an actor trained there stays inside joint 1's limits when turned to any sector up to
+    them; partition 0's actor may mix in the back family where both reach, and turned
+    towards the front that part leaves the limits (DRV90L P = 512: 24% of partition 0's
+    targets by joint 1 near -90 degrees, the rest near +90; sectors 116-125 of its chain
+    fell to 0.94-0.97 kinematic, 2026-12-18)."""
+    from star.kinematics.task_space import _joint1_is_base_yaw, sector_bounds
+
+    if _joint1_is_base_yaw(robot) == 0.0:
+        return None
+    centres = np.array([np.mean(sector_bounds(i, P)) for i in range(P)])
+    q = _pointing_angle(robot, centres)
+    if q is None:
+        return None
+    lo, hi = (float(v[0]) for v in robot.joint_limits)
+    return int(np.argmin(np.abs(np.remainder(q - (lo + hi) / 2 + math.pi, TWO_PI) - math.pi)))
+
+
 def _beyond(q: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """Distance (rad) from angle q (or q -+ 2 pi) to the interval [lo, hi]; 0 inside."""
     out = np.full(q.shape, np.inf)
@@ -194,6 +215,7 @@ __all__ = [
     "Joint1Window",
     "SIDE_REACH_RAD",
     "SPLIT_R_XY_M",
+    "front_sector",
     "inner_band",
     "joint1_window",
     "split_sectors",

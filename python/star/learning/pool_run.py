@@ -20,6 +20,7 @@ from typing import Any
 
 from star.files import FolderBusyError, folder_lock
 from star.kinematics.robots import Robot, load_robot
+from star.learning.arm_family import front_sector
 from star.learning.keys import ActorKey
 from star.learning.plan import (
     Sectors,
@@ -199,8 +200,9 @@ def _seeds(
     redo: set[ActorKey],
 ) -> list[int]:
     """The seed partitions of a transfer run, recorded in pool.json (a resumed run keeps
-    them). "auto": partition 0, and where some sectors lie straight behind the base, the
-    middle of those (plan.back_seed), both trained with the rest; else partition 0 is
+    them). "auto": where some sectors lie straight behind the base, the sector joint 1
+    points at from the middle of its range (arm_family.front_sector) and the middle of
+    those behind (plan.back_seed), both trained with the rest; else partition 0 is
     trained first and the second seed is the sector where its turned actor scores worst,
     when that is below rho (plan.choose_seeds)."""
     assert run.transfer is not None
@@ -213,12 +215,15 @@ def _seeds(
         if any(not 0 <= s < P for s in seeds):
             raise ValueError(f"--seeds must be in [0, {P}), got {run.transfer.seeds}")
     elif (back := back_seed(where.split, P)) is not None:
-        seeds = sorted({0, back})
+        front = front_sector(robot, P)
+        front = 0 if front is None else front
+        seeds = sorted({front, back})
         _check_seeds_wanted(seeds, keys, store)
         print(
-            f"star train: seeds {seeds}: partition 0, and {back}, in the middle of the "
-            "sectors straight behind the base (their own actors reach with the arm leaning "
-            "back, which no turn of partition 0 gives)",
+            f"star train: seeds {seeds}: {front}, the sector joint 1 points at from the "
+            f"middle of its range, and {back}, in the middle of the sectors straight behind "
+            "the base (their own actors reach with the arm leaning back, which no turn of "
+            "the front one gives)",
             file=sys.stderr,
         )
     else:
