@@ -32,17 +32,17 @@ def test_star_train_estimates_its_wall_time_up_front(capsys):
     )
     _announce(spec, 128, 1, None)  # 128 x 600 s from scratch: 21 h 20 min at most
     assert "at most about 21 h 20 min with 1 worker(s)" in capsys.readouterr().err
-    # 2 seeds x 600 s + 126 turned at 5-10 s (+ 60 s fine-tunes at most), over 2 workers
+    # 2 seeds x 600 s + 126 turned at 3-5 s (+ 60 s fine-tunes at most), over 2 workers
     _announce(spec, 128, 2, TransferSpec(fine_tune_seconds=60.0))
     err = capsys.readouterr().err
     assert "2 seed(s) in full" in err and "126 turned" in err
-    assert "about 15 min-20 min if few need a fine-tune, at most 1 h 24 min if all do" in err
+    assert "about 13 min-15 min if few need a fine-tune, at most 1 h 18 min if all do" in err
     # the same with 8 of them in their family's window: 12,000 FK steps (66 s) + 60 s PPO
     fam = TransferSpec(fine_tune_seconds=60.0, family_fk_steps=12_000)
     _announce(spec, 128, 2, fam, family=8)
     err = capsys.readouterr().err
     assert "8 trained in their arm family's joint-1 window (FK, about 66 s here" in err
-    assert "118 turned" in err and "about 23 min-28 min if few need a fine-tune" in err
+    assert "118 turned" in err and "about 21 min-23 min if few need a fine-tune" in err
     # seeds by FK first: 20,000 steps (110 s) more each
     spec.fk = SimpleNamespace(max_seconds=600.0, max_steps=20_000)
     _announce(spec, 128, 2, TransferSpec(fine_tune_seconds=60.0, seed_trainer="fk+ppo"))

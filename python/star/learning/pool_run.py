@@ -257,10 +257,11 @@ def _check_seeds_wanted(seeds: list[int], keys: list[ActorKey], store: ResultSto
         )
 
 
-#: Seconds a turned partition takes on one core of the build machine (turn, kinematic
-#: check, physics check on eval_targets tasks): 5-9 s per partition at 250-500 physics
-#: tasks on the shipped Panda P = 128 and DRV90L P = 512 pools (README, "Typical times").
-TURN_SECONDS = (5.0, 10.0)
+#: Seconds a turned partition takes on one core (turn, kinematic check, physics check on
+#: eval_targets tasks): 3-4 s at 1,000 physics tasks for the DRV90L P = 512 one-command
+#: run of 2026-12-18 on a 2-core Intel Xeon (5-9 s at 250-500 tasks on the older machine
+#: of the shipped Panda P = 128 and DRV90L P = 512 pools, README "Typical times").
+TURN_SECONDS = (3.0, 5.0)
 #: Seconds an FK step of a family-window actor takes on one core (batch 4,096): 12,000
 #: steps took 66 s for a DRV90L K = 22 actor (2026-12-18, the one-command run of issue 33).
 FK_STEP_SECONDS = 0.0055
