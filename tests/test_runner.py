@@ -95,12 +95,25 @@ def test_batched_jobs_go_evenly_to_the_free_slots_and_store_what_one_at_a_time_s
     backend = FakeBackend(robot, slots=2)
     run_jobs(jobs, backend, _store(pool), batch=3)
     # 8 ready, 2 slots of at most 3: 3 + 3 first (evenly: ceil(6 / 2)), then the last 2
+    # one per slot as each frees (a share left for the slot still busy)
     sizes = [len(j.batch) or 1 for j in backend.submitted]
-    assert sizes == [3, 3, 2] and backend.most == 2
+    assert sizes == [3, 3, 1, 1] and backend.most == 2
     assert pool.is_complete()
     assert [pool.actor(i)[0][0].tobytes() for i in range(8)] == [
         plain.actor(i)[0][0].tobytes() for i in range(8)
     ]
+
+
+def test_a_batch_leaves_a_busy_slot_its_share():
+    """15 batchable actors ready while one of two slots is free: the free slot takes
+    half of them, and the rest wait for the other slot (not 15 on one, none on the other)."""
+    from star.learning.runner import _groups
+
+    keys = [ActorKey(i, inner=True) for i in range(15)]
+    (first,) = _groups(keys, keys, 1, 16, None, 2)
+    assert first == keys[:8]
+    assert _groups(keys[8:], keys[8:], 1, 16, None, 2) == [keys[8:12]]  # and so on
+    assert _groups(keys, keys, 2, 16, None, 2) == [keys[:8], keys[8:]]
 
 
 def test_only_ppo_jobs_that_train_batched_are_batched(tmp_path, robot):

@@ -183,7 +183,8 @@ def run_jobs(
         ready = sorted(k for k, job in pending.items() if all(d in done for d in job.after))
         batched = [k for k in ready if batch > 1 and trains_ppo_batched(pending[k])
                    and k not in waiters]  # fmt: skip
-        for group in _groups(ready, batched, backend.slots - len(running), batch, waiters):
+        free = backend.slots - len(running)
+        for group in _groups(ready, batched, free, batch, waiters, backend.slots):
             chosen = [_with_sources(pending.pop(k), store) for k in group]
             job = chosen[0] if len(chosen) == 1 else batch_of(chosen)
             backend.submit(job)
@@ -214,17 +215,21 @@ def _groups(
     free: int,
     batch: int,
     waiters: Mapping[ActorKey, int] | None = None,
+    slots: int | None = None,
 ) -> list[list[ActorKey]]:
     """The ready actors to submit now, at most one submission per free slot, those most
     jobs wait for first (`waiters`: actor -> how many; the seeds, which every transfer
     job waits for, before a family sector one neighbour waits for), then lowest key
-    first: those in `batched` in batches of at most `batch`, split evenly over the
-    slots they take (so that every slot gets work), the others one each."""
+    first: those in `batched` in batches of at most `batch`, split evenly over all the
+    backend's `slots` (so that a slot freed a moment later gets its share; 15 inner
+    actors ready while one of two slots was free went to it as one batch, and the other
+    slot stood idle for its 12 minutes), the others one each."""
     waiters = waiters or {}
     if free <= 0 or not ready:
         return []
-    take = batched[: free * batch]
-    n = min(free, len(take)) if take else 1
+    slots = max(free, slots or free)
+    take = batched[: slots * batch]
+    n = min(slots, len(take)) if take else 1
     size = max(1, -(-len(take) // n))  # ceil
     units = [take[i : i + size] for i in range(0, len(take), size)]
     units += [[k] for k in ready if k not in set(batched)]
