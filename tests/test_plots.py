@@ -97,6 +97,12 @@ def test_pool_figure_tells_each_kind_apart_with_counts_and_no_empty_entry():
     assert list(_line(low, "fine-tuned: the turned start").get_ydata()) == [0.85]
     assert list(_line(low, "fine-tuned: after PPO").get_ydata()) == [0.91]
     assert any(t.startswith("fine-tune below 0.9800") for t in _labels(low))
+    assert "near targets included" in top.get_title()
+    # a split sector's own actor measured beyond its band: the title says so
+    meta = _meta()
+    meta["partitions"]["2"]["r_xy_min_m"] = 0.35
+    title = pool_figure(meta, "t").axes[0].get_title()
+    assert "its targets beyond the inner band" in title and PoolPicture.from_meta(meta).outer_band
     pic = PoolPicture.from_meta(_meta())
     assert pic.tuned_ever == {2, 3} and pic.kinds["tuned"] == [2]
     _close(fig)

@@ -213,6 +213,9 @@ class PoolPicture:
     fine_tune_below: float | None
     seeds: list[int]  # the sectors the transfer turned from
     eval_targets: list[int] = field(default_factory=list)
+    # the split sectors' own actors were measured beyond their inner band (r_xy_min_m),
+    # not over their whole sector (pools trained before 2026-12-18)
+    outer_band: bool = False
 
     @classmethod
     def from_meta(cls, meta: dict[str, Any], sectors: tuple[int, int] | None = None) -> PoolPicture:
@@ -228,8 +231,10 @@ class PoolPicture:
         earlier: list[tuple[int, float]] = []
         tuned_ever: set[int] = set()
         gates, targets = set(), set()
+        outer_band = False
         for i in idx:
             rec = parts[str(i)]
+            outer_band |= "inner" in rec and rec.get("r_xy_min_m") is not None
             kinds[actor_kind(rec)].append(i)
             if rec.get("success_rate") is not None:
                 success[i] = float(rec["success_rate"])
@@ -266,6 +271,7 @@ class PoolPicture:
             fine_tune_below=max(gates) if gates else None,
             seeds=[int(s) for s in transfer.get("seeds", []) if lo <= int(s) <= hi],
             eval_targets=sorted(targets),
+            outer_band=outer_band,
         )
 
     def label(self, kind: str) -> str:
@@ -365,7 +371,11 @@ def pool_figure(meta: dict[str, Any], title: str, sectors: tuple[int, int] | Non
     top.set_title(
         f"{title}\nnow: each stored actor's own check (MuJoCo physics{tasks} each"
         + (
-            "; an outer actor's covers its whole sector, near targets included)"
+            (
+                "; an outer actor's: its targets beyond the inner band)"
+                if pic.outer_band
+                else "; an outer actor's covers its whole sector, near targets included)"
+            )
             if pic.inner
             else ")"
         ),
