@@ -143,10 +143,11 @@ def test_seeds_go_alone_so_that_transfer_jobs_are_not_held_back(tmp_path, robot)
 
 def test_the_seeds_start_before_lower_keys_that_nothing_waits_for(tmp_path, robot):
     """Family sectors are ready at once too, and their keys may be lower than a seed's;
-    every transfer job waits for the seeds, so the seeds take the free slots first."""
+    every transfer job waits for the seeds, and one (sector 2) for family sector 1, so the
+    seeds take the free slots first."""
     from star.learning.plan import Sectors
 
-    where = Sectors(family=frozenset({2, 3}), split=frozenset())
+    where = Sectors(family=frozenset({1, 3}), split=frozenset())
     pool = new_pool(tmp_path / "p", robot, 8, K)
     plan = plan_jobs(_ppo_spec(), 8, wanted_keys(8, None, ()), tmp_path, TransferSpec(),
                      [0, 5], where)  # fmt: skip

@@ -55,9 +55,9 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         metavar="I",
-        help="seed partitions trained in full (default: 0, plus the middle of the sectors "
-        "straight behind the base where the arm has such sectors, else the sector where "
-        "partition 0's turned actor scores worst if it is below --rho)",
+        help="seed partitions trained in full (default: where the arm has sectors straight "
+        "behind its base, the front sector and the middle one of those; else 0, plus the "
+        "sector where partition 0's turned actor scores worst if it is below --rho)",
     )
     x.add_argument(
         "--seed-trainer",
@@ -253,7 +253,7 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
         )
     reach, ppo = _recipe(args)
     # capped at 0.999: 2 misses in the 2,048 held-out tasks; training on for 1.0 would
-    # only spend the rest of --max-seconds (the DRV90L back seed: 0.999 in 200 of 600 s)
+    # only spend the rest of --max-seconds (the DRV90L back seed stopped at 527 of 710 s)
     stop = args.stop_success if args.stop_success is not None else min(0.999, args.rho + 0.01)
     ppo.max_seconds = args.max_seconds
     ppo.max_iterations = args.max_iterations
