@@ -223,7 +223,7 @@ def _groups(
     first: those in `batched` in batches of at most `batch`, split evenly over all the
     backend's `slots` (so that a slot freed a moment later gets its share; 15 inner
     actors ready while one of two slots was free went to it as one batch, and the other
-    slot stood idle for its 12 minutes), the others one each."""
+    slot stood idle for 18 minutes), the others one each."""
     waiters = waiters or {}
     if free <= 0 or not ready:
         return []
