@@ -37,6 +37,10 @@ site="$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
 export PYTHONPATH="$build/pkg:$site"
 "$py" -S -c "import star._core as c; assert c.__file__.startswith('$build'), c.__file__"
 cd "$root"
-"$py" -S -m pytest -q -p no:cacheprovider tests/test_core_fuzz.py tests/test_core_networks.py \
-  tests/test_quantize.py tests/test_accelerator.py tests/test_selector.py
+# -k "not matches_torch": the fp32 cross-check against torch checks torch's numerics too,
+# and under the preloaded sanitizer those once moved (tests/test_core_networks.py says
+# how); the extension's own results are checked against NumPy in the same files.
+"$py" -S -m pytest -q -p no:cacheprovider -k "not matches_torch" tests/test_core_fuzz.py \
+  tests/test_core_networks.py tests/test_quantize.py tests/test_accelerator.py \
+  tests/test_selector.py
 echo "run_sanitized_python.sh: the bindings' tests passed under AddressSanitizer + UBSan"

@@ -26,8 +26,11 @@ def actor(rng, dims):
     ]
 
 
-@pytest.mark.parametrize("dims", [[14, 48, 48, 48, 48, 7], [13, 5, 6], [1, 1], [3, 200, 2]])
-def test_fp32_network_matches_numpy_and_torch(dims, kernel):
+DIMS = [[14, 48, 48, 48, 48, 7], [13, 5, 6], [1, 1], [3, 200, 2]]
+
+
+@pytest.mark.parametrize("dims", DIMS)
+def test_fp32_network_matches_numpy(dims, kernel):
     rng = np.random.default_rng(len(dims))
     layers = actor(rng, dims)
     net = _core.Fp32Network(layers, "t")
@@ -41,7 +44,26 @@ def test_fp32_network_matches_numpy_and_torch(dims, kernel):
     assert y.dtype == np.float32 and y.shape == (1000, dims[-1])
     assert np.abs(y - float_forward(layers, x)).max() < 1e-5
     assert np.allclose(net.forward(x[3]), y[3], atol=1e-6)
+    back = net.layers()
+    assert all(
+        np.array_equal(a, c) and np.array_equal(b, d)
+        for (a, b), (c, d) in zip(back, layers, strict=True)
+    )
+
+
+@pytest.mark.parametrize("dims", DIMS)
+def test_fp32_network_matches_torch(dims, kernel):
+    """The extension against torch's float32 Linear + Tanh, the layers training builds.
+
+    cpp/run_sanitized_python.sh leaves this one out (-k "not matches_torch"): under its
+    LD_PRELOADed AddressSanitizer, torch once gave its first rows 6e-5 off the float64
+    reference while the extension's stayed within 1e-7 of it (CI, 2026-12-18), and
+    torch's numerics are not what that run checks."""
     torch = pytest.importorskip("torch")
+    rng = np.random.default_rng(len(dims))
+    layers = actor(rng, dims)
+    x = rng.normal(0, 1, (1000, dims[0])).astype(np.float32)
+    y = _core.Fp32Network(layers, "t").forward(x)
     mods = []
     for li, (W, b) in enumerate(layers):
         lin = torch.nn.Linear(W.shape[1], W.shape[0])
@@ -54,11 +76,6 @@ def test_fp32_network_matches_numpy_and_torch(dims, kernel):
     with torch.no_grad():
         ref = torch.nn.Sequential(*mods)(torch.from_numpy(x)).numpy()
     assert np.abs(y - ref).max() < 1e-5
-    back = net.layers()
-    assert all(
-        np.array_equal(a, c) and np.array_equal(b, d)
-        for (a, b), (c, d) in zip(back, layers, strict=True)
-    )
 
 
 def test_int16_network_properties():
