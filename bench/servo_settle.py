@@ -6,6 +6,11 @@ it to ``target`` until every |qvel| < ``--qvel-tol`` rad/s (held for 10 ms) or
 ``--max-seconds``; the residual is |ee_pos(data) - fk(target)|. Also reported: the first
 simulated time at which the ee came within 0.5 mm of fk(target). Prints a Markdown table.
 
+The host's cost: the same settles by ``Robot.settle`` (steps in chunks through
+mujoco.rollout) and by ``Robot.settle_by_steps`` (one mj_step and one velocity check per
+Python call), back to back per pair, in microseconds of wall time per simulated step;
+the two must end in the same state, bit for bit, or the script stops.
+
     python bench/servo_settle.py [--n 200] [--seed 0]
 """
 
@@ -52,9 +57,9 @@ def main() -> None:
     print(
         "| robot | dt (s) | settled | settle median (s) | p95 (s) | max (s) | "
         "err median (mm) | p95 (mm) | max (mm) | within 0.5 mm median (s) | p95 (s) | "
-        "wall (s) |"
+        "host us/step: settle | by steps | ratio |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in ROBOT_NAMES:
         robot = load_robot(name)
         assert robot.model.opt.gravity[2] < 0
@@ -63,14 +68,23 @@ def main() -> None:
         t_settle = np.empty(args.n)
         err_mm = np.empty(args.n)
         t_within = np.empty(args.n)
-        t0 = time.perf_counter()
+        host = np.zeros(2)  # seconds in settle, in settle_by_steps
+        steps = 0
         for i, (q_start, q_target) in enumerate(pairs):
-            data = robot.new_data(q_start)
-            t_settle[i] = robot.settle(
-                data, q_target, max_seconds=args.max_seconds, qvel_tol=args.qvel_tol
-            )
+            ends = []
+            for k, way in enumerate((robot.settle, robot.settle_by_steps)):
+                data = robot.new_data(q_start)
+                t0 = time.perf_counter()
+                s = way(data, q_target, max_seconds=args.max_seconds, qvel_tol=args.qvel_tol)
+                host[k] += time.perf_counter() - t0
+                ends.append((s, data.qpos.copy(), data.qvel.copy(), data.qacc_warmstart.copy()))
+            (s, *state), (s2, *state2) = ends
+            if s != s2 or not all(map(np.array_equal, state, state2)):
+                raise SystemExit(f"{name}, pair {i}: settle and settle_by_steps differ")
+            t_settle[i] = s
+            steps += round(min(s, args.max_seconds) / robot.model.opt.timestep)
             err_mm[i] = 1e3 * np.linalg.norm(robot.ee_pos(data) - robot.fk(q_target))
-        wall = time.perf_counter() - t0
+        us = 1e6 * host / steps
         for i, (q_start, q_target) in enumerate(pairs):
             t_within[i] = _time_to_within(robot, q_start, q_target, 0.5e-3, args.max_seconds)
         ok = np.isfinite(t_settle)
@@ -79,7 +93,8 @@ def main() -> None:
             f"| {name} | {robot.model.opt.timestep:g} | {ok.sum()}/{args.n} | "
             f"{np.median(ts):.3f} | {np.percentile(ts, 95):.3f} | {ts.max():.3f} | "
             f"{np.median(err_mm):.2e} | {np.percentile(err_mm, 95):.2e} | {err_mm.max():.2e} | "
-            f"{np.median(t_within):.3f} | {np.percentile(t_within, 95):.3f} | {wall:.1f} |"
+            f"{np.median(t_within):.3f} | {np.percentile(t_within, 95):.3f} | "
+            f"{us[0]:.2f} | {us[1]:.2f} | {us[1] / us[0]:.2f}x |"
         )
 
 

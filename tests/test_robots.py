@@ -393,6 +393,18 @@ def test_new_data_and_ee_pos(robot: Robot) -> None:
         robot.new_data(np.zeros(robot.dof + 1))
 
 
+def test_new_data_reused_simulates_as_a_new_one() -> None:
+    robot = load_robot("panda")  # joint-limit constraints: the warm start matters
+    q0, q1, q2, q3 = robot.sample_q(4, np.random.default_rng(12))
+    used = robot.new_data(q2)
+    robot.settle(used, q3)
+    fresh, reused = robot.new_data(q0), robot.new_data(q0, reuse=used)
+    assert reused is used
+    for d in (fresh, reused):
+        robot.settle(d, q1, max_seconds=0.3)
+    _same_state(fresh, reused)
+
+
 def test_settle_reaches_target_with_gravity(robot: Robot) -> None:
     assert robot.model.opt.gravity[2] < -9  # gravity on
     rng = np.random.default_rng(9)
@@ -406,6 +418,47 @@ def test_settle_reaches_target_with_gravity(robot: Robot) -> None:
         assert np.abs(data.qvel).max() < 1e-4
         err = np.linalg.norm(robot.ee_pos(data) - robot.fk(q_target))
         assert err < 0.5e-3, f"{robot.name}: residual {err * 1e3:.3f} mm"
+
+
+def _same_state(a, b) -> None:
+    for f in ("qpos", "qvel", "qacc_warmstart", "ctrl", "site_xpos"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert a.time == b.time
+    assert [w.number for w in a.warning] == [w.number for w in b.warning]
+
+
+@pytest.mark.parametrize("name", ["drv90l", "panda"])
+def test_settle_in_chunks_is_the_step_by_step_loop(name: str) -> None:
+    """Same result and same state, bit for bit: settled mid-chunk, at the limit, not
+    still (a limit off the chunk grid), a longer hold window, and one settle after another
+    (the warm start carried on); MuJoCo's warning counts kept."""
+    robot = load_robot(name)
+    rng = np.random.default_rng(4)
+    cases = [(3.0, 0.01), (3.0, 0.2), (0.05, 0.01), (0.37, 0.01)]
+    for max_s, hold in cases:
+        q0, q1, q2 = robot.sample_q(3, rng)
+        a, b = robot.new_data(q0), robot.new_data(q0)
+        for d in (a, b):
+            d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 2
+        for qt in (q1, q2):
+            got = robot.settle(a, qt, max_seconds=max_s, hold_seconds=hold)
+            want = robot.settle_by_steps(b, qt, max_seconds=max_s, hold_seconds=hold)
+            assert got == want
+            _same_state(a, b)
+    assert math.isinf(got) or got > 0
+
+
+def test_settle_that_diverges_goes_as_step_by_step() -> None:
+    """mj_step warns and resets the data where the model diverges; the chunked settle
+    must end where the step-by-step loop does then too."""
+    robot = load_robot("panda")
+    q0, q1 = robot.sample_q(2, np.random.default_rng(5))
+    a, b = robot.new_data(q0), robot.new_data(q0)
+    for d in (a, b):
+        d.qvel[:] = 1e20  # MuJoCo: "Nan, Inf or huge value in QVEL"
+    assert robot.settle(a, q1) == robot.settle_by_steps(b, q1)
+    _same_state(a, b)
+    assert a.warning[mujoco.mjtWarning.mjWARN_BADQVEL].number == 1
 
 
 def test_settle_reports_not_still() -> None:

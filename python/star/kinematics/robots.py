@@ -34,6 +34,7 @@ from typing import TypeVar, overload
 import mujoco
 import numpy as np
 import torch
+from mujoco import rollout
 
 from star.paths import models_dir
 
@@ -411,17 +412,25 @@ class Robot:
 
     # ------------------------------------------------------------------ physics
 
-    def new_data(self, q: np.ndarray | None = None) -> mujoco.MjData:
+    def new_data(
+        self, q: np.ndarray | None = None, reuse: mujoco.MjData | None = None
+    ) -> mujoco.MjData:
         """A fresh MjData at rest at joint angles q (rad; default ``q_home``).
 
         qpos = q, qvel = 0, the servo targets (ctrl) = q clipped to the limits, and
-        mj_forward has run, so ``ee_pos`` is valid at once.
+        mj_forward has run, so ``ee_pos`` is valid at once. reuse: an MjData of this
+        model to reset (mj_resetData) and return instead of allocating one (a tenth of
+        a 3 ms physics task); it then simulates as a new one would.
         """
-        data = mujoco.MjData(self.model)
         qq = self.q_home if q is None else self._as_float64(q)
         self._check_q(qq)
         if qq.ndim != 1:
             raise ValueError(f"q must have shape ({self.dof},), got {qq.shape}")
+        if reuse is None:
+            data = mujoco.MjData(self.model)
+        else:
+            data = reuse
+            mujoco.mj_resetData(self.model, data)
         data.qpos[self._qpos_adr] = qq
         data.ctrl[self._ctrl_idx] = self.clip_q(qq)
         mujoco.mj_forward(self.model, data)
@@ -465,32 +474,144 @@ class Robot:
         hold window included, or ``math.inf`` if the arm was not still after
         ``max_seconds`` (data is left where the stepping stopped). Ends with mj_forward,
         so data's derived quantities (site_xpos, ...) match its final qpos.
+
+        The steps run in chunks of SETTLE_CHUNK through mujoco.rollout, on `data`
+        itself: the same mj_step calls, bit for bit (tests/test_robots.py pins it to a
+        step-by-step loop), without a Python round trip and a velocity check per step.
         """
+        max_steps, hold_steps = self._command_settle(data, q_target, max_seconds,
+                                                     qvel_tol, hold_seconds)  # fmt: skip
+        model, dt = self.model, float(self.model.opt.timestep)
+        stepped = _Chunks(model, data)
+        still, done, result = 0, 0, math.inf
+        while done < max_steps:
+            n = min(SETTLE_CHUNK, max_steps - done)
+            qvel = stepped.run(n)
+            if qvel is None:
+                # MuJoCo warned (say, the model diverged and mj_step reset the data):
+                # rollout stops there, mj_step goes on, so step this settle one by one
+                stepped.restore()
+                limits = {"max_seconds": max_seconds, "hold_seconds": hold_seconds}
+                return self.settle_by_steps(data, q_target, qvel_tol=qvel_tol, **limits)
+            fast = ~(np.abs(qvel).max(axis=1) < qvel_tol)  # NaN (diverged): not still
+            # still-run length at each step: steps since the last fast one, or, if none
+            # in this chunk, those plus the run the previous chunk ended with
+            idx = np.arange(n)
+            last_fast = np.maximum.accumulate(np.where(fast, idx, -1))
+            run = np.where(last_fast < 0, idx + 1 + still, idx - last_fast)
+            hit = np.flatnonzero(run >= hold_steps)
+            if len(hit):
+                stepped.redo(int(hit[0]) + 1)  # back to the step the hold was met
+                result = (done + int(hit[0]) + 1) * dt
+                break
+            still, done = int(run[-1]), done + n
+        stepped.keep_warnings()
+        mujoco.mj_forward(model, data)
+        return result
+
+    def settle_by_steps(
+        self,
+        data: mujoco.MjData,
+        q_target: np.ndarray,
+        *,
+        max_seconds: float = 3.0,
+        qvel_tol: float = 1e-4,
+        hold_seconds: float = 0.01,
+    ) -> float:
+        """settle as one mj_step and one velocity check per Python call: the reference
+        the chunked settle is pinned to (tests) and measured against (bench/servo_settle.py)."""
+        max_steps, hold_steps = self._command_settle(data, q_target, max_seconds,
+                                                     qvel_tol, hold_seconds)  # fmt: skip
+        model, dt = self.model, float(self.model.opt.timestep)
+        still, result = 0, math.inf
+        for step in range(1, max_steps + 1):
+            mujoco.mj_step(model, data)
+            still = still + 1 if np.abs(data.qvel).max() < qvel_tol else 0
+            if still >= hold_steps:
+                result = step * dt
+                break
+        mujoco.mj_forward(model, data)
+        return result
+
+    def _command_settle(
+        self,
+        data: mujoco.MjData,
+        q_target: np.ndarray,
+        max_seconds: float,
+        qvel_tol: float,
+        hold_seconds: float,
+    ) -> tuple[int, int]:
+        """Check a settle's arguments and set the servo targets; (max steps, hold steps)."""
         qt = self._as_float64(q_target, "q_target")
         self._check_q(qt, "q_target")
         if qt.ndim != 1:
             raise ValueError(f"q_target must have shape ({self.dof},), got {qt.shape}")
         if not (max_seconds > 0 and qvel_tol > 0 and hold_seconds >= 0):
             raise ValueError("max_seconds and qvel_tol must be > 0, hold_seconds >= 0")
-        model = self.model
         data.ctrl[self._ctrl_idx] = self.clip_q(qt)
-        dt = float(model.opt.timestep)
-        max_steps = math.ceil(max_seconds / dt - 1e-9)
-        hold_steps = max(1, math.ceil(hold_seconds / dt - 1e-9))
-        qvel = data.qvel
-        still = 0
-        result = math.inf
-        for step in range(1, max_steps + 1):
-            mujoco.mj_step(model, data)
-            if np.abs(qvel).max() < qvel_tol:
-                still += 1
-                if still >= hold_steps:
-                    result = step * dt
-                    break
-            else:
-                still = 0
-        mujoco.mj_forward(model, data)
-        return result
+        dt = float(self.model.opt.timestep)
+        return math.ceil(max_seconds / dt - 1e-9), max(1, math.ceil(hold_seconds / dt - 1e-9))
+
+
+#: physics steps per mujoco.rollout call in Robot.settle: long enough that the call's
+#: overhead (about 5 us) is small against 64 steps (about 200 us), short enough that
+#: the steps redone after a hold is met mid-chunk (32 on average) stay few
+SETTLE_CHUNK = 64
+_FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+class _Chunks:
+    """data stepped n steps at a time by mujoco.rollout with its ctrl held; the last
+    chunk can be redone to an earlier step (from the state and warm start it began at).
+
+    rollout zeroes data's warning counts at each call and stops at a warning, where
+    mj_step goes on: the counts are kept aside (restore, keep_warnings), and run reports
+    a chunk that warned."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.model, self.data = model, data
+        nstate = mujoco.mj_stateSize(model, _FULL)
+        self.start, self.warm = np.empty((1, nstate)), np.empty((1, model.nv))
+        self.states = np.empty((1, SETTLE_CHUNK, nstate))
+        self.ctrl = np.ascontiguousarray(np.broadcast_to(data.ctrl, (1, SETTLE_CHUNK, model.nu)))
+        self._qvel = slice(1 + model.nq, 1 + model.nq + model.nv)  # FULLPHYSICS: time, qpos, qvel
+        self.first = np.empty(nstate)
+        mujoco.mj_getState(model, data, self.first, _FULL)
+        self.first_warm = data.qacc_warmstart.copy()
+        self.warnings = (data.warning.number.copy(), data.warning.lastinfo.copy())
+        self.last = 0
+
+    def run(self, n: int) -> np.ndarray | None:
+        """Step n (<= SETTLE_CHUNK) times; (n, nv) qvel after each step (a view), or
+        None if MuJoCo warned in them."""
+        mujoco.mj_getState(self.model, self.data, self.start[0], _FULL)
+        self.warm[0] = self.data.qacc_warmstart
+        self._rollout(n)
+        if self.data.warning.number.any():
+            return None
+        return self.states[0, :n, self._qvel]
+
+    def redo(self, n: int) -> None:
+        """Leave data n steps after the last run's start (no-op if that is where it is)."""
+        if n < self.last:
+            self._rollout(n)
+
+    def restore(self) -> None:
+        """data as it was when the settle began: state, warm start, warning counts."""
+        mujoco.mj_setState(self.model, self.data, self.first, _FULL)
+        self.data.qacc_warmstart[:] = self.first_warm
+        self.keep_warnings()
+
+    def keep_warnings(self) -> None:
+        """data's warning counts as they were before the first chunk."""
+        self.data.warning.number[:], self.data.warning.lastinfo[:] = self.warnings
+
+    def _rollout(self, n: int) -> None:
+        rollout.rollout(
+            [self.model], [self.data], self.start, self.ctrl[:, :n], nstep=n,
+            initial_warmstart=self.warm, state=self.states[:, :n], skip_checks=True,
+        )  # fmt: skip
+        self.last = n
 
 
 # --------------------------------------------------------------------------- loading

@@ -134,10 +134,12 @@ def run_tasks(
     one_shot, final, sim_s = np.zeros(n), np.zeros(n), np.zeros(n)
     n_inf = np.zeros(n, dtype=np.int64)
     t0 = time.monotonic()
+    data = None
     for j in range(n):
+        data = robot.new_data(starts[j], reuse=data)
         ep = run_episode(
             robot,
-            robot.new_data(starts[j]),
+            data,
             tar[j],
             host_act(policies[j]),
             max_inferences,
