@@ -160,6 +160,7 @@ def test_train_transfer_defaults_are_the_transfer_specs():
     args, _ = _recipe()
     assert args.fine_tune_seconds == TransferSpec.fine_tune_seconds
     assert args.family_fk_steps == TransferSpec.family_fk_steps
+    assert args.family_fk_batch == TransferSpec.family_fk_batch
     assert args.seed_trainer == "fk+ppo"
     assert _recipe("--trainer", "fk")[0].seed_trainer is None
     assert _recipe("--seed-trainer", "ppo")[0].seed_trainer == "ppo"

@@ -200,7 +200,12 @@ def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
     assert pool.is_complete()
     meta = json.loads((out / "pool.json").read_text())
     assert meta["transfer"]["seeds"] == [0]
-    want = {"seeds": [0], "fine_tune_seconds": 0.0, "family_fk_steps": TransferSpec.family_fk_steps}
+    want = {
+        "seeds": [0],
+        "fine_tune_seconds": 0.0,
+        "family_fk_steps": TransferSpec.family_fk_steps,
+        "family_fk_batch": TransferSpec.family_fk_batch,
+    }
     assert meta["transfer"]["requested"] == want
     assert "start_from" not in meta["partitions"]["0"]  # the seed is trained in full
     assert meta["train_wall_seconds_total"] > 0

@@ -84,6 +84,13 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
         "%(default)s)",
     )
     x.add_argument(
+        "--family-fk-batch",
+        type=int,
+        default=1_024,  # TransferSpec.family_fk_batch
+        help="tasks per FK step of those sectors' actors (default: %(default)s, a step half "
+        "as long as the FK trainer's 4,096, which the seeds keep, and as good)",
+    )
+    x.add_argument(
         "--arm-families",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -336,6 +343,7 @@ _TRAIN_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "fk_steps": (1, None, True),
     "fine_tune_seconds": (0.0, None, True),
     "family_fk_steps": (0, None, True),
+    "family_fk_batch": (1, None, True),
     "search_start": (1, MAX_PARTITIONS, True),
     "max_partitions": (1, MAX_PARTITIONS, True),
 }
@@ -485,7 +493,11 @@ def cmd_train(args: argparse.Namespace) -> int:
             only=args.only,
             retrain=_retrain_arg(args.retrain),
             transfer=TransferSpec(
-                args.seeds, args.fine_tune_seconds, args.seed_trainer, args.family_fk_steps
+                args.seeds,
+                args.fine_tune_seconds,
+                args.seed_trainer,
+                args.family_fk_steps,
+                args.family_fk_batch,
             )
             if args.transfer
             else None,

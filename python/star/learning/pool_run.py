@@ -262,9 +262,13 @@ def _check_seeds_wanted(seeds: list[int], keys: list[ActorKey], store: ResultSto
 #: run of 2026-12-18 on a 2-core Intel Xeon (5-9 s at 250-500 tasks on the older machine
 #: of the shipped Panda P = 128 and DRV90L P = 512 pools, README "Typical times").
 TURN_SECONDS = (3.0, 5.0)
-#: Seconds an FK step of a family-window actor takes on one core (batch 4,096): 12,000
-#: steps took 66 s for a DRV90L K = 22 actor (2026-12-18, the one-command run of issue 33).
-FK_STEP_SECONDS = 0.0055
+
+
+def fk_step_seconds(batch: int) -> float:
+    """Seconds an FK step of `batch` tasks takes on one core for a DRV90L K = 22 actor:
+    12,000 steps of 4,096 took 66 s in the one-command run of issue 33 (2026-12-18), and a
+    step of 1,024 about 0.53 of one of 4,096 (1,500 steps each, same machine, same day)."""
+    return 0.00203 + 0.00347 * batch / 4096
 
 
 def announce(
@@ -292,10 +296,10 @@ def announce(
         return
     seeds = min(n, len(transfer.seeds) if transfer.seeds else 2)
     if transfer.seed_trainer == "fk+ppo" and spec.trainer == "ppo":
-        each += min(spec.fk.max_seconds, spec.fk.max_steps * FK_STEP_SECONDS)
+        each += min(spec.fk.max_seconds, spec.fk.max_steps * fk_step_seconds(spec.fk.batch_size))
     family = min(family, n - seeds)
     turned = n - seeds - family
-    fam_fk = transfer.family_fk_steps * FK_STEP_SECONDS
+    fam_fk = transfer.family_fk_steps * fk_step_seconds(transfer.family_fk_batch)
     fam = family * (fam_fk + transfer.fine_tune_seconds)  # their PPO rarely stops early
     lo = (seeds * each + fam + turned * TURN_SECONDS[0]) / w
     hi = (seeds * each + fam + turned * (TURN_SECONDS[1] + transfer.fine_tune_seconds)) / w
