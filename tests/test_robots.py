@@ -448,9 +448,10 @@ def test_settle_in_chunks_is_the_step_by_step_loop(name: str) -> None:
     assert math.isinf(got) or got > 0
 
 
-def test_settle_that_diverges_goes_as_step_by_step() -> None:
+def test_settle_that_diverges_goes_as_step_by_step(tmp_path, monkeypatch) -> None:
     """mj_step warns and resets the data where the model diverges; the chunked settle
     must end where the step-by-step loop does then too."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to MUJOCO_LOG.TXT here
     robot = load_robot("panda")
     q0, q1 = robot.sample_q(2, np.random.default_rng(5))
     a, b = robot.new_data(q0), robot.new_data(q0)
