@@ -152,6 +152,15 @@ def test_train_presets_and_settings():
     assert args.seed_trainer is None  # the paper's seeds: PPO, as its partitions
 
 
+def test_train_fk_flags_are_the_fk_configs():
+    """--fk-steps and --fk-batch default to FKConfig's (the CLI does not import it)."""
+    from star.learning.fk_trainer import FKConfig
+
+    args, spec = _recipe()
+    assert (args.fk_batch, spec.fk.batch_size) == (FKConfig.batch_size, FKConfig.batch_size)
+    assert _recipe("--fk-batch", "4096")[1].fk.batch_size == 4096
+
+
 def test_train_transfer_defaults_are_the_transfer_specs():
     """The flags' defaults are TransferSpec's (the CLI does not import it, for speed);
     the star preset's PPO seeds train by FK first, other trainers' seeds by theirs."""
@@ -160,7 +169,6 @@ def test_train_transfer_defaults_are_the_transfer_specs():
     args, _ = _recipe()
     assert args.fine_tune_seconds == TransferSpec.fine_tune_seconds
     assert args.family_fk_steps == TransferSpec.family_fk_steps
-    assert args.family_fk_batch == TransferSpec.family_fk_batch
     assert args.seed_trainer == "fk+ppo"
     assert _recipe("--trainer", "fk")[0].seed_trainer is None
     assert _recipe("--seed-trainer", "ppo")[0].seed_trainer == "ppo"

@@ -67,9 +67,7 @@ def test_by_transfer_each_partition_waits_for_its_wave_parents_and_the_seeds():
 
 def test_family_sectors_and_inner_actors_train_in_their_window():
     where = Sectors(family=frozenset({22, 25}), split=frozenset({23, 24}))
-    transfer = TransferSpec(
-        seeds=[23, 24], fine_tune_seconds=5.0, family_fk_steps=300, family_fk_batch=256
-    )
+    transfer = TransferSpec(seeds=[23, 24], fine_tune_seconds=5.0, family_fk_steps=300)
     keys = wanted_keys(32, [21, 22, 23, 24, 25, 26], where.split)
     assert keys[-2:] == [ActorKey(23, True), ActorKey(24, True)]
     jobs = plan_jobs(_spec(), 32, keys, OUT, transfer, [23, 24], where, rho=0.95)
@@ -77,7 +75,6 @@ def test_family_sectors_and_inner_actors_train_in_their_window():
         fam = jobs[k].spec
         assert jobs[k].kind == "train" and fam.trainer == "fk+ppo"
         assert fam.fk.max_steps == 300 and fam.ppo.max_seconds == 5.0
-        assert fam.fk.batch_size == 256 != _spec().fk.batch_size
         assert fam.ppo.stop_success == 0.95
     assert jobs[ActorKey(22)].after == ()
     assert jobs[ActorKey(23, True)].after == (ActorKey(23),)  # stored beside its sector's

@@ -28,7 +28,9 @@ def test_star_train_estimates_its_wall_time_up_front(capsys):
     from star.learning.spec import TransferSpec
 
     spec = SimpleNamespace(
-        trainer="ppo", ppo=SimpleNamespace(max_seconds=600.0), fk=SimpleNamespace(max_seconds=0)
+        trainer="ppo",
+        ppo=SimpleNamespace(max_seconds=600.0),
+        fk=SimpleNamespace(max_seconds=0, batch_size=4096),
     )
     _announce(spec, 128, 1, None)  # 128 x 600 s from scratch: 21 h 20 min at most
     assert "at most about 21 h 20 min with 1 worker(s)" in capsys.readouterr().err
@@ -38,12 +40,13 @@ def test_star_train_estimates_its_wall_time_up_front(capsys):
     assert "2 seed(s) in full" in err and "126 turned" in err
     assert "about 13 min-15 min if few need a fine-tune, at most 1 h 18 min if all do" in err
     # the same with 8 of them in their family's window: 12,000 FK steps (66 s) + 60 s PPO
-    fam = TransferSpec(fine_tune_seconds=60.0, family_fk_steps=12_000, family_fk_batch=4096)
+    fam = TransferSpec(fine_tune_seconds=60.0, family_fk_steps=12_000)
     _announce(spec, 128, 2, fam, family=8)
     err = capsys.readouterr().err
     assert "8 trained in their arm family's joint-1 window (FK, about 66 s here" in err
     assert "118 turned" in err and "about 21 min-23 min if few need a fine-tune" in err
-    # at the default 1,024 tasks a step: 8,000 steps in 23 s
+    # at the FK trainer's default 1,024 tasks a step: 8,000 steps in 23 s
+    spec.fk = SimpleNamespace(max_seconds=0, batch_size=1024)
     _announce(spec, 128, 2, TransferSpec(fine_tune_seconds=60.0), family=8)
     assert "(FK, about 23 s here" in capsys.readouterr().err
     # seeds by FK first: 20,000 steps (110 s) more each

@@ -204,7 +204,6 @@ def test_pool_by_transfer_records_where_each_partition_came_from(tmp_path):
         "seeds": [0],
         "fine_tune_seconds": 0.0,
         "family_fk_steps": TransferSpec.family_fk_steps,
-        "family_fk_batch": TransferSpec.family_fk_batch,
     }
     assert meta["transfer"]["requested"] == want
     assert "start_from" not in meta["partitions"]["0"]  # the seed is trained in full

@@ -84,13 +84,6 @@ def _add_transfer_flags(p: argparse.ArgumentParser) -> None:
         "%(default)s)",
     )
     x.add_argument(
-        "--family-fk-batch",
-        type=int,
-        default=1_024,  # TransferSpec.family_fk_batch
-        help="tasks per FK step of those sectors' actors (default: %(default)s, a step half "
-        "as long as the FK trainer's 4,096, which the seeds keep, and as good)",
-    )
-    x.add_argument(
         "--arm-families",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -236,6 +229,13 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--max-iterations", type=int, default=100_000, help="PPO iterations")
     t.add_argument("--fk-steps", type=int, default=20_000, help="FK-trainer steps")
     t.add_argument(
+        "--fk-batch",
+        type=int,
+        default=1_024,  # FKConfig.batch_size (tests/test_cli.py pins them)
+        help="tasks per FK-trainer step (default: %(default)s; 4,096 until 2026-12-18, "
+        "whose steps take twice as long for the same success)",
+    )
+    t.add_argument(
         "--stop-success",
         type=float,
         default=None,
@@ -270,7 +270,12 @@ def build_spec(args: argparse.Namespace, robot_dof: int) -> tuple:
 
         check_task_settings(episode_steps=reach.episode_steps)  # before what depends on it
         ppo.check(episode_steps=reach.episode_steps)
-    fk = FKConfig(max_steps=args.fk_steps, max_seconds=args.max_seconds, stop_success=stop)
+    fk = FKConfig(
+        max_steps=args.fk_steps,
+        batch_size=args.fk_batch,
+        max_seconds=args.max_seconds,
+        stop_success=stop,
+    )
     spec = TrainSpec(
         robot=args.robot,
         K=K,
@@ -341,9 +346,9 @@ _TRAIN_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "max_seconds": (0.0, None, False),
     "max_iterations": (1, None, True),
     "fk_steps": (1, None, True),
+    "fk_batch": (1, None, True),
     "fine_tune_seconds": (0.0, None, True),
     "family_fk_steps": (0, None, True),
-    "family_fk_batch": (1, None, True),
     "search_start": (1, MAX_PARTITIONS, True),
     "max_partitions": (1, MAX_PARTITIONS, True),
 }
@@ -497,7 +502,6 @@ def cmd_train(args: argparse.Namespace) -> int:
                 args.fine_tune_seconds,
                 args.seed_trainer,
                 args.family_fk_steps,
-                args.family_fk_batch,
             )
             if args.transfer
             else None,

@@ -145,13 +145,11 @@ def family_job(
     retrain: Collection[ActorKey] = (),
 ) -> Job:
     """key's actor trained from scratch in its arm family's window: FK for
-    family_fk_steps of family_fk_batch tasks, then PPO for at most fine_tune_seconds (s)
-    or until rho."""
-    fk = replace(spec.fk, max_steps=transfer.family_fk_steps, batch_size=transfer.family_fk_batch)
+    family_fk_steps, then PPO for at most fine_tune_seconds (s) or until rho."""
     fam = replace(
         spec,
         trainer="fk+ppo",
-        fk=fk,
+        fk=replace(spec.fk, max_steps=transfer.family_fk_steps),
         ppo=replace(spec.ppo, max_seconds=transfer.fine_tune_seconds, stop_success=rho),
     )
     after = (ActorKey(key.partition),) if key.inner else ()

@@ -299,7 +299,7 @@ def announce(
         each += min(spec.fk.max_seconds, spec.fk.max_steps * fk_step_seconds(spec.fk.batch_size))
     family = min(family, n - seeds)
     turned = n - seeds - family
-    fam_fk = transfer.family_fk_steps * fk_step_seconds(transfer.family_fk_batch)
+    fam_fk = transfer.family_fk_steps * fk_step_seconds(spec.fk.batch_size)
     fam = family * (fam_fk + transfer.fine_tune_seconds)  # their PPO rarely stops early
     lo = (seeds * each + fam + turned * TURN_SECONDS[0]) / w
     hi = (seeds * each + fam + turned * (TURN_SECONDS[1] + transfer.fine_tune_seconds)) / w

@@ -73,11 +73,6 @@ class TransferSpec:
     # for 12,000 and 120 s; most of PPO's gain comes in its first 10-20 s
     # (docs/training.md, "One command from nothing")
     family_fk_steps: int = 8_000
-    # tasks per FK step there: at 1,024 a DRV90L K = 22 step costs half of one at the FK
-    # trainer's 4,096 (most of a step is per-call overhead), and 8,000 steps reach 0.949
-    # and 0.967 kinematic (sector 370 of 512, 380's inner actor) against 0.938 and 0.958
-    # (docs/training.md, "One command from nothing")
-    family_fk_batch: int = 1_024
 
     def to_dict(self) -> dict[str, Any]:
         seeds = "auto" if self.seeds is None else sorted(set(self.seeds))
@@ -85,7 +80,6 @@ class TransferSpec:
             "seeds": seeds,
             "fine_tune_seconds": self.fine_tune_seconds,
             "family_fk_steps": self.family_fk_steps,
-            "family_fk_batch": self.family_fk_batch,
         }
 
 
