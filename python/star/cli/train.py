@@ -498,10 +498,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             only=args.only,
             retrain=_retrain_arg(args.retrain),
             transfer=TransferSpec(
-                args.seeds,
-                args.fine_tune_seconds,
-                args.seed_trainer,
-                args.family_fk_steps,
+                args.seeds, args.fine_tune_seconds, args.seed_trainer, args.family_fk_steps
             )
             if args.transfer
             else None,
