@@ -13,6 +13,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -370,6 +371,77 @@ static void test_int16_kernels() {
     for (auto& v : x) v = static_cast<std::int16_t>(xd(rng) / 4096);
     CHECK(same_as_reference(net, x, 40));
   }
+}
+
+// PackedWeights' uniform chunks (the avx512vnni kernel's int32-parts path):
+// every pair of a group visited once, padding entries with zero weights,
+// every chunk of L pairs within the bound in every row, no more chunks than
+// the greedy ones, and the weights copied in the visiting order.
+static void test_uniform_chunks() {
+  std::mt19937 rng(5);
+  int uniform = 0, greedy_only = 0;
+  for (const auto& [in, out, wmax] : std::vector<std::tuple<int, int, int>>{{22, 22, 32767},
+                                                                            {48, 48, 32767},
+                                                                            {413, 413, 32767},
+                                                                            {413, 30, 2000},
+                                                                            {7, 9, 32767},
+                                                                            {301, 17, 32767},
+                                                                            {2, 3, 32767},
+                                                                            {14, 413, 32767}}) {
+    std::uniform_int_distribution<int> wd(-wmax, wmax);
+    std::vector<std::int16_t> W(std::size_t(in) * std::size_t(out));
+    for (auto& w : W) w = static_cast<std::int16_t>(wd(rng));
+    const star::detail::PackedWeights P(W.data(), in, out);
+    CHECK(P.uni_len.size() == std::size_t(P.ng) && P.uni_begin.size() == std::size_t(P.ng) + 1);
+    CHECK(P.uni_w.size() == 16 * P.uni_off.size());
+    for (int g = 0; g < P.ng; ++g) {
+      const int L = P.uni_len[std::size_t(g)];
+      const std::size_t b0 = P.uni_begin[std::size_t(g)], b1 = P.uni_begin[std::size_t(g) + 1];
+      if (L == 0) {
+        ++greedy_only;
+        CHECK(b0 == b1);
+        continue;
+      }
+      ++uniform;
+      CHECK(L >= 1 && L <= star::detail::PackedWeights::kMaxUniform &&
+            (b1 - b0) % std::size_t(L) == 0);
+      const auto chunks = int((b1 - b0) / std::size_t(L));
+      CHECK(chunks <= P.group_begin[std::size_t(g) + 1] - P.group_begin[std::size_t(g)]);
+      CHECK(chunks == (P.np + L - 1) / L);
+      std::vector<int> seen(std::size_t(P.np), 0);
+      bool ok = true;
+      for (int c = 0; c < chunks; ++c) {
+        std::int64_t l1[8] = {};
+        for (int k = 0; k < L; ++k) {
+          const std::size_t e = b0 + std::size_t(c * L + k);
+          const int off = P.uni_off[e];
+          ok = ok && off % 64 == 0 && off / 64 < P.np;
+          const std::int16_t* w = P.uni_w.data() + 16 * e;
+          bool zero = true;
+          for (int i = 0; i < 16; ++i) zero = zero && w[i] == 0;
+          if (!zero) ++seen[std::size_t(off / 64)];
+          for (int r = 0; r < 8; ++r) {
+            const int o = 8 * g + r;
+            for (int t = 0; t < 2; ++t) {  // the copy is the pair's weights, or zero padding
+              const std::int16_t want = o < out ? P.at(o, 2 * (off / 64) + t) : std::int16_t(0);
+              ok = ok && (w[2 * r + t] == want || zero);
+            }
+            l1[r] += std::abs(int(w[2 * r])) + std::abs(int(w[2 * r + 1]));
+          }
+        }
+        for (const std::int64_t v : l1) ok = ok && v <= star::detail::PackedWeights::kMaxChunkL1;
+      }
+      for (int j = 0; j < P.np; ++j) {  // each pair once (an all-zero pair may read as padding)
+        bool zero_pair = true;
+        for (int r = 0; r < 8 && 8 * g + r < out; ++r)
+          zero_pair = zero_pair && P.at(8 * g + r, 2 * j) == 0 &&
+                      (2 * j + 1 >= in || P.at(8 * g + r, 2 * j + 1) == 0);
+        ok = ok && (seen[std::size_t(j)] == 1 || (zero_pair && seen[std::size_t(j)] == 0));
+      }
+      CHECK(ok);
+    }
+  }
+  CHECK(uniform > 0 && greedy_only > 0);  // both ways taken
 }
 
 static void test_int16_validation() {
@@ -800,6 +872,7 @@ int main() {
   test_saturation();
   test_tanh_unit();
   test_int16_validation();
+  test_uniform_chunks();
   test_tanh_q15_vec();
   test_tanh_ps();
   test_vector_tanh_all();

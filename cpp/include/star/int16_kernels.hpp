@@ -28,6 +28,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
@@ -72,6 +73,27 @@ struct PackedWeights {
   // group_end[c] for c in [group_begin[g], group_begin[g + 1]).
   std::vector<int> quad_begin, quad_end, group_begin, group_end;
   std::size_t max_chunks = 0;  // the most chunks any row's sum is cut into
+  // Chunks of one length per group, for the avx512vnni kernel's int32-parts
+  // path (int16_512.inc, group_uniform_hl). The order of the pairs in a sum
+  // does not change it, so a group's pairs may be visited in any order: here
+  // they are packed into ceil(np / L) chunks of at most L pairs (pack_uniform),
+  // each within kMaxChunkL1 in every row of the group, padded to exactly L
+  // with a zero-weight pair, so every chunk's loop has the same trip count and
+  // can be written out (the greedy chunks' counts vary from chunk to chunk,
+  // and their loop exits cost about 9% at K = 413). L is the largest that
+  // packs, at most kMaxUniform, and only where that gives no more chunks than
+  // group_end (so max_chunks still bounds them): a 1 MB actor's hidden layers
+  // get L = 5, 42 chunks a group against 50. Group g (uni_len[g] = L > 0)
+  // visits the entries [uni_begin[g], uni_begin[g + 1]): uni_off = 64 j for
+  // pair j (its byte offset in a 16-sample block), uni_w its 8 rows' weight
+  // pairs (zero for padding), a copy in that order. uni_len[g] = 0: the group
+  // runs group_end's chunks (packing failed, one chunk already, or more than
+  // kMaxUniformPairs pairs, where packing would cost too much at build time).
+  static constexpr int kMaxUniform = 12, kMaxUniformPairs = 1024;
+  std::vector<int> uni_len;            // per group: L, or 0 (group_end's chunks)
+  std::vector<std::size_t> uni_begin;  // per group: its first entry in uni_off
+  std::vector<int> uni_off;            // 64 j for each pair j visited, in order
+  std::vector<std::int16_t> uni_w;     // 16 weights (8 rows x 2) for each entry
 
   PackedWeights() = default;
   PackedWeights(const std::int16_t* W, int in_, int out_)
@@ -100,6 +122,114 @@ struct PackedWeights {
     max_chunks = chunk_end.size();
     row_chunks(4, quad_begin, quad_end);
     row_chunks(8, group_begin, group_end);
+    uniform_chunks();
+  }
+  // uni_len, uni_begin, uni_off and uni_w (see there).
+  void uniform_chunks() {
+    uni_begin.push_back(0);
+    std::vector<int> bin_of, shorter;
+    std::vector<std::int64_t> v;
+    for (int g = 0; g < ng; ++g) {
+      const int n = std::min(8, out - 8 * g);
+      const int greedy = group_begin[std::size_t(g) + 1] - group_begin[std::size_t(g)];
+      if (greedy < 2 || np > kMaxUniformPairs) {  // one chunk already, or too long to pack
+        uni_len.push_back(0);
+        uni_begin.push_back(uni_off.size());
+        continue;
+      }
+      // v[8 j + l] = pair j's sum |w| in row l; no chunk count can be below
+      // the largest row's sum |w| / bound.
+      v.assign(std::size_t(np) * 8, 0);
+      std::int64_t most = 0;
+      for (int l = 0; l < n; ++l) {
+        std::int64_t t = 0;
+        for (int j = 0; j < np; ++j) {
+          v[std::size_t(j) * 8 + std::size_t(l)] = pair_l1(8 * g + l, j);
+          t += v[std::size_t(j) * 8 + std::size_t(l)];
+        }
+        most = std::max(most, t);
+      }
+      const int least =
+          static_cast<int>(std::max<std::int64_t>(1, (most + kMaxChunkL1 - 1) / kMaxChunkL1));
+      int len = 0;
+      for (int L = std::min(kMaxUniform, (np + least - 1) / least); L >= 1; --L) {
+        if ((np + L - 1) / L > greedy) break;  // no fewer chunks than group_end's
+        if (pack_uniform(v, L, bin_of)) {
+          len = L;
+          break;
+        }
+      }
+      // The same number of chunks with fewer padding pairs, where it packs
+      // (4 KB actor: 11 pairs in 3 chunks of 4, not 5).
+      if (len > 0) {
+        const int nb = (np + len - 1) / len;
+        for (int L = (np + nb - 1) / nb; L < len; ++L) {
+          if (pack_uniform(v, L, shorter)) {
+            len = L;
+            bin_of.swap(shorter);
+            break;
+          }
+        }
+      }
+      uni_len.push_back(len);
+      if (len > 0) {
+        const int nb = (np + len - 1) / len;
+        for (int b = 0; b < nb; ++b) {
+          int k = 0;
+          for (int j = 0; j < np; ++j) {
+            if (bin_of[std::size_t(j)] != b) continue;
+            uni_off.push_back(64 * j);
+            const auto* src = w.data() + (std::size_t(g) * std::size_t(np) + std::size_t(j)) * 16;
+            uni_w.insert(uni_w.end(), src, src + 16);
+            ++k;
+          }
+          for (; k < len; ++k) {  // padding: pair 0's samples against zero weights
+            uni_off.push_back(0);
+            uni_w.insert(uni_w.end(), 16, std::int16_t(0));
+          }
+        }
+      }
+      uni_begin.push_back(uni_off.size());
+    }
+  }
+  // The pairs of a group (v as in uniform_chunks) into ceil(np / L) chunks
+  // of at most L pairs each within the bound (bin_of[j]: pair j's chunk), or
+  // false where this heuristic finds none: pairs by their largest row |w|,
+  // largest first, each to the chunk with room where its largest row sum
+  // ends lowest.
+  bool pack_uniform(const std::vector<std::int64_t>& v, int L, std::vector<int>& bin_of) const {
+    const int nb = (np + L - 1) / L;
+    std::vector<int> order(std::size_t(np), 0), count(std::size_t(nb), 0);
+    std::vector<std::int64_t> key(std::size_t(np), 0), load(std::size_t(nb) * 8, 0);
+    bin_of.assign(std::size_t(np), -1);
+    for (int j = 0; j < np; ++j) {
+      order[std::size_t(j)] = j;
+      const std::int64_t* vj = v.data() + std::size_t(j) * 8;
+      key[std::size_t(j)] = *std::max_element(vj, vj + 8);
+    }
+    std::stable_sort(order.begin(), order.end(),
+                     [&](int a, int b) { return key[std::size_t(a)] > key[std::size_t(b)]; });
+    for (const int j : order) {
+      const std::int64_t* vj = v.data() + std::size_t(j) * 8;
+      int best = -1;
+      std::int64_t best_top = kMaxChunkL1 + 1;
+      for (int b = 0; b < nb; ++b) {
+        if (count[std::size_t(b)] >= L) continue;
+        const std::int64_t* lb = load.data() + std::size_t(b) * 8;
+        std::int64_t top = 0;
+        for (int l = 0; l < 8; ++l) top = std::max(top, lb[l] + vj[l]);
+        if (top < best_top) {
+          best = b;
+          best_top = top;
+        }
+      }
+      if (best < 0) return false;
+      bin_of[std::size_t(j)] = best;
+      ++count[std::size_t(best)];
+      std::int64_t* lb = load.data() + std::size_t(best) * 8;
+      for (int l = 0; l < 8; ++l) lb[l] += vj[l];
+    }
+    return true;
   }
   // Greedy chunks of each run of `rows` rows (see quad_end, group_end).
   void row_chunks(int rows, std::vector<int>& begin, std::vector<int>& end) {

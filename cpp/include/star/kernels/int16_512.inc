@@ -246,30 +246,167 @@ inline void add_chunk8(const std::int16_t*& xp, const std::int16_t* xe, const st
   T[7].add(a7);
 }
 
-// Rows o..o+7 (o % 8 == 0: row group o / 8) of a layer for the 16 samples of
-// a block, of which the first `rows` count: to the next layer's block (nblk)
-// or, for the last layer, to y[s * ystride + o + r] (ystride >= o + 8).
-template <class Acc>
-[[gnu::always_inline]] inline void block_rows(const BlockLayer& L, int o, int rows,
-                                              const std::int16_t* blk, std::int16_t* nblk,
-                                              std::int16_t* y, int ystride) noexcept {
-  const PackedWeights& P = *L.w;
-  const int g = o / 8;
-  Acc T[8];
-  STAR_UNROLL
-  for (int r = 0; r < 8; ++r) {
-    const std::int64_t bias = r < rows ? L.bias_acc[o + r] : 0;
-    if constexpr (std::is_same_v<Acc, AccHL>) {
-      T[r].reset(bias + (std::int64_t(1) << (L.shift - 1)), L.hi_lo);
+// What group_chunks_hl and group_uniform_hl read and write (offsets fixed:
+// the assembly names them): c[0] the carry's constant (below), c[1] b (all
+// lanes), c[2] s - b; init[r], init[8 + r] the starting lo and hi of row r;
+// z[r] row r's requantised sums (AccHL::requantize), written at the end.
+struct alignas(64) GroupIO {
+  __m512i c[3];           // bytes 0 .. 191
+  __m512i z[8];           // 192 .. 703
+  std::int32_t init[16];  // 704 .. 767
+};
+static_assert(offsetof(GroupIO, z) == 192 && offsetof(GroupIO, init) == 704);
+
+// All the chunks of a row group for AccHL sums, in one piece of assembly
+// (S: GroupIO); ce .. cn: the group's chunk ends (PackedWeights::group_end),
+// xp / wp as add_chunk8's, blk the block.
+// From C++ (add_chunk8, then AccHL::add per chunk) GCC 12 moved all 16
+// running sums to other registers and back after every chunk and spilled one
+// of them to the stack: 16 moves, a load and a store per 8 carries. Here the
+// registers are fixed: zmm0-7 the chunk sums, zmm8-15 lo, zmm16-23 hi, zmm24
+// the carry's constant, zmm25 the samples' pair (named as clobbers: a
+// clobbered xmm register is the whole zmm register). The sums start from
+// S->init (broadcast) and leave requantised in S->z: through memory as 16
+// dwords and 8 vectors, not 33 vectors (lo and hi both ways), which had cost
+// the 4 KB actor (3 chunks a group) about 5%.
+// The carry (AccHL::add): lo += a, hi += a >> b. With b = 16 (hi16) the
+// high part is one vpdpwssd against the word pair (0, 1) in every lane:
+// 0 lo16(a) + 1 hi16(a) = the signed high half of a = a >> 16 exactly, so a
+// carry costs 2 operations instead of 3; otherwise c[0] holds b.
+template <bool hi16>
+inline void group_chunks_hl(const std::int16_t*& xp, const std::int16_t*& wp, const int* ce,
+                            const int* cn, const std::int16_t* blk, GroupIO* S) noexcept {
+#define STAR_R8(M) M(0, 8, 16) M(1, 9, 17) M(2, 10, 18) M(3, 11, 19) \
+  M(4, 12, 20) M(5, 13, 21) M(6, 14, 22) M(7, 15, 23)
+#define STAR_LOAD(a, l, h)                                    \
+  "vpbroadcastd 704+" #a "*4(%[S]), %%zmm" #l "\n\t"          \
+  "vpbroadcastd 736+" #a "*4(%[S]), %%zmm" #h "\n\t"
+// AccHL::requantize: d = lo - (hi << b), z = (hi + (d >>> b)) >> (s - b).
+#define STAR_REQUANTIZE(a, l, h)                              \
+  "vpsllvd 64(%[S]), %%zmm" #h ", %%zmm" #a "\n\t"            \
+  "vpsubd %%zmm" #a ", %%zmm" #l ", %%zmm" #a "\n\t"          \
+  "vpsrlvd 64(%[S]), %%zmm" #a ", %%zmm" #a "\n\t"            \
+  "vpaddd %%zmm" #h ", %%zmm" #a ", %%zmm" #a "\n\t"          \
+  "vpsravd 128(%[S]), %%zmm" #a ", %%zmm" #a "\n\t"           \
+  "vmovdqu64 %%zmm" #a ", 192+" #a "*64(%[S])\n\t"
+#define STAR_ZERO(a, l, h) "vpxord %%zmm" #a ", %%zmm" #a ", %%zmm" #a "\n\t"
+#define STAR_DP(a, l, h) "vpdpwssd " #a "*4(%[wp])%{1to16%}, %%zmm25, %%zmm" #a "\n\t"
+#define STAR_CARRY_DP(a, l, h)                                \
+  "vpaddd %%zmm" #a ", %%zmm" #l ", %%zmm" #l "\n\t"          \
+  "vpdpwssd %%zmm24, %%zmm" #a ", %%zmm" #h "\n\t"
+#define STAR_CARRY_SH(a, l, h)                                \
+  "vpaddd %%zmm" #a ", %%zmm" #l ", %%zmm" #l "\n\t"          \
+  "vpsravd %%zmm24, %%zmm" #a ", %%zmm" #a "\n\t"             \
+  "vpaddd %%zmm" #a ", %%zmm" #h ", %%zmm" #h "\n\t"
+#define STAR_GROUP_ASM(CARRY)                                 \
+  STAR_R8(STAR_LOAD)                                          \
+  "vmovdqu64 (%[S]), %%zmm24\n"                               \
+  "2:\n\t"                                                    \
+  "movslq (%[ce]), %[t]\n\t"                                  \
+  "add $4, %[ce]\n\t"                                         \
+  "shl $6, %[t]\n\t"                                          \
+  "add %[blk], %[t]\n\t"                                      \
+  STAR_R8(STAR_ZERO)                                          \
+  "1:\n\t"                                                    \
+  "vmovdqu64 (%[xp]), %%zmm25\n\t"                            \
+  STAR_R8(STAR_DP)                                            \
+  "add $64, %[xp]\n\t"                                        \
+  "add $32, %[wp]\n\t"                                        \
+  "cmp %[t], %[xp]\n\t"                                       \
+  "jne 1b\n\t"                                                \
+  STAR_R8(CARRY)                                              \
+  "cmp %[cn], %[ce]\n\t"                                      \
+  "jne 2b\n\t"                                                \
+  STAR_R8(STAR_REQUANTIZE)
+  long t;
+#define STAR_GROUP_OPERANDS                                                            \
+  : [xp] "+&r"(xp), [wp] "+&r"(wp), [ce] "+&r"(ce), [t] "=&r"(t)                        \
+  : [cn] "r"(cn), [blk] "r"(blk), [S] "r"(S)                                           \
+  : "cc", "memory", "xmm0", "xmm1", "xmm2", "xmm3", "xmm4", "xmm5", "xmm6", "xmm7",     \
+    "xmm8", "xmm9", "xmm10", "xmm11", "xmm12", "xmm13", "xmm14", "xmm15", "xmm16",     \
+    "xmm17", "xmm18", "xmm19", "xmm20", "xmm21", "xmm22", "xmm23", "xmm24", "xmm25"
+  if constexpr (hi16) {
+    __asm__ volatile(STAR_GROUP_ASM(STAR_CARRY_DP) STAR_GROUP_OPERANDS);
+  } else {
+    __asm__ volatile(STAR_GROUP_ASM(STAR_CARRY_SH) STAR_GROUP_OPERANDS);
+  }
+#undef STAR_GROUP_OPERANDS
+#undef STAR_GROUP_ASM
+}
+
+// The same for a group with uniform chunks (PackedWeights::uni_len = L > 0):
+// its pairs in the order of uni_off (p .. pe, whole chunks of L entries, 64 j
+// for pair j: the samples' pair at blk + p[i] bytes) against the weights
+// copied in that order (wp: 16 a pair). Every chunk has L pairs, so its loop
+// is written out L times (.rept) and has no exit of its own: the greedy
+// chunks' inner loop ran 3 to 6 times, varying from chunk to chunk, and its
+// exits cost about 9% (measured against chunks of a fixed length). The
+// pairs' offsets are immediates (.set / .rept, symbol .Lstar_k).
+template <bool hi16, int L>
+inline void group_uniform_hl(const int* p, const int* pe, const std::int16_t* wp,
+                             const std::int16_t* blk, GroupIO* S) noexcept {
+#define STAR_DPU(a, l, h) \
+  "vpdpwssd .Lstar_k*32+" #a "*4(%[wp])%{1to16%}, %%zmm25, %%zmm" #a "\n\t"
+#define STAR_UNIFORM_ASM(CARRY)                               \
+  STAR_R8(STAR_LOAD)                                          \
+  "vmovdqu64 (%[S]), %%zmm24\n"                               \
+  "2:\n\t"                                                    \
+  STAR_R8(STAR_ZERO)                                          \
+  ".set .Lstar_k, 0\n\t"                                      \
+  ".rept %c[L]\n\t"                                           \
+  "movslq .Lstar_k*4(%[p]), %[u]\n\t"                         \
+  "vmovdqu64 (%[blk],%[u]), %%zmm25\n\t"                      \
+  STAR_R8(STAR_DPU)                                           \
+  ".set .Lstar_k, .Lstar_k+1\n\t"                             \
+  ".endr\n\t"                                                 \
+  "add %[L4], %[p]\n\t"                                       \
+  "add %[L32], %[wp]\n\t"                                     \
+  STAR_R8(CARRY)                                              \
+  "cmp %[pe], %[p]\n\t"                                       \
+  "jne 2b\n\t"                                                \
+  STAR_R8(STAR_REQUANTIZE)
+  long u;
+#define STAR_UNIFORM_OPERANDS                                                          \
+  : [p] "+&r"(p), [wp] "+&r"(wp), [u] "=&r"(u)                                         \
+  : [pe] "r"(pe), [blk] "r"(blk), [S] "r"(S), [L] "i"(L), [L4] "i"(4 * L),             \
+    [L32] "i"(32 * L)                                                                  \
+  : "cc", "memory", "xmm0", "xmm1", "xmm2", "xmm3", "xmm4", "xmm5", "xmm6", "xmm7",     \
+    "xmm8", "xmm9", "xmm10", "xmm11", "xmm12", "xmm13", "xmm14", "xmm15", "xmm16",     \
+    "xmm17", "xmm18", "xmm19", "xmm20", "xmm21", "xmm22", "xmm23", "xmm24", "xmm25"
+  if constexpr (hi16) {
+    __asm__ volatile(STAR_UNIFORM_ASM(STAR_CARRY_DP) STAR_UNIFORM_OPERANDS);
+  } else {
+    __asm__ volatile(STAR_UNIFORM_ASM(STAR_CARRY_SH) STAR_UNIFORM_OPERANDS);
+  }
+#undef STAR_UNIFORM_OPERANDS
+#undef STAR_UNIFORM_ASM
+#undef STAR_DPU
+}
+#undef STAR_CARRY_SH
+#undef STAR_CARRY_DP
+#undef STAR_DP
+#undef STAR_ZERO
+#undef STAR_REQUANTIZE
+#undef STAR_LOAD
+#undef STAR_R8
+
+// group_uniform_hl<hi16, L> for the group's L (1 .. kMaxUniform).
+template <bool hi16, int L = 1>
+inline void group_uniform_at(int len, const int* p, const int* pe, const std::int16_t* wp,
+                             const std::int16_t* blk, GroupIO* S) noexcept {
+  if constexpr (L <= PackedWeights::kMaxUniform) {
+    if (len == L) {
+      group_uniform_hl<hi16, L>(p, pe, wp, blk, S);
     } else {
-      T[r].reset(bias);
+      group_uniform_at<hi16, L + 1>(len, p, pe, wp, blk, S);
     }
   }
-  const std::int16_t* xp = blk;
-  const std::int16_t* wp = P.data() + std::size_t(g) * std::size_t(P.np) * 16;
-  for (int c = P.group_begin[std::size_t(g)]; c < P.group_begin[std::size_t(g) + 1]; ++c)
-    add_chunk8(xp, blk + 32 * std::size_t(P.group_end[std::size_t(c)]), wp, T);
-  __m512i Z[8];
+}
+
+// Z[r] = row r's requantised sums from T (not yet saturated to int16).
+template <class Acc>
+[[gnu::always_inline]] inline void block_requantize(const BlockLayer& L, const Acc T[8],
+                                                    __m512i Z[8]) noexcept {
   if constexpr (std::is_same_v<Acc, AccHL>) {
     const __m128i rest = _mm_cvtsi32_si128(L.shift - L.hi_lo);
     STAR_UNROLL
@@ -294,6 +431,60 @@ template <class Acc>
       Z[r] = _mm512_load_si512(z);
     }
   }
+}
+
+// Rows o..o+7 (o % 8 == 0: row group o / 8) of a layer for the 16 samples of
+// a block, of which the first `rows` count: to the next layer's block (nblk)
+// or, for the last layer, to y[s * ystride + o + r] (ystride >= o + 8).
+template <class Acc, bool hi16 = false>
+[[gnu::always_inline]] inline void block_rows(const BlockLayer& L, int o, int rows,
+                                              const std::int16_t* blk, std::int16_t* nblk,
+                                              std::int16_t* y, int ystride) noexcept {
+  const PackedWeights& P = *L.w;
+  const int g = o / 8;
+  const std::int16_t* xp = blk;
+  const std::int16_t* wp = P.data() + std::size_t(g) * std::size_t(P.np) * 16;
+  const int c0 = P.group_begin[std::size_t(g)], c1 = P.group_begin[std::size_t(g) + 1];
+  __m512i Z[8];
+  if constexpr (std::is_same_v<Acc, AccHL> && STAR_K_DP == 2) {
+    GroupIO io;
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) {  // AccHL::reset's values, as scalars
+      const std::int64_t S0 =
+          (r < rows ? L.bias_acc[o + r] : 0) + (std::int64_t(1) << (L.shift - 1));
+      io.init[r] = static_cast<std::int32_t>(static_cast<std::uint32_t>(S0));
+      io.init[8 + r] = static_cast<std::int32_t>(S0 >> L.hi_lo);
+    }
+    io.c[0] = _mm512_set1_epi32(hi16 ? 0x10000 : L.hi_lo);
+    io.c[1] = _mm512_set1_epi32(L.hi_lo);
+    io.c[2] = _mm512_set1_epi32(L.shift - L.hi_lo);
+    GroupIO* S = &io;
+    if (const int len = P.uni_len[std::size_t(g)]; len > 0) {
+      const int* p = P.uni_off.data() + P.uni_begin[std::size_t(g)];
+      const int* pe = P.uni_off.data() + P.uni_begin[std::size_t(g) + 1];
+      group_uniform_at<hi16>(len, p, pe, P.uni_w.data() + 16 * P.uni_begin[std::size_t(g)], blk,
+                             S);
+    } else {
+      group_chunks_hl<hi16>(xp, wp, P.group_end.data() + c0, P.group_end.data() + c1, blk, S);
+    }
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) Z[r] = io.z[r];
+  } else {
+    Acc T[8];
+    STAR_UNROLL
+    for (int r = 0; r < 8; ++r) {
+      const std::int64_t bias = r < rows ? L.bias_acc[o + r] : 0;
+      if constexpr (std::is_same_v<Acc, AccHL>) {
+        T[r].reset(bias + (std::int64_t(1) << (L.shift - 1)), L.hi_lo);
+      } else {
+        T[r].reset(bias);
+      }
+    }
+    for (int c = c0; c < c1; ++c)
+      add_chunk8(xp, blk + 32 * std::size_t(P.group_end[std::size_t(c)]), wp, T);
+    block_requantize(L, T, Z);
+  }
+
   // Rows (o + 2p, o + 2p + 1) as int16 lanes [z(s0), z'(s0), z(s1), ...]:
   // packs saturates and gives, per 128-bit lane, 4 samples of one row then of
   // the other; the byte shuffle interleaves them.
@@ -340,6 +531,12 @@ inline void layer_block(const BlockLayer& L, const std::int16_t* blk, std::int16
     const int rows = std::min(8, out - o);
     switch (L.sums) {
       case BlockSums::int32_parts:
+        if constexpr (STAR_K_DP == 2) {
+          if (L.hi_lo == 16) {
+            block_rows<AccHL, true>(L, o, rows, blk, nblk, y, ystride);
+            break;
+          }
+        }
         block_rows<AccHL>(L, o, rows, blk, nblk, y, ystride);
         break;
       case BlockSums::float64:
