@@ -55,3 +55,23 @@ def test_star_train_estimates_its_wall_time_up_front(capsys):
     assert "2 seed(s) in full (up to 710 s each)" in capsys.readouterr().err
     _announce(spec, 1, 1, None)  # one partition: its own progress bar says enough
     assert capsys.readouterr().err == ""
+
+
+def test_the_pace_waits_for_a_tenth_of_the_run(capsys):
+    """No "to go" from the first few (slow) actors of a long run; then the pace since the
+    first one."""
+    from types import SimpleNamespace
+
+    from star.learning.keys import ActorKey
+    from star.learning.store import ResultStore
+
+    pool = SimpleNamespace(P=100, finished=lambda: [])
+    store = ResultStore(pool, 0.0, 100, set())
+    res = {"success_rate": 0.99, "train_seconds": 600.0}
+    store.stored = [60.0, 600.0, 1200.0]  # three seeds, ten minutes apart
+    store._report(ActorKey(2), res)
+    err = capsys.readouterr().err
+    assert "20:00 so far" in err and "to go" not in err
+    store.stored = [60.0 + 10.0 * i for i in range(10)]  # then one every 10 s
+    store._report(ActorKey(9), res)
+    assert "about 15:00 to go at the recent pace" in capsys.readouterr().err

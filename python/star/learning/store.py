@@ -84,7 +84,11 @@ class ResultStore:
         stored = self.stored
         left = self.n_todo - len(stored)
         pace = f"; {clock(stored[-1] - self.t0)} so far"
-        if len(stored) >= 3:  # the pace since the first one (seeds take far longer)
+        # the pace since the first one (seeds take far longer), once a tenth of the run
+        # is in: the first few actors (seeds, family sectors) take a minute or ten each,
+        # and a turned one seconds, so an early pace said "23:56:58 to go" for a run that
+        # ended 24 minutes later (the one-command DRV90L pool, 2026-12-18)
+        if len(stored) >= max(3, self.n_todo // 10):
             rate = (stored[-1] - stored[0]) / (len(stored) - 1)
             pace += f", about {clock(rate * left)} to go at the recent pace"
         how = ""
