@@ -49,7 +49,7 @@ class FKConfig:
     # step count reached 0.949 / 0.938 (DRV90L sector 370 of 512, 8,000 steps), 0.967 /
     # 0.958 (its 380's inner band), 0.983 / 0.979 (sector 127, 20,000), 0.968 / 0.959
     # (Panda K = 32, partition 0 of 32, 10,000) and 0.976 / 0.971 (K = 48, 0 of 8)
-    # kinematic held-out success at 1,024 / 4,096 (docs/training.md, "The FK trainer")
+    # kinematic held-out success at 1,024 / 4,096 (docs/training.md, "The second trainer")
     batch_size: int = 1024
     max_steps: int = 20_000
     max_seconds: float = math.inf
